@@ -1,0 +1,8 @@
+//! sparklebake: physically based sparkle maps of metallic and pearlescent paints.
+//!
+//! The data flow, one module per stage: paint parameters ([`paint`]) feed the per-cell sparkle
+//! model ([`sparkle`]), which knows nothing of meshes.
+
+pub mod config;
+pub mod paint;
+pub mod sparkle;

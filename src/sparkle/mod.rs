@@ -1,0 +1,535 @@
+//! The per-cell sparkle model of `MODEL.md` sections 2-7, with nothing of meshes.
+//!
+//! Principal types:
+//! - [`Model`]: one paint with its tables and the accuracy settings, built once per bake.
+//! - [`CellGeometry`]: what the model needs of one cell (normal, directions, light size, area).
+//! - [`Cell`]: the expectation for one cell: `<N>`, the energy scale of one sparkle, the
+//!   attenuation, and the analytic mean luminance. [`Model::sample`] draws the sparkles from it.
+//!
+//! Luminances are per unit illuminance `E_perp` of the light on a plane normal to it, in 1/sr.
+//! Lengths are metres, areas m², angles radians; directions are unit vectors in any one frame.
+
+pub mod random;
+pub mod tables;
+
+use std::f64::consts::PI;
+
+use glam::DVec3;
+
+use crate::config::{Bounds, ParamError};
+use crate::paint::Paint;
+pub use random::CellRng;
+use random::normal_cdf;
+pub use tables::{Evaluation, FlakeTables};
+
+/// How deeper flakes contribute (`MODEL.md` section 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DepthModel {
+    /// Count uniform in depth, light attenuated on its way down and back: eqs. (5), (9).
+    #[default]
+    Masking,
+    /// Fewer visible flakes with depth, energy not attenuated: eqs. (6), (10).
+    NoMasking,
+}
+
+impl DepthModel {
+    pub fn name(self) -> &'static str {
+        match self {
+            DepthModel::Masking => "masking",
+            DepthModel::NoMasking => "no-masking",
+        }
+    }
+}
+
+/// Accuracy knobs of `MODEL.md` section 8.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    pub depth_model: DepthModel,
+    /// How `P` is evaluated per cell.
+    pub p_evaluation: Evaluation,
+    /// Intervals of the `<sigma>` table over `cos(theta_p)`.
+    pub sigma_table: usize,
+    /// Below this `<N>`, `N` is Bernoulli (the paper's 0.1).
+    pub bernoulli_below: f64,
+    /// Above this `<N>`, the cell's sum is drawn from its central-limit normal.
+    pub normal_above: f64,
+    /// Depths where the attenuation `exp(-T z)` falls below this are not sampled (0: all depths);
+    /// the relative bias of the mean is at most this value.
+    pub depth_cutoff: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            depth_model: DepthModel::Masking,
+            p_evaluation: Evaluation::Table(1024),
+            sigma_table: 256,
+            bernoulli_below: 0.1,
+            normal_above: 1000.0,
+            depth_cutoff: 1e-6,
+        }
+    }
+}
+
+impl Settings {
+    /// Range checks, naming the command-line flag or scene key (`origin`) at fault.
+    pub fn validate(&self, origin: &str) -> Result<(), ParamError> {
+        let table = |n: usize| n as f64;
+        if let Evaluation::Table(n) = self.p_evaluation {
+            Bounds::closed(2.0, 16_777_216.0).check(origin, "table-size", table(n))?;
+        }
+        Bounds::closed(2.0, 16_777_216.0).check(
+            origin,
+            "sigma-table-size",
+            table(self.sigma_table),
+        )?;
+        Bounds::closed(0.0, 1.0).check(origin, "bernoulli-threshold", self.bernoulli_below)?;
+        Bounds::closed(1.0, f64::MAX).check(origin, "normal-threshold", self.normal_above)?;
+        Bounds::closed(0.0, 0.5).check(origin, "depth-cutoff", self.depth_cutoff)?;
+        Ok(())
+    }
+}
+
+/// Angular radius `Delta` of a light seen from the surface, rad; always > 0 and finite.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub struct AngularRadius(f64);
+
+impl AngularRadius {
+    /// The sun: 0.267 degrees.
+    pub const SUN_DEG: f64 = 0.267;
+
+    pub fn from_rad(rad: f64, origin: &str) -> Result<Self, ParamError> {
+        if rad > 0.0 && rad <= PI / 2.0 {
+            Ok(AngularRadius(rad))
+        } else {
+            Err(ParamError::new(
+                origin,
+                "",
+                format!(
+                    "light angular radius {rad} rad is not in (0, pi/2]; a light of radius 0 makes no sparkles \
+                     (each would be infinitely bright), so give the size of the real source (sun: 0.267 deg)"
+                ),
+            ))
+        }
+    }
+
+    pub fn from_deg(deg: f64, origin: &str) -> Result<Self, ParamError> {
+        Self::from_rad(deg.to_radians(), origin)
+    }
+
+    pub fn rad(self) -> f64 {
+        self.0
+    }
+}
+
+/// What the model needs of one cell.
+#[derive(Debug, Clone, Copy)]
+pub struct CellGeometry {
+    /// `n`: shading normal, unit.
+    pub normal: DVec3,
+    /// `V'`: unit vector towards the light, outside the paint.
+    pub to_light: DVec3,
+    /// `V`: unit vector towards the observer, outside the paint.
+    pub to_view: DVec3,
+    /// `Delta`: angular radius of the light seen from the cell, rad.
+    pub light_radius: f64,
+    /// `A`: world-space area of the cell, m².
+    pub area_m2: f64,
+    /// Flip the normal when both directions are behind the surface (a double-sided material).
+    pub double_sided: bool,
+}
+
+/// The directions of one geometry refracted into the binder (`MODEL.md` section 2).
+#[derive(Debug, Clone, Copy)]
+pub struct Refracted {
+    /// `cos theta'`, `cos theta`: outside polar cosines of light and view.
+    pub cos_theta_l: f64,
+    pub cos_theta_v: f64,
+    /// `cos theta'_p`, `cos theta_p`: the same inside the binder.
+    pub cos_theta_lp: f64,
+    pub cos_theta_vp: f64,
+    /// `cos beta`: polar cosine of the specular flake normal `n_f`.
+    pub cos_beta: f64,
+    /// `cos alpha = v . n_f`: incidence on the flake.
+    pub cos_alpha: f64,
+    /// `(1 - r_eta(theta')) (1 - r_eta(theta))`: transmission through the interface, both ways.
+    pub transmission: f64,
+}
+
+/// The expectation of one cell: enough to draw its sparkles and to write its analytic mean.
+#[derive(Debug, Clone, Copy)]
+pub struct Cell {
+    /// `<N>`: expected number of sparkles in the cell.
+    pub expected_count: f64,
+    /// Luminance per unit `E_perp` of a sparkle of unit area at zero attenuation, 1/(sr m²).
+    pub sparkle_scale: [f64; 3],
+    /// Depth range sampled, m: `H`, or less when the cut-off removes the deep part.
+    pub depth_m: f64,
+    /// Exponential rate of the depth density, 1/m: 0 with masking, `T_min` without.
+    pub depth_rate: f64,
+    /// Attenuation rate of each channel's energy with depth, 1/m.
+    pub atten_rate: [f64; 3],
+    /// Analytic `E[L / E_perp]` = `f_flake cos theta'`, 1/sr.
+    pub mean: [f64; 3],
+}
+
+/// The sparkles drawn in one cell.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Sample {
+    /// `L / E_perp` per channel, 1/sr.
+    pub luminance: [f64; 3],
+    /// Number of sparkles (approximate when drawn from the central limit).
+    pub count: f64,
+}
+
+/// One paint ready to evaluate cells.
+#[derive(Debug, Clone)]
+pub struct Model {
+    pub settings: Settings,
+    pub tables: FlakeTables,
+    f0: [f64; 3],
+    eta: f64,
+    /// `H`, m.
+    thickness_m: f64,
+    /// `DS`, 1/m.
+    ds_per_m: f64,
+    /// `nu`: flakes per unit volume, 1/m³.
+    nu_per_m3: f64,
+    /// `E[S]`, `E[S²]` of the truncated area distribution, m² and m⁴.
+    mean_area_m2: f64,
+    mean_area_sq_m4: f64,
+    area: (f64, f64),
+    /// `k + c1` and `DS (1 - t_p)` per channel, 1/m.
+    tau_fixed: [f64; 3],
+    tau_flakes: [f64; 3],
+    /// `-ln(depth_cutoff)`: the optical depth `T z` past which sparkles are not sampled.
+    cutoff_depth_t: f64,
+}
+
+impl Model {
+    pub fn new(paint: &Paint, settings: Settings) -> Result<Self, ParamError> {
+        settings.validate("settings")?;
+        let (mean, sd) = (paint.flake_area_m2, paint.flake_area_sd_m2);
+        let (mean_area, mean_area_sq) = truncated_normal_moments(mean, sd);
+        let tables = FlakeTables::new(
+            &paint.orientation,
+            settings.p_evaluation,
+            settings.sigma_table,
+        );
+        Ok(Model {
+            settings,
+            tables,
+            f0: paint.f0,
+            eta: paint.ior,
+            thickness_m: paint.thickness_m,
+            ds_per_m: paint.ds_per_m,
+            nu_per_m3: paint.ds_per_m / mean_area,
+            mean_area_m2: mean_area,
+            mean_area_sq_m4: mean_area_sq,
+            area: (mean, sd),
+            tau_fixed: std::array::from_fn(|c| {
+                paint.absorption_per_m[c] + paint.scattering_per_m[c]
+            }),
+            tau_flakes: std::array::from_fn(|c| paint.ds_per_m * (1.0 - paint.transmittance[c])),
+            cutoff_depth_t: if settings.depth_cutoff > 0.0 {
+                -settings.depth_cutoff.ln()
+            } else {
+                f64::INFINITY
+            },
+        })
+    }
+
+    /// Flakes per unit volume `nu`, 1/m³.
+    pub fn flakes_per_m3(&self) -> f64 {
+        self.nu_per_m3
+    }
+
+    /// `E[S]`: mean flake area after truncation, m².
+    pub fn mean_flake_area_m2(&self) -> f64 {
+        self.mean_area_m2
+    }
+
+    /// Refraction and the specular flake normal; `None` when no flake can mirror the light into
+    /// the viewer (opposite sides, grazing, or total internal reflection).
+    #[inline]
+    pub fn refract(
+        &self,
+        normal: DVec3,
+        to_light: DVec3,
+        to_view: DVec3,
+        double_sided: bool,
+    ) -> Option<Refracted> {
+        let mut n = normal;
+        let mut cl = n.dot(to_light);
+        let mut cv = n.dot(to_view);
+        if cl < 0.0 && cv < 0.0 && double_sided {
+            n = -n;
+            cl = -cl;
+            cv = -cv;
+        }
+        if !(cl > 0.0 && cv > 0.0) {
+            return None;
+        }
+        let inv_eta = 1.0 / self.eta;
+        let (vl, clp) = refract(to_light, n, cl, inv_eta)?;
+        let (vv, cvp) = refract(to_view, n, cv, inv_eta)?;
+        let h = vl + vv;
+        let inv_len = 1.0 / h.length();
+        let cos_beta = h.dot(n) * inv_len;
+        let cos_alpha = (vv.dot(h) * inv_len).clamp(0.0, 1.0);
+        let transmission = (1.0 - fresnel(cl, clp, self.eta)) * (1.0 - fresnel(cv, cvp, self.eta));
+        Some(Refracted {
+            cos_theta_l: cl,
+            cos_theta_v: cv,
+            cos_theta_lp: clp,
+            cos_theta_vp: cvp,
+            cos_beta,
+            cos_alpha,
+            transmission,
+        })
+    }
+
+    /// `T` per channel: the attenuation exponent per unit depth, down and back, 1/m.
+    #[inline]
+    pub fn attenuation(&self, r: &Refracted) -> [f64; 3] {
+        let (sl, sv) = (
+            self.tables.sigma(r.cos_theta_lp),
+            self.tables.sigma(r.cos_theta_vp),
+        );
+        let (il, iv) = (1.0 / r.cos_theta_lp, 1.0 / r.cos_theta_vp);
+        std::array::from_fn(|c| {
+            (self.tau_fixed[c] + self.tau_flakes[c] * sl) * il
+                + (self.tau_fixed[c] + self.tau_flakes[c] * sv) * iv
+        })
+    }
+
+    /// The expectation of one cell; `None` when it can have no sparkle.
+    #[inline]
+    pub fn cell(&self, g: &CellGeometry) -> Option<Cell> {
+        let r = self.refract(g.normal, g.to_light, g.to_view, g.double_sided)?;
+        let p = self.tables.p(r.cos_beta);
+        if !(p > 0.0) || r.transmission <= 0.0 {
+            return None;
+        }
+        let t = self.attenuation(&r);
+        let t_min = t[0].min(t[1]).min(t[2]);
+        let h = self.thickness_m;
+        let eta2 = self.eta * self.eta;
+        let delta2 = g.light_radius * g.light_radius;
+        // Eq. (4), with the light's size inside the binder from eq. (7).
+        let pr = p * delta2 * r.cos_theta_l / (8.0 * eta2 * r.cos_theta_lp * r.cos_alpha);
+        let depth_m = if t_min > 0.0 {
+            h.min(self.cutoff_depth_t / t_min)
+        } else {
+            h
+        };
+        let (depth_rate, expected_count) = match self.settings.depth_model {
+            DepthModel::Masking => (0.0, g.area_m2 * self.nu_per_m3 * depth_m * pr), // eq. (5)
+            DepthModel::NoMasking => (
+                t_min,
+                g.area_m2 * self.nu_per_m3 * pr * depth_integral(t_min, depth_m),
+            ), // eq. (6)
+        };
+        let fresnel_flake = schlick(self.f0, r.cos_alpha);
+        // Section 6: L = sum_k r_p T_eta S_k cos(alpha) exp(-T z_k) / (pi Delta² A cos theta_p).
+        let k = r.transmission * r.cos_alpha / (PI * delta2 * g.area_m2 * r.cos_theta_vp);
+        // Section 7: f cos theta' = DS P r_p T_eta cos theta' (1 - exp(-T H)) / T / (8 pi eta² cos theta_p cos theta'_p).
+        let m = self.ds_per_m * p * r.transmission * r.cos_theta_l
+            / (8.0 * PI * eta2 * r.cos_theta_vp * r.cos_theta_lp);
+        Some(Cell {
+            expected_count,
+            sparkle_scale: fresnel_flake.map(|f| f * k),
+            depth_m,
+            depth_rate,
+            atten_rate: t.map(|tc| tc - depth_rate),
+            mean: if t[0] == t[1] && t[1] == t[2] {
+                let d = depth_integral(t[0], h);
+                fresnel_flake.map(|f| m * f * d)
+            } else {
+                std::array::from_fn(|c| m * fresnel_flake[c] * depth_integral(t[c], h))
+            },
+        })
+    }
+
+    /// Draws the sparkles of `cell` (`MODEL.md` section 5).
+    #[inline]
+    pub fn sample(&self, cell: &Cell, rng: &mut CellRng) -> Sample {
+        let mean_n = cell.expected_count;
+        if mean_n > self.settings.normal_above {
+            return self.sample_normal(cell, rng);
+        }
+        let n = if mean_n < self.settings.bernoulli_below {
+            u64::from(rng.uniform() < mean_n)
+        } else {
+            rng.poisson(mean_n)
+        };
+        let mut l = [0.0; 3];
+        for _ in 0..n {
+            let s = rng.positive_normal(self.area.0, self.area.1);
+            let z = self.draw_depth(cell, rng.uniform());
+            for c in 0..3 {
+                l[c] += cell.sparkle_scale[c] * s * (-cell.atten_rate[c] * z).exp();
+            }
+        }
+        Sample {
+            luminance: l,
+            count: n as f64,
+        }
+    }
+
+    /// Depth of one sparkle from the density `~ exp(-depth_rate z)` on `[0, depth_m]`, by inversion.
+    #[inline]
+    fn draw_depth(&self, cell: &Cell, u: f64) -> f64 {
+        let x = cell.depth_rate * cell.depth_m;
+        let z = if x < 1e-9 {
+            u * cell.depth_m
+        } else {
+            -(u * (-x).exp_m1()).ln_1p() / cell.depth_rate
+        };
+        z.clamp(0.0, cell.depth_m)
+    }
+
+    /// The central-limit draw: count and per-channel sums from a joint normal with the exact
+    /// compound-Poisson mean and covariance, clamped at 0.
+    fn sample_normal(&self, cell: &Cell, rng: &mut CellRng) -> Sample {
+        let mean_n = cell.expected_count;
+        let (z1, z2) = (rng.normal(), rng.normal());
+        let g0 = depth_integral(cell.depth_rate, cell.depth_m);
+        let mut l = [0.0; 3];
+        for c in 0..3 {
+            let a = cell.atten_rate[c];
+            let e1 = cell.sparkle_scale[c]
+                * self.mean_area_m2
+                * depth_integral(cell.depth_rate + a, cell.depth_m)
+                / g0;
+            let e2 = cell.sparkle_scale[c].powi(2)
+                * self.mean_area_sq_m4
+                * depth_integral(cell.depth_rate + 2.0 * a, cell.depth_m)
+                / g0;
+            if e2 <= 0.0 {
+                continue;
+            }
+            // Cov(N, sum) = <N> E[L_k]: the correlation of count and sum is E[L_k] / sqrt(E[L_k²]).
+            let rho = (e1 / e2.sqrt()).min(1.0);
+            let sd = (mean_n * e2).sqrt();
+            l[c] =
+                (mean_n * e1 + sd * (rho * z1 + (1.0 - rho * rho).max(0.0).sqrt() * z2)).max(0.0);
+        }
+        Sample {
+            luminance: l,
+            count: (mean_n + mean_n.sqrt() * z1).round().max(0.0),
+        }
+    }
+
+    /// `E[L_k²] / E[L_k]²` of one sparkle: the factor by which the variance of the cell's sum
+    /// exceeds `<N> E[L_k]²`, per channel. Tests and reports use it for standard errors.
+    pub fn second_moment_ratio(&self, cell: &Cell) -> [f64; 3] {
+        let g0 = depth_integral(cell.depth_rate, cell.depth_m);
+        std::array::from_fn(|c| {
+            let a = cell.atten_rate[c];
+            let m1 = self.mean_area_m2 * depth_integral(cell.depth_rate + a, cell.depth_m) / g0;
+            let m2 =
+                self.mean_area_sq_m4 * depth_integral(cell.depth_rate + 2.0 * a, cell.depth_m) / g0;
+            m2 / (m1 * m1)
+        })
+    }
+
+    /// The flake BRDF and expected sparkle density at one geometry, for people tuning paints.
+    pub fn brdf(
+        &self,
+        normal: DVec3,
+        to_light: DVec3,
+        to_view: DVec3,
+        light: AngularRadius,
+    ) -> Brdf {
+        let g = CellGeometry {
+            normal,
+            to_light,
+            to_view,
+            light_radius: light.rad(),
+            area_m2: 1.0,
+            double_sided: false,
+        };
+        let r = self.refract(normal, to_light, to_view, false);
+        let cell = self.cell(&g);
+        let mean = cell.map_or([0.0; 3], |c| c.mean);
+        let cos_l = r.map_or(0.0, |r| r.cos_theta_l);
+        // Undo the depth cut-off and the no-masking depth weighting: nu H Pr with A = 1 m².
+        let count = cell.map_or(0.0, |c| {
+            c.expected_count * self.thickness_m / depth_integral(c.depth_rate, c.depth_m)
+        });
+        Brdf {
+            f: mean.map(|m| if cos_l > 0.0 { m / cos_l } else { 0.0 }),
+            mean,
+            count_per_m2: count,
+            refracted: r,
+        }
+    }
+}
+
+/// The result of [`Model::brdf`].
+#[derive(Debug, Clone, Copy)]
+pub struct Brdf {
+    /// `f_flake`, 1/sr.
+    pub f: [f64; 3],
+    /// `f_flake cos theta'` = `E[L / E_perp]`, 1/sr.
+    pub mean: [f64; 3],
+    /// Expected sparkles per m² of paint with masking/shadowing (eq. 5 with `A` = 1 m²).
+    pub count_per_m2: f64,
+    pub refracted: Option<Refracted>,
+}
+
+/// Refracts the unit vector `d` (outside, `n . d = cos_theta > 0`) into a medium of relative
+/// index `1 / inv_eta` (eq. 8); `None` under total internal reflection.
+#[inline]
+fn refract(d: DVec3, n: DVec3, cos_theta: f64, inv_eta: f64) -> Option<(DVec3, f64)> {
+    let par = d - n * cos_theta;
+    let sin2 = par.length_squared() * inv_eta * inv_eta;
+    if sin2 >= 1.0 {
+        return None;
+    }
+    let cos_p = (1.0 - sin2).sqrt();
+    Some((par * inv_eta + n * cos_p, cos_p))
+}
+
+/// Unpolarised Fresnel reflectance of the interface for incidence `cos_i` outside and
+/// refraction `cos_t` inside, relative index `eta`.
+#[inline]
+pub fn fresnel(cos_i: f64, cos_t: f64, eta: f64) -> f64 {
+    let rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    let rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    0.5 * (rs * rs + rp * rp)
+}
+
+/// `r_p(alpha)` by Schlick's approximation, per channel.
+#[inline]
+fn schlick(f0: [f64; 3], cos_alpha: f64) -> [f64; 3] {
+    let m = 1.0 - cos_alpha;
+    let m5 = (m * m) * (m * m) * m;
+    f0.map(|f| f + (1.0 - f) * m5)
+}
+
+/// `integral_0^h exp(-t z) dz = (1 - exp(-t h)) / t`, without cancellation at small `t h` and
+/// without overflow at large.
+#[inline]
+pub fn depth_integral(t: f64, h: f64) -> f64 {
+    let x = t * h;
+    if x.abs() < 1e-12 {
+        h
+    } else {
+        h * (-(-x).exp_m1() / x)
+    }
+}
+
+/// `E[S]` and `E[S²]` of a normal of mean `mean > 0` and deviation `sd`, truncated to `S > 0`.
+pub fn truncated_normal_moments(mean: f64, sd: f64) -> (f64, f64) {
+    if sd == 0.0 {
+        return (mean, mean * mean);
+    }
+    let a = -mean / sd;
+    let phi = (-0.5 * a * a).exp() / (2.0 * PI).sqrt();
+    let lambda = phi / (1.0 - normal_cdf(a));
+    let m1 = mean + sd * lambda;
+    let var = sd * sd * (1.0 + a * lambda - lambda * lambda);
+    (m1, var + m1 * m1)
+}

@@ -1,0 +1,252 @@
+//! The per-paint tables of section 4: the flake-normal density `P` over `cos(beta)` and the mean
+//! projected flake area `<sigma>` over `cos(theta_p)`, both linearly interpolated (the paper's
+//! `process_flakes()` tables).
+//!
+//! A narrow `P` is a spike at `cos(beta) = 1`, which a grid uniform in `cos(beta)` resolves badly.
+//! `P` is therefore tabulated over `s = sin(beta / 2) = sqrt((1 - cos beta) / 2)`, nearly uniform
+//! in `beta`, and only up to the angle `beta_max` past which the density is negligible (zero).
+
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use crate::paint::Orientation;
+
+/// A Gaussian density is cut at this many standard deviations (`exp(-40.5)` ~ 3e-18 of the peak).
+const GAUSS_CUT: f64 = 9.0;
+
+/// Quadrature intervals (Simpson) over `beta` for the normalisation and `<sigma>`.
+const QUAD: usize = 8192;
+
+/// How `P(beta)` is evaluated in the per-cell hot path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Evaluation {
+    /// Linear interpolation in a table of the given number of intervals (the fast default).
+    Table(usize),
+    /// The defining formula (the reference the table is measured against).
+    Direct,
+}
+
+/// The density of flake normals, normalised so that `integral_0^1 P d(cos beta) = 1`.
+#[derive(Debug, Clone)]
+pub struct FlakeTables {
+    orientation: Orientation,
+    /// Normalisation: the raw density divided by this integrates to 1 over `cos(beta)`.
+    norm: f64,
+    /// `beta_max`, rad: `P = 0` beyond.
+    beta_max: f64,
+    /// `sin(beta_max / 2)`.
+    s_max: f64,
+    evaluation: Evaluation,
+    /// `P` at `s = s_max * i / (len - 1)`.
+    p: Vec<f64>,
+    /// `<sigma>` at `cos(theta_p) = i / (len - 1)`.
+    sigma: Vec<f64>,
+}
+
+impl FlakeTables {
+    /// Builds the tables. `sigma_entries` intervals are used for `<sigma>` whatever `evaluation` says:
+    /// it is smooth, and its own error is measured separately.
+    pub fn new(orientation: &Orientation, evaluation: Evaluation, sigma_entries: usize) -> Self {
+        let beta_max = match orientation {
+            Orientation::Gaussian { sigma_rad } => (GAUSS_CUT * sigma_rad).min(FRAC_PI_2),
+            Orientation::Table { beta_rad, .. } => *beta_rad.last().unwrap_or(&FRAC_PI_2),
+        };
+        let mut t = FlakeTables {
+            orientation: orientation.clone(),
+            norm: 1.0,
+            beta_max,
+            s_max: (beta_max / 2.0).sin(),
+            evaluation,
+            p: Vec::new(),
+            sigma: Vec::new(),
+        };
+        t.norm = simpson(0.0, beta_max, QUAD, |b| t.raw(b) * b.sin());
+        if let Evaluation::Table(n) = evaluation {
+            t.p = (0..=n)
+                .map(|i| {
+                    let s = t.s_max * i as f64 / n as f64;
+                    t.raw(2.0 * s.asin()) / t.norm
+                })
+                .collect();
+        }
+        t.sigma = (0..=sigma_entries)
+            .map(|i| t.sigma_direct(i as f64 / sigma_entries as f64))
+            .collect();
+        t
+    }
+
+    /// The unnormalised density at polar angle `beta` (rad).
+    fn raw(&self, beta: f64) -> f64 {
+        if beta > self.beta_max {
+            return 0.0;
+        }
+        match &self.orientation {
+            Orientation::Gaussian { sigma_rad } => (-0.5 * (beta / sigma_rad).powi(2)).exp(),
+            Orientation::Table { beta_rad, density } => {
+                let i = beta_rad
+                    .partition_point(|&b| b <= beta)
+                    .clamp(1, beta_rad.len() - 1);
+                let (b0, b1) = (beta_rad[i - 1], beta_rad[i]);
+                let w = ((beta - b0) / (b1 - b0)).clamp(0.0, 1.0);
+                density[i - 1] + w * (density[i] - density[i - 1])
+            }
+        }
+    }
+
+    /// `P(beta)` by its definition, from `cos(beta)`.
+    pub fn p_direct(&self, cos_beta: f64) -> f64 {
+        let s = ((1.0 - cos_beta) * 0.5).max(0.0).sqrt();
+        self.raw(2.0 * s.min(1.0).asin()) / self.norm
+    }
+
+    /// `P(beta)`, density over `cos(beta)`, as the model evaluates it.
+    #[inline]
+    pub fn p(&self, cos_beta: f64) -> f64 {
+        let Evaluation::Table(n) = self.evaluation else {
+            return self.p_direct(cos_beta);
+        };
+        let s = ((1.0 - cos_beta) * 0.5).max(0.0).sqrt();
+        if s >= self.s_max {
+            return 0.0;
+        }
+        lerp(&self.p, s / self.s_max * n as f64)
+    }
+
+    /// `<sigma>(theta_p)`, the mean projected area of a unit flake seen along a ray at polar angle
+    /// `theta_p` from the paint normal, from `cos(theta_p)` (interpolated).
+    #[inline]
+    pub fn sigma(&self, cos_theta_p: f64) -> f64 {
+        lerp(
+            &self.sigma,
+            cos_theta_p.clamp(0.0, 1.0) * (self.sigma.len() - 1) as f64,
+        )
+    }
+
+    /// `<sigma>` by quadrature over the flake normals.
+    pub fn sigma_direct(&self, cos_theta: f64) -> f64 {
+        let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
+        simpson(0.0, self.beta_max, QUAD, |b| {
+            let (sb, cb) = b.sin_cos();
+            self.raw(b) * sb * azimuthal_mean_abs(cb * cos_theta, sb * sin_theta)
+        }) / self.norm
+    }
+
+    /// The largest polar angle of a flake normal that has non-zero density, rad.
+    pub fn beta_max(&self) -> f64 {
+        self.beta_max
+    }
+}
+
+/// Linear interpolation in `table` at fractional index `x >= 0`.
+#[inline]
+fn lerp(table: &[f64], x: f64) -> f64 {
+    let last = table.len() - 1;
+    let i = (x as usize).min(last - 1);
+    let w = (x - i as f64).min(1.0);
+    table[i] + w * (table[i + 1] - table[i])
+}
+
+/// Mean over the azimuth `phi` of `|a + b cos(phi)|`, for `a, b >= 0`.
+fn azimuthal_mean_abs(a: f64, b: f64) -> f64 {
+    if a >= b {
+        return a;
+    }
+    // Where a + b cos(phi) changes sign: the negative part is counted twice with the opposite sign.
+    let phi0 = (-a / b).acos();
+    a * (2.0 * phi0 / PI - 1.0) + 2.0 / PI * b * phi0.sin()
+}
+
+/// Composite Simpson rule with `n` (even) intervals.
+pub(crate) fn simpson(a: f64, b: f64, n: usize, f: impl Fn(f64) -> f64) -> f64 {
+    let h = (b - a) / n as f64;
+    let mut sum = f(a) + f(b);
+    for i in 1..n {
+        sum += f(a + h * i as f64) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    sum * h / 3.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gauss(deg: f64) -> Orientation {
+        Orientation::Gaussian {
+            sigma_rad: deg.to_radians(),
+        }
+    }
+
+    #[test]
+    fn density_is_normalised_over_cos_beta() {
+        for deg in [0.1, 1.0, 10.0, 60.0] {
+            let t = FlakeTables::new(&gauss(deg), Evaluation::Table(1024), 64);
+            // Integrate the interpolated table over cos(beta) on a grid independent of the table's.
+            let total = simpson(0.0, t.beta_max(), 100_000, |b| t.p(b.cos()) * b.sin());
+            assert!(
+                (total - 1.0).abs() < 1e-4,
+                "sigma {deg} deg: integral {total}"
+            );
+        }
+    }
+
+    #[test]
+    fn table_matches_direct_evaluation() {
+        for deg in [0.1, 5.0, 30.0] {
+            let t = FlakeTables::new(&gauss(deg), Evaluation::Table(4096), 64);
+            let peak = t.p_direct(1.0);
+            for i in 0..2000 {
+                let c = (t.beta_max() * i as f64 / 2000.0).cos();
+                let err = (t.p(c) - t.p_direct(c)).abs() / peak;
+                assert!(
+                    err < 1e-5,
+                    "sigma {deg}: cos {c}: {} vs {}",
+                    t.p(c),
+                    t.p_direct(c)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn narrow_gaussian_approaches_its_small_angle_form() {
+        // For small sigma, P(beta) ~ exp(-beta^2 / 2 sigma^2) / sigma^2 (the integral of
+        // beta exp(-beta^2 / 2 sigma^2) d beta is sigma^2).
+        let s = 0.2f64.to_radians();
+        let t = FlakeTables::new(&gauss(0.2), Evaluation::Direct, 16);
+        assert!((t.p_direct(1.0) * s * s - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn parallel_flakes_project_as_cos_theta() {
+        let t = FlakeTables::new(&gauss(0.05), Evaluation::Direct, 256);
+        for c in [0.05, 0.3, 0.7, 1.0] {
+            assert!((t.sigma(c) - c).abs() < 2e-3, "cos {c}: {}", t.sigma(c));
+        }
+    }
+
+    #[test]
+    fn isotropic_flakes_project_as_one_half() {
+        // A uniform density over cos(beta) is isotropic over the hemisphere: the mean of |n . d|
+        // over the hemisphere is 1/2 for every direction d.
+        let o = Orientation::Table {
+            beta_rad: vec![0.0, FRAC_PI_2],
+            density: vec![1.0, 1.0],
+        };
+        let t = FlakeTables::new(&o, Evaluation::Direct, 32);
+        for c in [0.0, 0.4, 1.0] {
+            assert!(
+                (t.sigma_direct(c) - 0.5).abs() < 1e-6,
+                "cos {c}: {}",
+                t.sigma_direct(c)
+            );
+        }
+        assert!((t.p(0.3) - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn azimuthal_mean_matches_quadrature() {
+        for (a, b) in [(0.0, 1.0), (0.3, 0.9), (0.5, 0.5), (0.8, 0.2)] {
+            let q = simpson(0.0, 2.0 * PI, 20_000, |p: f64| (a + b * p.cos()).abs()) / (2.0 * PI);
+            assert!((azimuthal_mean_abs(a, b) - q).abs() < 1e-6, "a {a} b {b}");
+        }
+    }
+}
