@@ -3,6 +3,11 @@
 //! The data flow, one module per stage: paint parameters ([`paint`]) feed the per-cell sparkle
 //! model ([`sparkle`]), which knows nothing of meshes.
 
+#![deny(unsafe_code)]
+
 pub mod config;
+pub mod mesh;
 pub mod paint;
+pub mod raster;
 pub mod sparkle;
+pub mod unwrap;

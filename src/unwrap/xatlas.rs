@@ -1,0 +1,345 @@
+//! The only `unsafe` in the crate: a small FFI layer over the xatlas library that `xatlas-rs`
+//! compiles.
+//!
+//! `xatlas-rs` 0.1.3 ships bindings with MSVC symbol names, which do not link on Linux. The
+//! library it builds exports the Itanium-mangled names used below, and the structs are those of
+//! its `vendor/xatlas.h` (the 2019 API: `Generate` with chart and pack options by value).
+#![allow(unsafe_code)]
+
+use std::ffi::c_void;
+
+// Link the static library that xatlas-rs builds, without using its bindings.
+use xatlas_rs as _;
+
+#[repr(C)]
+struct Chart {
+    atlas_index: u32,
+    index_array: *mut u32,
+    index_count: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy)]
+struct Vertex {
+    atlas_index: i32,
+    uv: [f32; 2],
+    xref: u32,
+}
+
+#[repr(C)]
+struct Mesh {
+    chart_array: *mut Chart,
+    chart_count: u32,
+    index_array: *mut u32,
+    index_count: u32,
+    vertex_array: *mut Vertex,
+    vertex_count: u32,
+}
+
+#[repr(C)]
+struct Atlas {
+    width: u32,
+    height: u32,
+    atlas_count: u32,
+    chart_count: u32,
+    mesh_count: u32,
+    meshes: *mut Mesh,
+    utilization: *mut f32,
+    texels_per_unit: f32,
+}
+
+#[repr(C)]
+struct MeshDecl {
+    vertex_count: u32,
+    vertex_position_data: *const c_void,
+    vertex_position_stride: u32,
+    vertex_normal_data: *const c_void,
+    vertex_normal_stride: u32,
+    vertex_uv_data: *const c_void,
+    vertex_uv_stride: u32,
+    index_count: u32,
+    index_data: *const c_void,
+    index_offset: i32,
+    index_format: u32, // IndexFormat::Enum: 0 = UInt16, 1 = UInt32
+    face_ignore_data: *const bool,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy)]
+struct ChartOptions {
+    max_chart_area: f32,
+    max_boundary_length: f32,
+    proxy_fit_metric_weight: f32,
+    roundness_metric_weight: f32,
+    straightness_metric_weight: f32,
+    normal_seam_metric_weight: f32,
+    texture_seam_metric_weight: f32,
+    max_threshold: f32,
+    grow_face_count: u32,
+    max_iterations: u32,
+}
+
+impl Default for ChartOptions {
+    /// The defaults of `xatlas.h`.
+    fn default() -> Self {
+        ChartOptions {
+            max_chart_area: 0.0,
+            max_boundary_length: 0.0,
+            proxy_fit_metric_weight: 2.0,
+            roundness_metric_weight: 0.01,
+            straightness_metric_weight: 6.0,
+            normal_seam_metric_weight: 4.0,
+            texture_seam_metric_weight: 0.5,
+            max_threshold: 2.0,
+            grow_face_count: 32,
+            max_iterations: 1,
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy)]
+struct PackOptions {
+    attempts: i32,
+    texels_per_unit: f32,
+    resolution: u32,
+    max_chart_size: u32,
+    block_align: bool,
+    conservative: bool,
+    padding: u32,
+}
+
+type ParameterizeFunc =
+    Option<unsafe extern "C" fn(*const f32, *mut f32, u32, *const u32, u32, bool)>;
+type ProgressFunc = Option<unsafe extern "C" fn(u32, i32, *mut c_void)>;
+
+unsafe extern "C" {
+    #[link_name = "_ZN6xatlas6CreateEv"]
+    fn xatlas_create() -> *mut Atlas;
+    #[link_name = "_ZN6xatlas7DestroyEPNS_5AtlasE"]
+    fn xatlas_destroy(atlas: *mut Atlas);
+    #[link_name = "_ZN6xatlas7AddMeshEPNS_5AtlasERKNS_8MeshDeclE"]
+    fn xatlas_add_mesh(atlas: *mut Atlas, decl: *const MeshDecl) -> u32;
+    #[link_name = "_ZN6xatlas8GenerateEPNS_5AtlasENS_12ChartOptionsEPFvPKfPfjPKjjbENS_11PackOptionsEPFvNS_16ProgressCategory4EnumEiPvESD_"]
+    fn xatlas_generate(
+        atlas: *mut Atlas,
+        chart_options: ChartOptions,
+        param_func: ParameterizeFunc,
+        pack_options: PackOptions,
+        progress: ProgressFunc,
+        user: *mut c_void,
+    );
+}
+
+/// One packed atlas, read back from xatlas into owned memory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Packed {
+    /// Atlas size in texels.
+    pub width: u32,
+    pub height: u32,
+    pub charts: u32,
+    /// Per output vertex: the input vertex it came from, and its UV in texels.
+    pub xref: Vec<u32>,
+    pub uv: Vec<[f32; 2]>,
+    /// Three output-vertex indices per triangle, in input triangle order.
+    pub indices: Vec<u32>,
+}
+
+/// Owns an `xatlas::Atlas` so that it is destroyed on every path.
+struct Handle(*mut Atlas);
+
+impl Drop for Handle {
+    fn drop(&mut self) {
+        // SAFETY: the pointer came from `xatlas_create` and is destroyed exactly once.
+        unsafe { xatlas_destroy(self.0) }
+    }
+}
+
+/// Charts, parameterises and packs one triangle mesh into a single atlas with the given
+/// texel density (texels per metre) and padding between charts (texels).
+pub fn pack(
+    positions: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    indices: &[u32],
+    texels_per_unit: f32,
+    padding: u32,
+    max_chart_size: u32,
+) -> Result<Packed, String> {
+    if positions.len() != normals.len()
+        || indices.len() % 3 != 0
+        || positions.len() > u32::MAX as usize
+    {
+        return Err("inconsistent mesh arrays".into());
+    }
+    if let Some(&i) = indices.iter().find(|&&i| i as usize >= positions.len()) {
+        return Err(format!("index {i} out of range"));
+    }
+    let decl = MeshDecl {
+        vertex_count: positions.len() as u32,
+        vertex_position_data: positions.as_ptr().cast(),
+        vertex_position_stride: 12,
+        vertex_normal_data: normals.as_ptr().cast(),
+        vertex_normal_stride: 12,
+        vertex_uv_data: std::ptr::null(),
+        vertex_uv_stride: 0,
+        index_count: indices.len() as u32,
+        index_data: indices.as_ptr().cast(),
+        index_offset: 0,
+        index_format: 1,
+        face_ignore_data: std::ptr::null(),
+    };
+    let pack = PackOptions {
+        attempts: 4096,
+        texels_per_unit,
+        resolution: 0, // one atlas whose size follows from texels_per_unit
+        max_chart_size,
+        block_align: false,
+        conservative: padding > 0,
+        padding,
+    };
+    // SAFETY: `xatlas_create` returns a fresh atlas or null; the handle destroys it.
+    let handle = Handle(unsafe { xatlas_create() });
+    if handle.0.is_null() {
+        return Err("xatlas could not allocate an atlas".into());
+    }
+    // SAFETY: `decl` points into slices that outlive the call; xatlas copies the data, and the
+    // indices were checked against the vertex count above.
+    let status = unsafe { xatlas_add_mesh(handle.0, &decl) };
+    if status != 0 {
+        return Err(format!("xatlas rejected the mesh (AddMeshError {status})"));
+    }
+    // SAFETY: the atlas holds one valid mesh; both option structs match the header by value.
+    unsafe {
+        xatlas_generate(
+            handle.0,
+            ChartOptions::default(),
+            None,
+            pack,
+            None,
+            std::ptr::null_mut(),
+        )
+    };
+    // SAFETY: after Generate the atlas fields and its one output mesh are populated, and the
+    // arrays have the lengths xatlas reports; everything is copied before the handle drops.
+    unsafe {
+        let atlas = &*handle.0;
+        if atlas.mesh_count != 1 || atlas.meshes.is_null() {
+            return Err("xatlas produced no output mesh".into());
+        }
+        let mesh = &*atlas.meshes;
+        let vertices = slice(mesh.vertex_array, mesh.vertex_count);
+        let out_indices = slice(mesh.index_array, mesh.index_count).to_vec();
+        if out_indices.len() != indices.len() || out_indices.iter().any(|&i| i >= mesh.vertex_count)
+        {
+            return Err("xatlas returned an inconsistent mesh".into());
+        }
+        if let Some(v) = vertices
+            .iter()
+            .find(|v| v.atlas_index < 0 && atlas.atlas_count > 0)
+        {
+            return Err(format!(
+                "xatlas left input vertex {} outside every atlas",
+                v.xref
+            ));
+        }
+        Ok(Packed {
+            width: atlas.width,
+            height: atlas.height,
+            charts: atlas.chart_count,
+            xref: vertices.iter().map(|v| v.xref).collect(),
+            uv: vertices.iter().map(|v| v.uv).collect(),
+            indices: out_indices,
+        })
+    }
+}
+
+/// # Safety
+/// `ptr` must point to `len` initialised values (or `len` must be 0).
+unsafe fn slice<'a, T>(ptr: *const T, len: u32) -> &'a [T] {
+    if len == 0 || ptr.is_null() {
+        &[]
+    } else {
+        unsafe { std::slice::from_raw_parts(ptr, len as usize) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A unit cube of 12 triangles with split corners (24 vertices).
+    fn cube() -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<u32>) {
+        let mut p = Vec::new();
+        let mut n = Vec::new();
+        let mut ix = Vec::new();
+        for axis in 0..3 {
+            for sign in [-1.0f32, 1.0] {
+                let mut normal = [0.0; 3];
+                normal[axis] = sign;
+                let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+                let base = p.len() as u32;
+                for (a, b) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
+                    let mut q = [0.0; 3];
+                    q[axis] = 0.5 * sign;
+                    q[u] = a;
+                    q[v] = b;
+                    p.push(q);
+                    n.push(normal);
+                }
+                ix.extend([base, base + 1, base + 2, base, base + 2, base + 3]);
+            }
+        }
+        (p, n, ix)
+    }
+
+    #[test]
+    fn packs_a_cube_with_every_vertex_in_the_atlas() {
+        let (p, n, ix) = cube();
+        let out = pack(&p, &n, &ix, 64.0, 2, 1024).unwrap();
+        assert_eq!(out.indices.len(), ix.len());
+        assert!(out.charts >= 1 && out.width > 0 && out.height > 0);
+        for (i, uv) in out.uv.iter().enumerate() {
+            assert!(
+                uv[0] >= 0.0
+                    && uv[0] <= out.width as f32
+                    && uv[1] >= 0.0
+                    && uv[1] <= out.height as f32,
+                "vertex {i}: {uv:?}"
+            );
+            assert!((out.xref[i] as usize) < p.len());
+        }
+        // Each output triangle keeps its input triangle's vertices, through xref.
+        for (t, o) in ix.iter().zip(&out.indices) {
+            assert_eq!(p[*t as usize], p[out.xref[*o as usize] as usize]);
+        }
+        // Six faces of area 1 at 64 texels per unit cover about 6 * 64^2 texels.
+        let area: f32 = out
+            .indices
+            .chunks(3)
+            .map(|t| {
+                let [a, b, c] = [0, 1, 2].map(|k| out.uv[t[k] as usize]);
+                0.5 * ((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])).abs()
+            })
+            .sum();
+        assert!(
+            (area / (6.0 * 64.0 * 64.0) - 1.0).abs() < 0.1,
+            "uv area {area}"
+        );
+    }
+
+    #[test]
+    fn packing_is_repeatable() {
+        let (p, n, ix) = cube();
+        assert_eq!(
+            pack(&p, &n, &ix, 40.0, 1, 1024).unwrap(),
+            pack(&p, &n, &ix, 40.0, 1, 1024).unwrap()
+        );
+    }
+
+    #[test]
+    fn out_of_range_index_is_refused_before_the_ffi() {
+        let (p, n, mut ix) = cube();
+        ix[5] = 99;
+        assert!(pack(&p, &n, &ix, 40.0, 1, 1024).unwrap_err().contains("99"));
+    }
+}
