@@ -5,9 +5,13 @@
 
 #![deny(unsafe_code)]
 
+pub mod bake;
 pub mod config;
+pub mod job;
 pub mod mesh;
+pub mod output;
 pub mod paint;
 pub mod raster;
+pub mod shapes;
 pub mod sparkle;
 pub mod unwrap;

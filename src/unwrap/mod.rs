@@ -129,12 +129,13 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
     // Packing fills about half the square on typical meshes: start there, then rescale by the
     // size xatlas reports until the atlas fits with little room to spare.
     let mut tpu = (0.5 * r * r / area).sqrt();
+    let charts =
+        xatlas::Charts::new(&positions, &normals, &indices).map_err(UnwrapError::Xatlas)?;
     let mut best: Option<(xatlas::Packed, f64)> = None;
     for _ in 0..8 {
-        let packed = xatlas::pack(
-            &positions, &normals, &indices, tpu as f32, padding, resolution,
-        )
-        .map_err(UnwrapError::Xatlas)?;
+        let packed = charts
+            .pack(tpu as f32, padding, resolution)
+            .map_err(UnwrapError::Xatlas)?;
         let side = packed.width.max(packed.height) as f64;
         if side <= r {
             let fill = side / r;
@@ -155,6 +156,24 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
             "the charts do not fit a {resolution}x{resolution} atlas"
         )));
     };
+    // xatlas leaves out faces it deems degenerate (UV (0, 0)); they must not hide real surface.
+    let dropped: f64 = packed
+        .indices
+        .chunks_exact(3)
+        .filter(|t| t.iter().any(|&i| !packed.placed[i as usize]))
+        .map(|t| {
+            let [a, b, c] =
+                [0, 1, 2].map(|k| mesh.positions[packed.xref[t[k] as usize] as usize].as_dvec3());
+            0.5 * (b - a).cross(c - a).length()
+        })
+        .sum();
+    if dropped > 1e-6 * area {
+        return Err(UnwrapError::Xatlas(format!(
+            "xatlas left out faces of {:.3e} m² ({:.2e} of the surface)",
+            dropped,
+            dropped / area
+        )));
+    }
     let scale = 1.0 / resolution as f32;
     let triangles = packed
         .indices

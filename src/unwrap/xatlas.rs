@@ -3,7 +3,9 @@
 //!
 //! `xatlas-rs` 0.1.3 ships bindings with MSVC symbol names, which do not link on Linux. The
 //! library it builds exports the Itanium-mangled names used below, and the structs are those of
-//! its `vendor/xatlas.h` (the 2019 API: `Generate` with chart and pack options by value).
+//! its `vendor/xatlas.h` (the 2019 API: `ComputeCharts`, `ParameterizeCharts` and `PackCharts` with
+//! their option structs passed by value). The mangled names were read with `nm` from the
+//! `libxatlas.a` it builds.
 #![allow(unsafe_code)]
 
 use std::ffi::c_void;
@@ -120,12 +122,24 @@ unsafe extern "C" {
     fn xatlas_destroy(atlas: *mut Atlas);
     #[link_name = "_ZN6xatlas7AddMeshEPNS_5AtlasERKNS_8MeshDeclE"]
     fn xatlas_add_mesh(atlas: *mut Atlas, decl: *const MeshDecl) -> u32;
-    #[link_name = "_ZN6xatlas8GenerateEPNS_5AtlasENS_12ChartOptionsEPFvPKfPfjPKjjbENS_11PackOptionsEPFvNS_16ProgressCategory4EnumEiPvESD_"]
-    fn xatlas_generate(
+    #[link_name = "_ZN6xatlas13ComputeChartsEPNS_5AtlasENS_12ChartOptionsEPFvNS_16ProgressCategory4EnumEiPvES5_"]
+    fn xatlas_compute_charts(
         atlas: *mut Atlas,
-        chart_options: ChartOptions,
-        param_func: ParameterizeFunc,
-        pack_options: PackOptions,
+        options: ChartOptions,
+        progress: ProgressFunc,
+        user: *mut c_void,
+    );
+    #[link_name = "_ZN6xatlas18ParameterizeChartsEPNS_5AtlasEPFvPKfPfjPKjjbEPFvNS_16ProgressCategory4EnumEiPvESB_"]
+    fn xatlas_parameterize_charts(
+        atlas: *mut Atlas,
+        func: ParameterizeFunc,
+        progress: ProgressFunc,
+        user: *mut c_void,
+    );
+    #[link_name = "_ZN6xatlas10PackChartsEPNS_5AtlasENS_11PackOptionsEPFvNS_16ProgressCategory4EnumEiPvES5_"]
+    fn xatlas_pack_charts(
+        atlas: *mut Atlas,
+        options: PackOptions,
         progress: ProgressFunc,
         user: *mut c_void,
     );
@@ -141,115 +155,121 @@ pub struct Packed {
     /// Per output vertex: the input vertex it came from, and its UV in texels.
     pub xref: Vec<u32>,
     pub uv: Vec<[f32; 2]>,
+    /// Per output vertex: whether xatlas placed it in the atlas (it leaves out faces it finds
+    /// degenerate, with UV (0, 0)).
+    pub placed: Vec<bool>,
     /// Three output-vertex indices per triangle, in input triangle order.
     pub indices: Vec<u32>,
 }
 
-/// Owns an `xatlas::Atlas` so that it is destroyed on every path.
-struct Handle(*mut Atlas);
+/// An atlas with one mesh added and its charts computed and parameterised, ready to be packed
+/// at any texel density (packing is the only step that depends on it).
+pub struct Charts(*mut Atlas);
 
-impl Drop for Handle {
+impl Drop for Charts {
     fn drop(&mut self) {
         // SAFETY: the pointer came from `xatlas_create` and is destroyed exactly once.
         unsafe { xatlas_destroy(self.0) }
     }
 }
 
-/// Charts, parameterises and packs one triangle mesh into a single atlas with the given
-/// texel density (texels per metre) and padding between charts (texels).
-pub fn pack(
-    positions: &[[f32; 3]],
-    normals: &[[f32; 3]],
-    indices: &[u32],
-    texels_per_unit: f32,
-    padding: u32,
-    max_chart_size: u32,
-) -> Result<Packed, String> {
-    if positions.len() != normals.len()
-        || indices.len() % 3 != 0
-        || positions.len() > u32::MAX as usize
-    {
-        return Err("inconsistent mesh arrays".into());
-    }
-    if let Some(&i) = indices.iter().find(|&&i| i as usize >= positions.len()) {
-        return Err(format!("index {i} out of range"));
-    }
-    let decl = MeshDecl {
-        vertex_count: positions.len() as u32,
-        vertex_position_data: positions.as_ptr().cast(),
-        vertex_position_stride: 12,
-        vertex_normal_data: normals.as_ptr().cast(),
-        vertex_normal_stride: 12,
-        vertex_uv_data: std::ptr::null(),
-        vertex_uv_stride: 0,
-        index_count: indices.len() as u32,
-        index_data: indices.as_ptr().cast(),
-        index_offset: 0,
-        index_format: 1,
-        face_ignore_data: std::ptr::null(),
-    };
-    let pack = PackOptions {
-        attempts: 4096,
-        texels_per_unit,
-        resolution: 0, // one atlas whose size follows from texels_per_unit
-        max_chart_size,
-        block_align: false,
-        conservative: padding > 0,
-        padding,
-    };
-    // SAFETY: `xatlas_create` returns a fresh atlas or null; the handle destroys it.
-    let handle = Handle(unsafe { xatlas_create() });
-    if handle.0.is_null() {
-        return Err("xatlas could not allocate an atlas".into());
-    }
-    // SAFETY: `decl` points into slices that outlive the call; xatlas copies the data, and the
-    // indices were checked against the vertex count above.
-    let status = unsafe { xatlas_add_mesh(handle.0, &decl) };
-    if status != 0 {
-        return Err(format!("xatlas rejected the mesh (AddMeshError {status})"));
-    }
-    // SAFETY: the atlas holds one valid mesh; both option structs match the header by value.
-    unsafe {
-        xatlas_generate(
-            handle.0,
-            ChartOptions::default(),
-            None,
-            pack,
-            None,
-            std::ptr::null_mut(),
-        )
-    };
-    // SAFETY: after Generate the atlas fields and its one output mesh are populated, and the
-    // arrays have the lengths xatlas reports; everything is copied before the handle drops.
-    unsafe {
-        let atlas = &*handle.0;
-        if atlas.mesh_count != 1 || atlas.meshes.is_null() {
-            return Err("xatlas produced no output mesh".into());
-        }
-        let mesh = &*atlas.meshes;
-        let vertices = slice(mesh.vertex_array, mesh.vertex_count);
-        let out_indices = slice(mesh.index_array, mesh.index_count).to_vec();
-        if out_indices.len() != indices.len() || out_indices.iter().any(|&i| i >= mesh.vertex_count)
+impl Charts {
+    /// Adds the mesh (positions, normals, three indices per triangle) and computes its charts.
+    pub fn new(
+        positions: &[[f32; 3]],
+        normals: &[[f32; 3]],
+        indices: &[u32],
+    ) -> Result<Self, String> {
+        if positions.len() != normals.len()
+            || indices.len() % 3 != 0
+            || positions.len() > u32::MAX as usize
+            || indices.len() > u32::MAX as usize
         {
-            return Err("xatlas returned an inconsistent mesh".into());
+            return Err("inconsistent mesh arrays".into());
         }
-        if let Some(v) = vertices
-            .iter()
-            .find(|v| v.atlas_index < 0 && atlas.atlas_count > 0)
-        {
-            return Err(format!(
-                "xatlas left input vertex {} outside every atlas",
-                v.xref
-            ));
+        if let Some(&i) = indices.iter().find(|&&i| i as usize >= positions.len()) {
+            return Err(format!("index {i} out of range"));
         }
-        Ok(Packed {
-            width: atlas.width,
-            height: atlas.height,
-            charts: atlas.chart_count,
-            xref: vertices.iter().map(|v| v.xref).collect(),
-            uv: vertices.iter().map(|v| v.uv).collect(),
-            indices: out_indices,
-        })
+        let decl = MeshDecl {
+            vertex_count: positions.len() as u32,
+            vertex_position_data: positions.as_ptr().cast(),
+            vertex_position_stride: 12,
+            vertex_normal_data: normals.as_ptr().cast(),
+            vertex_normal_stride: 12,
+            vertex_uv_data: std::ptr::null(),
+            vertex_uv_stride: 0,
+            index_count: indices.len() as u32,
+            index_data: indices.as_ptr().cast(),
+            index_offset: 0,
+            index_format: 1,
+            face_ignore_data: std::ptr::null(),
+        };
+        // SAFETY: `xatlas_create` returns a fresh atlas or null; `Charts` destroys it.
+        let charts = Charts(unsafe { xatlas_create() });
+        if charts.0.is_null() {
+            return Err("xatlas could not allocate an atlas".into());
+        }
+        // SAFETY: `decl` points into slices that outlive the call; xatlas copies the data, and
+        // the indices were checked against the vertex count above.
+        let status = unsafe { xatlas_add_mesh(charts.0, &decl) };
+        if status != 0 {
+            return Err(format!("xatlas rejected the mesh (AddMeshError {status})"));
+        }
+        // SAFETY: the atlas holds one valid mesh; the options match the header by value.
+        unsafe {
+            xatlas_compute_charts(
+                charts.0,
+                ChartOptions::default(),
+                None,
+                std::ptr::null_mut(),
+            );
+            xatlas_parameterize_charts(charts.0, None, None, std::ptr::null_mut());
+        }
+        Ok(charts)
+    }
+
+    /// Packs the charts into a single atlas at `texels_per_unit` texels per metre with
+    /// `padding` texels between charts.
+    pub fn pack(
+        &self,
+        texels_per_unit: f32,
+        padding: u32,
+        max_chart_size: u32,
+    ) -> Result<Packed, String> {
+        let pack = PackOptions {
+            attempts: 4096,
+            texels_per_unit,
+            resolution: 0, // one atlas whose size follows from texels_per_unit
+            max_chart_size,
+            block_align: false,
+            conservative: padding > 0,
+            padding,
+        };
+        // SAFETY: charts were computed and parameterised in `new`.
+        unsafe { xatlas_pack_charts(self.0, pack, None, std::ptr::null_mut()) };
+        // SAFETY: after packing the atlas fields and its one output mesh are populated, and the
+        // arrays have the lengths xatlas reports; everything is copied out before returning.
+        unsafe {
+            let atlas = &*self.0;
+            if atlas.mesh_count != 1 || atlas.meshes.is_null() {
+                return Err("xatlas produced no output mesh".into());
+            }
+            let mesh = &*atlas.meshes;
+            let vertices = slice(mesh.vertex_array, mesh.vertex_count);
+            let out_indices = slice(mesh.index_array, mesh.index_count).to_vec();
+            if out_indices.iter().any(|&i| i >= mesh.vertex_count) {
+                return Err("xatlas returned an inconsistent mesh".into());
+            }
+            Ok(Packed {
+                placed: vertices.iter().map(|v| v.atlas_index >= 0).collect(),
+                width: atlas.width,
+                height: atlas.height,
+                charts: atlas.chart_count,
+                xref: vertices.iter().map(|v| v.xref).collect(),
+                uv: vertices.iter().map(|v| v.uv).collect(),
+                indices: out_indices,
+            })
+        }
     }
 }
 
@@ -295,7 +315,10 @@ mod tests {
     #[test]
     fn packs_a_cube_with_every_vertex_in_the_atlas() {
         let (p, n, ix) = cube();
-        let out = pack(&p, &n, &ix, 64.0, 2, 1024).unwrap();
+        let out = Charts::new(&p, &n, &ix)
+            .unwrap()
+            .pack(64.0, 2, 1024)
+            .unwrap();
         assert_eq!(out.indices.len(), ix.len());
         assert!(out.charts >= 1 && out.width > 0 && out.height > 0);
         for (i, uv) in out.uv.iter().enumerate() {
@@ -331,8 +354,14 @@ mod tests {
     fn packing_is_repeatable() {
         let (p, n, ix) = cube();
         assert_eq!(
-            pack(&p, &n, &ix, 40.0, 1, 1024).unwrap(),
-            pack(&p, &n, &ix, 40.0, 1, 1024).unwrap()
+            Charts::new(&p, &n, &ix)
+                .unwrap()
+                .pack(40.0, 1, 1024)
+                .unwrap(),
+            Charts::new(&p, &n, &ix)
+                .unwrap()
+                .pack(40.0, 1, 1024)
+                .unwrap()
         );
     }
 
@@ -340,6 +369,6 @@ mod tests {
     fn out_of_range_index_is_refused_before_the_ffi() {
         let (p, n, mut ix) = cube();
         ix[5] = 99;
-        assert!(pack(&p, &n, &ix, 40.0, 1, 1024).unwrap_err().contains("99"));
+        assert!(Charts::new(&p, &n, &ix).err().unwrap().contains("99"));
     }
 }
