@@ -219,7 +219,7 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
         texels.height,
         channels,
         job.half,
-        &header(job),
+        &sidecar(job, &summary),
     )
     .map_err(|e| WriteError {
         path: job.out.clone(),
@@ -300,38 +300,6 @@ fn layer_channels(set: &TexelSet, v: &bake::LayerValues, half: bool) -> (Vec<Cha
         })
         .collect();
     (channels, clamped)
-}
-
-fn describe_light(l: &Light) -> String {
-    match l {
-        Light::Directional { to_light, radius } => format!(
-            "directional {:?} radius {} deg",
-            to_light.to_array(),
-            radius.rad().to_degrees()
-        ),
-        Light::Sphere { position, radius_m } => {
-            format!("sphere at {:?} radius {radius_m} m", position.to_array())
-        }
-    }
-}
-
-fn describe_view(v: &View) -> String {
-    match v {
-        View::Distant(d) => format!("distant {:?}", d.to_array()),
-        View::Camera(p) => format!("camera at {:?}", p.to_array()),
-    }
-}
-
-fn header(job: &BakeJob) -> Vec<(String, String)> {
-    vec![
-        ("sparklebake/version".into(), env!("CARGO_PKG_VERSION").into()),
-        ("sparklebake/paint".into(), job.paint.name.clone()),
-        ("sparklebake/light".into(), describe_light(&job.layer.light)),
-        ("sparklebake/view".into(), describe_view(&job.layer.view)),
-        ("sparklebake/seed".into(), job.seed.to_string()),
-        ("sparklebake/model".into(), job.settings.depth_model.name().into()),
-        ("sparklebake/units".into(), "R,G,B,mean.*: luminance per unit illuminance (1/sr); N: sparkles per texel; A: coverage".into()),
-    ]
 }
 
 fn sidecar(job: &BakeJob, summary: &Summary) -> String {

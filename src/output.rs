@@ -67,19 +67,23 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
 pub const HALF_MAX: f32 = 65504.0;
 
 /// One channel to write: name and one value per pixel, row-major from the top.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Channel {
     pub name: String,
     pub values: Vec<f32>,
 }
 
-/// Encodes an EXR with ZIP compression, channels as half or single floats, and `attributes`
-/// as text attributes of the header.
+/// Name of the header attribute that holds how the image was made (JSON text).
+pub const METADATA: &str = "sparklebake";
+
+/// Encodes an EXR with ZIP compression, channels as half or single floats, and `metadata`
+/// (JSON saying how the image was made) as a text attribute of the header.
 pub fn encode_exr(
     width: u32,
     height: u32,
     channels: Vec<Channel>,
     half: bool,
-    attributes: &[(String, String)],
+    metadata: &str,
 ) -> Result<Vec<u8>, String> {
     let size = (width as usize, height as usize);
     let list: Vec<AnyChannel<FlatSamples>> = channels
@@ -99,12 +103,16 @@ pub fn encode_exr(
         })
         .collect();
     let mut attrs = LayerAttributes::default();
-    for (k, v) in attributes {
-        attrs.other.insert(
-            Text::from(k.as_str()),
-            AttributeValue::Text(Text::from(v.as_str())),
-        );
-    }
+    attrs.software_name = Some(Text::from(concat!(
+        "sparklebake ",
+        env!("CARGO_PKG_VERSION")
+    )));
+    // One attribute only: the exr crate writes custom attributes in hash-map order, which
+    // changes from run to run, and the bytes must not.
+    attrs.other.insert(
+        Text::from(METADATA),
+        AttributeValue::Text(Text::from(metadata)),
+    );
     let encoding = Encoding {
         compression: Compression::ZIP16,
         blocks: Blocks::ScanLines,
@@ -122,6 +130,63 @@ pub fn encode_exr(
         .to_buffered(&mut buf)
         .map_err(|e| e.to_string())?;
     Ok(buf.into_inner())
+}
+
+/// An EXR read back: its size, channels (sorted by name, as EXR stores them), whether they were
+/// half floats, and its metadata attribute.
+#[derive(Debug, Clone)]
+pub struct ExrImage {
+    pub width: u32,
+    pub height: u32,
+    pub channels: Vec<Channel>,
+    pub half: bool,
+    pub metadata: Option<String>,
+}
+
+impl ExrImage {
+    pub fn channel(&self, name: &str) -> Option<&[f32]> {
+        self.channels
+            .iter()
+            .find(|c| c.name == name)
+            .map(|c| c.values.as_slice())
+    }
+}
+
+/// Reads the first layer of an EXR file with all its channels as 32-bit floats.
+pub fn read_exr(path: &Path) -> Result<ExrImage, String> {
+    let image = exr::prelude::read_first_flat_layer_from_file(path).map_err(|e| {
+        format!(
+            "{}: cannot read exr: {}; give an EXR written by sparklebake",
+            path.display(),
+            e.to_string().to_lowercase()
+        )
+    })?;
+    let layer = image.layer_data;
+    let half = layer
+        .channel_data
+        .list
+        .iter()
+        .all(|c| matches!(c.sample_data, FlatSamples::F16(_)));
+    let channels = layer
+        .channel_data
+        .list
+        .iter()
+        .map(|c| Channel {
+            name: c.name.to_string(),
+            values: c.sample_data.values_as_f32().collect(),
+        })
+        .collect();
+    let metadata = match layer.attributes.other.get(&Text::from(METADATA)) {
+        Some(AttributeValue::Text(t)) => Some(t.to_string()),
+        _ => None,
+    };
+    Ok(ExrImage {
+        width: layer.size.0 as u32,
+        height: layer.size.1 as u32,
+        channels,
+        half,
+        metadata,
+    })
 }
 
 /// Encodes the mesh with its atlas UVs as a binary glTF.
