@@ -40,7 +40,7 @@ fn main() {
             };
             if let Some(cell) = model.cell(&g) {
                 let s = model.sample(&cell, &mut CellRng::new(1, 0, i));
-                acc += s.luminance[0] + cell.mean[0];
+                acc += s.luminance[0] + cell.mean()[0];
             }
         }
         black_box(acc);

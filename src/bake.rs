@@ -36,21 +36,37 @@ pub struct Layer {
     pub view: View,
 }
 
-/// What one layer bake computed for each cell, in texel order (`TexelSet::texels`).
+/// Which values a bake computes: the others cost nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Want {
+    /// Draw the sparkles (for the luminance or the count).
+    pub sparkles: bool,
+    /// The analytic mean.
+    pub mean: bool,
+}
+
+/// What one layer bake computed per cell, in texel order (`TexelSet::texels`); a vector is
+/// empty when its value was not wanted.
 #[derive(Debug, Clone, Default)]
 pub struct LayerValues {
-    /// `L / E_perp` per channel, 1/sr, and the analytic mean, per cell.
+    /// `L / E_perp` per channel, 1/sr.
     pub luminance: Vec<[f32; 3]>,
-    pub mean: Vec<[f32; 3]>,
     /// Sparkles drawn per cell.
     pub count: Vec<f32>,
+    /// Analytic mean of `L / E_perp`, 1/sr.
+    pub mean: Vec<[f32; 3]>,
     /// Sum of the counts.
     pub sparkles: f64,
     /// The largest `<N>` of any cell: sparkles per texel at the highlight.
     pub max_expected: f64,
 }
 
-/// Bakes one layer. `double_sided` flips normals of texels seen from behind.
+/// Per-texel result before it is split into the vectors of [`LayerValues`].
+type TexelValue = ([f32; 3], f32, [f32; 3], f64);
+const NOTHING: TexelValue = ([0.0; 3], 0.0, [0.0; 3], 0.0);
+
+/// Bakes one layer. `double_sided` flips normals of texels seen from behind. With `needed`,
+/// only the texels marked true are evaluated (the others stay zero).
 pub fn bake_layer(
     model: &Model,
     set: &TexelSet,
@@ -58,12 +74,18 @@ pub fn bake_layer(
     layer_index: u64,
     seed: u64,
     double_sided: bool,
+    want: Want,
+    needed: Option<&[bool]>,
 ) -> LayerValues {
-    let per_texel: Vec<([f32; 3], [f32; 3], f32, f64)> = set
+    let per_texel: Vec<TexelValue> = set
         .texels
         .par_iter()
+        .enumerate()
         .with_min_len(1024)
-        .map(|t| {
+        .map(|(i, t)| {
+            if !(want.sparkles || want.mean) || needed.is_some_and(|n| !n[i]) {
+                return NOTHING;
+            }
             let p = t.position.as_dvec3();
             let (to_light, light_radius, scale) = match layer.light {
                 Light::Directional { to_light, radius } => (to_light, radius.rad(), 1.0),
@@ -71,7 +93,7 @@ pub fn bake_layer(
                     let d = position - p;
                     let dist = d.length();
                     if !(dist > radius_m) {
-                        return ([0.0; 3], [0.0; 3], 0.0, 0.0); // inside the lamp
+                        return NOTHING; // inside the lamp
                     }
                     (d / dist, (radius_m / dist).asin(), 1.0 / (dist * dist))
                 }
@@ -89,30 +111,31 @@ pub fn bake_layer(
                 double_sided,
             };
             let Some(cell) = model.cell(&g) else {
-                return ([0.0; 3], [0.0; 3], 0.0, 0.0);
+                return NOTHING;
             };
-            let s = model.sample(&cell, &mut CellRng::new(seed, layer_index, t.pixel as u64));
-            (
-                s.luminance.map(|l| (l * scale) as f32),
-                cell.mean.map(|m| (m * scale) as f32),
-                s.count as f32,
-                cell.expected_count,
-            )
+            let (l, n) = if want.sparkles {
+                let s = model.sample(&cell, &mut CellRng::new(seed, layer_index, t.pixel as u64));
+                (s.luminance.map(|l| (l * scale) as f32), s.count as f32)
+            } else {
+                ([0.0; 3], 0.0)
+            };
+            let m = if want.mean {
+                cell.mean().map(|m| (m * scale) as f32)
+            } else {
+                [0.0; 3]
+            };
+            (l, n, m, cell.expected_count)
         })
         .collect();
-    let mut out = LayerValues {
-        max_expected: 0.0,
-        ..LayerValues::default()
-    };
-    out.luminance.reserve_exact(per_texel.len());
-    out.mean.reserve_exact(per_texel.len());
-    out.count.reserve_exact(per_texel.len());
-    for (l, m, n, e) in per_texel {
-        out.luminance.push(l);
-        out.mean.push(m);
-        out.count.push(n);
-        out.sparkles += n as f64;
-        out.max_expected = out.max_expected.max(e);
+    let mut out = LayerValues::default();
+    if want.sparkles {
+        out.luminance = per_texel.iter().map(|v| v.0).collect();
+        out.count = per_texel.iter().map(|v| v.1).collect();
+        out.sparkles = out.count.iter().map(|&n| n as f64).sum();
     }
+    if want.mean {
+        out.mean = per_texel.iter().map(|v| v.2).collect();
+    }
+    out.max_expected = per_texel.iter().map(|v| v.3).fold(0.0, f64::max);
     out
 }

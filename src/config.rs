@@ -139,6 +139,11 @@ impl<'a> Section<'a> {
         self.known.push(key);
     }
 
+    /// The raw value of `key`, marked as known.
+    pub fn raw(&mut self, key: &'static str) -> Option<&'a toml::Value> {
+        self.get(key)
+    }
+
     pub fn has(&self, key: &str) -> bool {
         self.table.contains_key(key)
     }

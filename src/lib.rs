@@ -7,11 +7,13 @@
 
 pub mod bake;
 pub mod config;
+pub mod diff;
 pub mod job;
 pub mod mesh;
 pub mod output;
 pub mod paint;
 pub mod raster;
+pub mod scene;
 pub mod shapes;
 pub mod sparkle;
 pub mod unwrap;

@@ -1,17 +1,14 @@
 //! The `sparklebake` command line: parses and validates flags, calls the library, prints errors.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use std::path::PathBuf;
-
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 use glam::DVec3;
-use sparklebake::bake::{Layer, Light, View};
 use sparklebake::config::ParamError;
-use sparklebake::job::{self, BakeJob};
-use sparklebake::paint;
+use sparklebake::scene::Options;
 use sparklebake::sparkle::{AngularRadius, DepthModel, Model, Settings};
-use sparklebake::unwrap::UvMode;
+use sparklebake::{diff, job, output, paint};
 
 #[derive(Parser)]
 #[command(
@@ -26,84 +23,111 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Bake a sparkle atlas for a mesh (with no flags: the sample panel into out/).
+    /// Bake sparkle atlases for a mesh (with no flags: the sample panel into out/).
     Bake(BakeArgs),
     /// Evaluate the flake BRDF and the expected sparkle density at one geometry.
     Brdf(BrdfArgs),
+    /// Compare two EXR files channel by channel; exits non-zero beyond the tolerance.
+    Diff(DiffArgs),
+    /// Join shards baked with --shard I/N into the outputs of the whole bake.
+    Merge(MergeArgs),
 }
 
+/// Every flag has a scene-file key; flags given here override the scene file.
 #[derive(Args)]
 struct BakeArgs {
-    /// glTF mesh (.gltf or .glb), Y-up, metres.
-    #[arg(long, default_value = "meshes/panel.glb")]
-    mesh: PathBuf,
-    /// Atlas width and height in texels.
-    #[arg(long, default_value_t = 1024)]
-    resolution: u32,
-    /// Paint TOML file or preset name (silver, fine-silver, coarse-silver, gold, pearl).
-    #[arg(long, default_value = "silver")]
-    paint: String,
-    /// Where the UVs come from.
-    #[arg(long, value_enum, default_value_t = Uv::Auto)]
-    uv: Uv,
-    /// Texels of padding between xatlas charts.
-    #[arg(long, default_value_t = 4)]
-    padding: u32,
-    /// Rings of gutter dilation around the charts, texels.
-    #[arg(long, default_value_t = 4)]
-    gutter: u32,
-    /// Direction towards a distant light, world space.
-    #[arg(long, allow_hyphen_values = true, value_parser = parse_vec3, conflicts_with = "light_pos")]
-    light_dir: Option<DVec3>,
-    /// Angular radius of the distant light, degrees (the sun: 0.267).
-    #[arg(long, default_value_t = AngularRadius::SUN_DEG, allow_hyphen_values = true)]
-    light_radius_deg: f64,
-    /// Position of a spherical lamp, world space, m (maps are then per unit illuminance at 1 m).
+    /// Scene file (TOML) with any of the options below.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// glTF mesh (.gltf or .glb), Y-up, metres [default: meshes/panel.glb].
+    #[arg(long)]
+    mesh: Option<PathBuf>,
+    /// Atlas width and height in texels [default: 1024].
+    #[arg(long)]
+    resolution: Option<u32>,
+    /// Paint TOML file or preset (silver, fine-silver, coarse-silver, gold, pearl) [default: silver].
+    #[arg(long)]
+    paint: Option<String>,
+    /// Where the UVs come from: auto, existing or xatlas [default: auto].
+    #[arg(long)]
+    uv: Option<String>,
+    /// Texels of padding between xatlas charts [default: 4].
+    #[arg(long)]
+    padding: Option<u32>,
+    /// Rings of gutter dilation around the charts, texels [default: 4].
+    #[arg(long)]
+    gutter: Option<u32>,
+    /// Direction towards a distant light, world space; repeat for an array.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_vec3)]
+    light_dir: Vec<DVec3>,
+    /// A set of light directions: hemisphere:N, ring:ELEV_DEG:N or grid:NELEV:NAZIM.
+    #[arg(long)]
+    light_set: Option<String>,
+    /// Angular radius of the distant lights, degrees [default: 0.267, the sun].
+    #[arg(long, allow_hyphen_values = true)]
+    light_radius_deg: Option<f64>,
+    /// Position of a spherical lamp, world space, m; repeatable. Maps are then per unit
+    /// illuminance at 1 m.
     #[arg(long, allow_hyphen_values = true, value_parser = parse_point)]
-    light_pos: Option<DVec3>,
-    /// Radius of the spherical lamp, m.
-    #[arg(long, default_value_t = 0.05, allow_hyphen_values = true)]
-    light_radius_m: f64,
-    /// Direction towards a distant viewer, world space.
-    #[arg(long, allow_hyphen_values = true, value_parser = parse_vec3, conflicts_with = "camera")]
-    view_dir: Option<DVec3>,
-    /// Position of the camera, world space, m.
+    light_pos: Vec<DVec3>,
+    /// Radius of the spherical lamps, m [default: 0.05].
+    #[arg(long, allow_hyphen_values = true)]
+    light_radius_m: Option<f64>,
+    /// Direction towards a distant viewer, world space; repeat for an array.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_vec3)]
+    view_dir: Vec<DVec3>,
+    /// A set of view directions, as for --light-set.
+    #[arg(long)]
+    view_set: Option<String>,
+    /// Position of a camera, world space, m; repeatable.
     #[arg(long, allow_hyphen_values = true, value_parser = parse_point)]
-    camera: Option<DVec3>,
-    /// Depth model: with masking/shadowing (default) or without.
-    #[arg(long, value_enum, default_value_t = ModelArg::Masking)]
-    model: ModelArg,
-    /// Seed of every random stream.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    camera: Vec<DVec3>,
+    /// Zip lights and views into layers instead of taking every light with every view.
+    #[arg(long)]
+    pair: bool,
+    /// Depth model: masking or no-masking [default: masking].
+    #[arg(long)]
+    model: Option<String>,
+    /// Seed of every random stream [default: 1].
+    #[arg(long)]
+    seed: Option<u64>,
     /// Flip normals of texels seen from behind (light and viewer both behind the surface).
     #[arg(long)]
     double_sided: bool,
     /// Write 32-bit floats instead of half floats.
     #[arg(long)]
     float: bool,
-    /// Output EXR; X.glb, X.png and X.json are written beside it.
-    #[arg(long, default_value = "out/panel.exr")]
-    out: PathBuf,
+    /// Layout of the layers: layers, grid or files [default: layers].
+    #[arg(long)]
+    layout: Option<String>,
+    /// Channels to write (and compute), comma-separated: R,G,B,A,N,mean.R,mean.G,mean.B or the
+    /// groups rgb, mean, all [default: all].
+    #[arg(long, value_delimiter = ',')]
+    channels: Option<Vec<String>>,
+    /// Bake only part I of N (layers round-robin, or bands of rows of a single layer).
+    #[arg(long)]
+    shard: Option<String>,
+    /// Entries of the P(beta) table (accuracy knob) [default: 1024].
+    #[arg(long)]
+    table_size: Option<u32>,
+    /// Below this expected count per texel, draw Bernoulli instead of Poisson [default: 0.1].
+    #[arg(long, allow_hyphen_values = true)]
+    bernoulli_threshold: Option<f64>,
+    /// Above this expected count per texel, draw the central-limit normal [default: 1000].
+    #[arg(long, allow_hyphen_values = true)]
+    normal_threshold: Option<f64>,
+    /// Skip depths whose attenuation exp(-T z) is below this [default: 1e-6].
+    #[arg(long, allow_hyphen_values = true)]
+    depth_cutoff: Option<f64>,
+    /// Output EXR; X.glb, X.png and X.json are written beside it [default: out/panel.exr].
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Print the time of each stage.
     #[arg(long)]
     perf: bool,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum Uv {
-    Auto,
-    Existing,
-    Xatlas,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum ModelArg {
-    Masking,
-    NoMasking,
 }
 
 #[derive(Args)]
@@ -123,24 +147,44 @@ struct BrdfArgs {
     /// Angular radius of the light, degrees (the sun: 0.267).
     #[arg(long, default_value_t = AngularRadius::SUN_DEG, allow_hyphen_values = true)]
     light_radius_deg: f64,
+    /// Depth model: masking or no-masking.
+    #[arg(long, default_value = "masking")]
+    model: String,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
 }
 
+#[derive(Args)]
+struct DiffArgs {
+    /// The image under test.
+    a: PathBuf,
+    /// The reference image.
+    b: PathBuf,
+    /// Absolute tolerance.
+    #[arg(long, default_value_t = 0.0)]
+    atol: f64,
+    /// Relative tolerance (of the reference value).
+    #[arg(long, default_value_t = 0.0)]
+    rtol: f64,
+    /// Write a PNG of where the images differ (red: beyond tolerance).
+    #[arg(long)]
+    diff_image: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct MergeArgs {
+    /// The merged EXR (its siblings are written as by bake).
+    #[arg(long)]
+    out: PathBuf,
+    /// Every shard file of the bake.
+    #[arg(required = true)]
+    shards: Vec<PathBuf>,
+}
+
 /// Parses `X,Y,Z` into a finite, non-zero vector, normalised.
 fn parse_vec3(s: &str) -> Result<DVec3, String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    let [x, y, z] = parts.as_slice() else {
-        return Err(format!(
-            "`{s}` is not three comma-separated numbers like 0.2,1,-0.1"
-        ));
-    };
-    let num = |t: &str| t.parse::<f64>().ok().filter(|v| v.is_finite());
-    let (Some(x), Some(y), Some(z)) = (num(x), num(y), num(z)) else {
-        return Err(format!("`{s}` has a component that is not a finite number"));
-    };
-    let v = DVec3::new(x, y, z);
+    let v = parse_point(s)?;
     if v.length_squared() < 1e-24 {
         return Err(format!("`{s}` is a zero vector; give a direction"));
     }
@@ -149,120 +193,175 @@ fn parse_vec3(s: &str) -> Result<DVec3, String> {
 
 /// Parses `X,Y,Z` into a finite point.
 fn parse_point(s: &str) -> Result<DVec3, String> {
-    let v: Vec<f64> = s
+    let parts: Vec<Option<f64>> = s
         .split(',')
-        .map(|t| t.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("`{s}` is not three comma-separated numbers"))?;
-    match v.as_slice() {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok(DVec3::new(*x, *y, *z)),
+        .map(|t| t.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect();
+    match parts.as_slice() {
+        [Some(x), Some(y), Some(z)] => Ok(DVec3::new(*x, *y, *z)),
         _ => Err(format!(
-            "`{s}` is not three finite comma-separated numbers like 0,2.5,-1"
+            "`{s}` is not three finite comma-separated numbers like 0.2,1,-0.1"
         )),
     }
 }
 
+fn some_vec(v: Vec<DVec3>) -> Option<Vec<DVec3>> {
+    (!v.is_empty()).then_some(v)
+}
+
 fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let paint = paint::resolve(&args.paint)?;
-    let light = match args.light_pos {
-        Some(position) => {
-            if !(args.light_radius_m > 0.0 && args.light_radius_m.is_finite()) {
-                return Err(Box::new(ParamError::new(
-                    "--light-radius-m",
-                    "",
-                    format!(
-                        "{} is not > 0; give the lamp's radius in metres",
-                        args.light_radius_m
-                    ),
-                )));
-            }
-            Light::Sphere {
-                position,
-                radius_m: args.light_radius_m,
-            }
-        }
-        None => Light::Directional {
-            to_light: args
-                .light_dir
-                .unwrap_or_else(|| DVec3::new(0.35, 0.45, 1.0).normalize()),
-            radius: AngularRadius::from_deg(args.light_radius_deg, "--light-radius-deg")?,
-        },
-    };
-    let view = match args.camera {
-        Some(c) => View::Camera(c),
-        None => View::Distant(
-            args.view_dir
-                .unwrap_or_else(|| DVec3::new(-0.3, 0.05, 1.0).normalize()),
-        ),
-    };
-    let depth_model = match args.model {
-        ModelArg::Masking => DepthModel::Masking,
-        ModelArg::NoMasking => DepthModel::NoMasking,
-    };
-    let job = BakeJob {
+    let flags = Options {
         mesh: args.mesh,
         resolution: args.resolution,
-        uv: match args.uv {
-            Uv::Auto => UvMode::Auto,
-            Uv::Existing => UvMode::Existing,
-            Uv::Xatlas => UvMode::Xatlas,
-        },
+        paint: args.paint,
+        uv: args.uv,
         padding: args.padding,
         gutter: args.gutter,
-        paint,
-        settings: Settings {
-            depth_model,
-            ..Settings::default()
-        },
-        layer: Layer { light, view },
         seed: args.seed,
-        double_sided: args.double_sided,
-        half: !args.float,
+        model: args.model,
+        double_sided: args.double_sided.then_some(true),
+        float: args.float.then_some(true),
         out: args.out,
+        layout: args.layout,
+        channels: args.channels,
+        pair: args.pair.then_some(true),
+        shard: args.shard,
+        light_dir: some_vec(args.light_dir),
+        light_set: args.light_set,
+        light_radius_deg: args.light_radius_deg,
+        light_pos: some_vec(args.light_pos),
+        light_radius_m: args.light_radius_m,
+        view_dir: some_vec(args.view_dir),
+        view_set: args.view_set,
+        camera: some_vec(args.camera),
+        table_size: args.table_size,
+        bernoulli_threshold: args.bernoulli_threshold,
+        normal_threshold: args.normal_threshold,
+        depth_cutoff: args.depth_cutoff,
     };
-    if let Some(n) = args.threads {
-        if n == 0 {
-            return Err(Box::new(ParamError::new(
-                "--threads",
-                "",
-                "0 threads; give at least 1",
-            )));
-        }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()?;
-    }
+    let options = match &args.scene {
+        Some(path) => Options::load(path)?.overlay(flags),
+        None => flags,
+    };
+    let job = options.build()?;
+    set_threads(args.threads)?;
     let summary = job::run(&job)?;
-    for w in &summary.warnings {
-        eprintln!("warning: {w}");
-    }
-    if args.perf {
-        for (stage, secs) in &summary.stages {
-            eprintln!("perf: {stage:<14} {:>9.3} ms", secs * 1e3);
-        }
-    }
-    let total: f64 = summary.stages.iter().map(|s| s.1).sum();
+    report(&summary, args.perf);
     println!(
-        "baked {} texels ({:.3} mm each, {} gutter) of {}: {:.3e} sparkles per texel at the highlight, {} sparkles drawn, {:.2} s; wrote {}",
+        "baked {} layer(s) of {} texels ({:.3} mm each, {} gutter) of {}: up to {:.3e} sparkles per texel, {} drawn; wrote {}",
+        summary.layers.len(),
         summary.texels,
         summary.texel_mm,
         summary.gutter_texels,
         job.mesh.display(),
-        summary.max_expected,
-        summary.sparkles,
-        total,
+        summary.max_expected(),
+        summary.sparkles(),
         job.out.display()
     );
     Ok(())
 }
 
+fn set_threads(threads: Option<usize>) -> Result<(), Box<dyn std::error::Error>> {
+    match threads {
+        Some(0) => Err(Box::new(ParamError::new(
+            "--threads",
+            "",
+            "0 threads; give at least 1",
+        ))),
+        Some(n) => Ok(rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()?),
+        None => Ok(()),
+    }
+}
+
+fn report(summary: &job::Summary, perf: bool) {
+    for w in &summary.warnings {
+        eprintln!("warning: {w}");
+    }
+    if perf {
+        for (stage, secs) in &summary.stages {
+            eprintln!("perf: {stage:<8} {:>10.3} ms", secs * 1e3);
+        }
+    }
+}
+
+fn merge(args: MergeArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let summary = job::merge(&args.out, &args.shards)?;
+    report(&summary, false);
+    println!(
+        "merged {} shard(s) into {}",
+        args.shards.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn diff(args: DiffArgs) -> Result<bool, Box<dyn std::error::Error>> {
+    for (flag, v) in [("--atol", args.atol), ("--rtol", args.rtol)] {
+        if !(v >= 0.0 && v.is_finite()) {
+            return Err(Box::new(ParamError::new(
+                flag,
+                "",
+                format!("{v} is not a finite tolerance >= 0"),
+            )));
+        }
+    }
+    let a = output::read_exr(&args.a)?;
+    let b = output::read_exr(&args.b)?;
+    let r = diff::compare(&a, &b, args.atol, args.rtol);
+    if let Some((sa, sb)) = r.size_mismatch {
+        println!("size differs: {}x{} vs {}x{}", sa.0, sa.1, sb.0, sb.1);
+        return Ok(false);
+    }
+    for m in &r.missing {
+        println!("{m:<16} present in only one image");
+    }
+    for c in &r.channels {
+        println!(
+            "{:<16} max abs error {:.6e}, {} texel(s) beyond tolerance",
+            c.name, c.max_abs, c.beyond
+        );
+    }
+    if let Some(path) = &args.diff_image {
+        let red: Vec<f32> = r
+            .excess
+            .iter()
+            .map(|&e| if e > 1.0 { 1.0 } else { 0.0 })
+            .collect();
+        let grey: Vec<f32> = r.excess.iter().map(|&e| (e.min(1.0)) * 0.5).collect();
+        let png = output::encode_png(a.width, a.height, [&red, &grey, &grey], 0.5)?;
+        output::write_atomic(path, &png)?;
+    }
+    println!(
+        "{}",
+        if r.passed() {
+            "same within tolerance"
+        } else {
+            "DIFFERENT beyond tolerance"
+        }
+    );
+    Ok(r.passed())
+}
+
 fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
     let paint = paint::resolve(&args.paint)?;
     let light = AngularRadius::from_deg(args.light_radius_deg, "--light-radius-deg")?;
+    let depth_model = match args.model.as_str() {
+        "masking" => DepthModel::Masking,
+        "no-masking" => DepthModel::NoMasking,
+        other => {
+            return Err(Box::new(ParamError::new(
+                "--model",
+                "",
+                format!("`{other}` is not masking or no-masking"),
+            )));
+        }
+    };
     let model = Model::new(
         &paint,
         Settings {
-            depth_model: DepthModel::Masking,
+            depth_model,
             ..Settings::default()
         },
     )?;
@@ -319,7 +418,7 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
         b.mean[0], b.mean[1], b.mean[2]
     );
     println!(
-        "sparkles         {:.6e} per m^2 ({:.4} per mm^2)",
+        "sparkles         {:.6e} per m^2 ({:.4} per mm^2, with masking)",
         b.count_per_m2,
         b.count_per_m2 * 1e-6
     );
@@ -329,14 +428,17 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Bake(args) => bake(args),
-        Command::Brdf(args) => brdf(args),
+        Command::Bake(args) => bake(args).map(|()| true),
+        Command::Brdf(args) => brdf(args).map(|()| true),
+        Command::Diff(args) => diff(args),
+        Command::Merge(args) => merge(args).map(|()| true),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::FAILURE
+            ExitCode::from(2)
         }
     }
 }

@@ -86,9 +86,9 @@ fn check_identity(
         assert!(want > 0.0);
         // The per-cell analytic mean is exact up to the table's interpolation error.
         assert!(
-            (cell.mean[c] / want - 1.0).abs() < 1e-4,
+            (cell.mean()[c] / want - 1.0).abs() < 1e-4,
             "analytic mean {} vs reference {want}",
-            cell.mean[c]
+            cell.mean()[c]
         );
         let z = (mc.mean[c] - want) / mc.se[c];
         assert!(
@@ -319,7 +319,7 @@ fn halving_the_light_makes_sparkles_four_times_rarer_and_brighter() {
     assert!((a.expected_count / b.expected_count - 4.0).abs() < 1e-12);
     for c in 0..3 {
         assert!((b.sparkle_scale[c] / a.sparkle_scale[c] - 4.0).abs() < 1e-12);
-        assert!((b.mean[c] / a.mean[c] - 1.0).abs() < 1e-12);
+        assert!((b.mean()[c] / a.mean()[c] - 1.0).abs() < 1e-12);
     }
 }
 

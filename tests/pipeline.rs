@@ -5,7 +5,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use glam::{DVec3, Quat, Vec3};
-use sparklebake::bake::{Layer, Light, View, bake_layer};
+use sparklebake::bake::{Layer, Light, View, Want, bake_layer};
+
+const ALL: Want = Want {
+    sparkles: true,
+    mean: true,
+};
 use sparklebake::output::read_exr;
 use sparklebake::paint;
 use sparklebake::raster::rasterize;
@@ -56,7 +61,7 @@ fn plane_identity(rotation: Quat, light: DVec3, view: DVec3) {
         },
         view: View::Distant(view.normalize()),
     };
-    let v = bake_layer(&model, &set, &layer, 0, 7, false);
+    let v = bake_layer(&model, &set, &layer, 0, 7, false, ALL, None);
     let m = set.texels.len() as f64;
     assert!(v.mean[0][1] > 0.0, "geometry must sparkle");
     for c in 0..3 {
@@ -142,7 +147,7 @@ fn sphere_mean_peaks_where_the_normal_is_the_half_vector() {
         },
         view: View::Distant(view),
     };
-    let v = bake_layer(&model, &set, &layer, 0, 1, false);
+    let v = bake_layer(&model, &set, &layer, 0, 1, false, ALL, None);
     // The mean is f cos theta': the cosine pulls its peak towards the light by a few degrees.
     // f itself is symmetric in light and view, so it peaks where the normal is the half vector.
     let f = |i: usize| v.mean[i][1] as f64 / set.texels[i].normal.as_dvec3().dot(light).max(1e-9);
@@ -186,8 +191,8 @@ fn sphere_mean_peaks_where_the_normal_is_the_half_vector() {
         let Some(cell) = model.cell(&g) else { continue };
         let r = &mut regions[usize::from(t.normal.as_dvec3().dot(half) < cos_cone)];
         r.0 += v.luminance[i][1] as f64;
-        r.1 += cell.mean[1];
-        r.2 += cell.mean[1].powi(2) * model.second_moment_ratio(&cell)[1] / cell.expected_count;
+        r.1 += cell.mean()[1];
+        r.2 += cell.mean()[1].powi(2) * model.second_moment_ratio(&cell)[1] / cell.expected_count;
         r.3 += 1.0;
     }
     for (k, (drawn, analytic, var, _)) in regions.iter().enumerate() {

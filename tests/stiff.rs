@@ -157,7 +157,7 @@ fn extreme_cases_are_finite_and_keep_the_identity() {
                 }
             }
             for c in 0..3 {
-                let mean = cell.mean[c];
+                let mean = cell.mean()[c];
                 assert!(mean.is_finite() && mean >= 0.0, "{what}: mean {mean}");
                 if let Some(f) = reference {
                     let want = f[c] * cos_l;

@@ -169,8 +169,27 @@ pub struct Cell {
     pub depth_rate: f64,
     /// Attenuation rate of each channel's energy with depth, 1/m.
     pub atten_rate: [f64; 3],
-    /// Analytic `E[L / E_perp]` = `f_flake cos theta'`, 1/sr.
-    pub mean: [f64; 3],
+    /// `f_flake cos theta'` without its depth factor `(1 - exp(-T H)) / T`, 1/(sr m).
+    pub mean_scale: [f64; 3],
+    /// `T` per channel, 1/m.
+    pub attenuation: [f64; 3],
+    /// `H`, m.
+    pub thickness_m: f64,
+}
+
+impl Cell {
+    /// Analytic `E[L / E_perp]` = `f_flake cos theta'`, 1/sr. Computed on demand: a bake that
+    /// writes no mean channel does not pay for it.
+    #[inline]
+    pub fn mean(&self) -> [f64; 3] {
+        let t = self.attenuation;
+        if t[0] == t[1] && t[1] == t[2] {
+            let d = depth_integral(t[0], self.thickness_m);
+            self.mean_scale.map(|m| m * d)
+        } else {
+            std::array::from_fn(|c| self.mean_scale[c] * depth_integral(t[c], self.thickness_m))
+        }
+    }
 }
 
 /// The sparkles drawn in one cell.
@@ -342,12 +361,9 @@ impl Model {
             depth_m,
             depth_rate,
             atten_rate: t.map(|tc| tc - depth_rate),
-            mean: if t[0] == t[1] && t[1] == t[2] {
-                let d = depth_integral(t[0], h);
-                fresnel_flake.map(|f| m * f * d)
-            } else {
-                std::array::from_fn(|c| m * fresnel_flake[c] * depth_integral(t[c], h))
-            },
+            mean_scale: fresnel_flake.map(|f| m * f),
+            attenuation: t,
+            thickness_m: h,
         })
     }
 
@@ -452,7 +468,7 @@ impl Model {
         };
         let r = self.refract(normal, to_light, to_view, false);
         let cell = self.cell(&g);
-        let mean = cell.map_or([0.0; 3], |c| c.mean);
+        let mean = cell.map_or([0.0; 3], |c| c.mean());
         let cos_l = r.map_or(0.0, |r| r.cos_theta_l);
         // Undo the depth cut-off and the no-masking depth weighting: nu H Pr with A = 1 m².
         let count = cell.map_or(0.0, |c| {
