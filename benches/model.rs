@@ -23,21 +23,13 @@ fn main() {
     let per_m2 = model.cell(&probe).unwrap().expected_count;
     for target in [0.01, 10.0] {
         let area = target / per_m2;
-        let cells = if target < 1.0 {
-            20_000_000u64
-        } else {
-            2_000_000
-        };
+        let cells = if target < 1.0 { 20_000_000u64 } else { 2_000_000 };
         // Normals wobble a little per cell, as on a curved mesh, so nothing is hoisted.
         let t0 = Instant::now();
         let mut acc = 0.0;
         for i in 0..cells {
             let w = (i % 1024) as f64 * 1e-5;
-            let g = CellGeometry {
-                normal: DVec3::new(w, 1.0, -w).normalize(),
-                area_m2: area,
-                ..probe
-            };
+            let g = CellGeometry { normal: DVec3::new(w, 1.0, -w).normalize(), area_m2: area, ..probe };
             if let Some(cell) = model.cell(&g) {
                 let s = model.sample(&cell, &mut CellRng::new(1, 0, i));
                 acc += s.luminance[0] + cell.mean()[0];

@@ -13,13 +13,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let path = format!("meshes/{name}.glb");
         write_atomic(
             path.as_ref(),
-            &encode_triangles_glb(
-                &s.positions,
-                &s.normals,
-                s.uvs.as_deref(),
-                &s.triangles,
-                name,
-            ),
+            &encode_triangles_glb(&s.positions, &s.normals, s.uvs.as_deref(), &s.triangles, name),
         )?;
         println!("wrote {path}: {} triangles", s.triangles.len());
     }

@@ -12,10 +12,7 @@ use crate::sparkle::{AngularRadius, CellGeometry, CellRng, Model};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Light {
     /// A distant light: `to_light` is the unit world-space direction towards it.
-    Directional {
-        to_light: DVec3,
-        radius: AngularRadius,
-    },
+    Directional { to_light: DVec3, radius: AngularRadius },
     /// A spherical lamp at `position` (world, m) of radius `radius_m`: angular size and
     /// inverse-square fall-off per texel; maps are then per unit illuminance at 1 m.
     Sphere { position: DVec3, radius_m: f64 },
@@ -119,11 +116,7 @@ pub fn bake_layer(
             } else {
                 ([0.0; 3], 0.0)
             };
-            let m = if want.mean {
-                cell.mean().map(|m| (m * scale) as f32)
-            } else {
-                [0.0; 3]
-            };
+            let m = if want.mean { cell.mean().map(|m| (m * scale) as f32) } else { [0.0; 3] };
             (l, n, m, cell.expected_count)
         })
         .collect();

@@ -15,16 +15,8 @@ pub struct ParamError {
 }
 
 impl ParamError {
-    pub fn new(
-        origin: impl Into<String>,
-        key: impl Into<String>,
-        message: impl Into<String>,
-    ) -> Self {
-        ParamError {
-            origin: origin.into(),
-            key: key.into(),
-            message: message.into(),
-        }
+    pub fn new(origin: impl Into<String>, key: impl Into<String>, message: impl Into<String>) -> Self {
+        ParamError { origin: origin.into(), key: key.into(), message: message.into() }
     }
 }
 
@@ -51,38 +43,20 @@ pub struct Bounds {
 
 impl Bounds {
     pub const fn closed(lo: f64, hi: f64) -> Self {
-        Bounds {
-            lo,
-            hi,
-            open_lo: false,
-        }
+        Bounds { lo, hi, open_lo: false }
     }
     pub const fn positive(hi: f64) -> Self {
-        Bounds {
-            lo: 0.0,
-            hi,
-            open_lo: true,
-        }
+        Bounds { lo: 0.0, hi, open_lo: true }
     }
     pub fn contains(&self, x: f64) -> bool {
-        x.is_finite()
-            && x <= self.hi
-            && if self.open_lo {
-                x > self.lo
-            } else {
-                x >= self.lo
-            }
+        x.is_finite() && x <= self.hi && if self.open_lo { x > self.lo } else { x >= self.lo }
     }
     /// Checks `x`, naming `origin` and `key` in the error.
     pub fn check(&self, origin: &str, key: &str, x: f64) -> Result<f64, ParamError> {
         if self.contains(x) {
             Ok(x)
         } else {
-            Err(ParamError::new(
-                origin,
-                key,
-                format!("{x} is out of range; use a value in {self}"),
-            ))
+            Err(ParamError::new(origin, key, format!("{x} is out of range; use a value in {self}")))
         }
     }
 }
@@ -104,12 +78,7 @@ pub struct Section<'a> {
 
 impl<'a> Section<'a> {
     pub fn root(origin: &'a str, table: &'a toml::Table) -> Self {
-        Section {
-            origin,
-            path: String::new(),
-            table,
-            known: Vec::new(),
-        }
+        Section { origin, path: String::new(), table, known: Vec::new() }
     }
 
     pub fn origin(&self) -> &'a str {
@@ -118,11 +87,7 @@ impl<'a> Section<'a> {
 
     /// The dotted name of `key` in this section.
     pub fn key(&self, key: &str) -> String {
-        if self.path.is_empty() {
-            key.to_string()
-        } else {
-            format!("{}.{}", self.path, key)
-        }
+        if self.path.is_empty() { key.to_string() } else { format!("{}.{}", self.path, key) }
     }
 
     fn err(&self, key: &str, message: impl Into<String>) -> ParamError {
@@ -157,25 +122,13 @@ impl<'a> Section<'a> {
             Some(toml::Value::Table(t)) => t,
             Some(_) => return Err(self.err(key, "must be a table, written `[section]`")),
         };
-        Ok(Section {
-            origin: self.origin,
-            path,
-            table,
-            known: Vec::new(),
-        })
+        Ok(Section { origin: self.origin, path, table, known: Vec::new() })
     }
 
-    pub fn f64(
-        &mut self,
-        key: &'static str,
-        bounds: Bounds,
-        default: Option<f64>,
-    ) -> Result<f64, ParamError> {
+    pub fn f64(&mut self, key: &'static str, bounds: Bounds, default: Option<f64>) -> Result<f64, ParamError> {
         let x = match self.get(key) {
-            None => default
-                .ok_or_else(|| self.err(key, format!("is missing; give a number in {bounds}")))?,
-            Some(v) => as_number(v)
-                .ok_or_else(|| self.err(key, format!("must be a number in {bounds}")))?,
+            None => default.ok_or_else(|| self.err(key, format!("is missing; give a number in {bounds}")))?,
+            Some(v) => as_number(v).ok_or_else(|| self.err(key, format!("must be a number in {bounds}")))?,
         };
         bounds.check(self.origin, &self.key(key), x)
     }
@@ -219,11 +172,7 @@ impl<'a> Section<'a> {
             Some(toml::Value::String(s)) => Ok(vec![s.clone()]),
             Some(toml::Value::Array(a)) => a
                 .iter()
-                .map(|v| {
-                    v.as_str()
-                        .map(str::to_string)
-                        .ok_or_else(|| self.err(key, "must be a list of strings"))
-                })
+                .map(|v| v.as_str().map(str::to_string).ok_or_else(|| self.err(key, "must be a list of strings")))
                 .collect(),
             Some(_) => Err(self.err(key, "must be a string or a list of strings")),
         }
@@ -245,10 +194,7 @@ impl<'a> Section<'a> {
             if !self.known.contains(&key.as_str()) {
                 let hint = match nearest(key, &self.known) {
                     Some(k) => format!("unknown key; did you mean `{}`?", self.key(k)),
-                    None => format!(
-                        "unknown key; known keys here are: {}",
-                        self.known.join(", ")
-                    ),
+                    None => format!("unknown key; known keys here are: {}", self.known.join(", ")),
                 };
                 return Err(self.err(key, hint));
             }
@@ -267,12 +213,7 @@ fn as_number(v: &toml::Value) -> Option<f64> {
 
 /// The known key closest to `key` in edit distance, if it is close enough to be a typo.
 pub fn nearest<'k>(key: &str, known: &[&'k str]) -> Option<&'k str> {
-    known
-        .iter()
-        .map(|k| (edit_distance(key, k), *k))
-        .filter(|(d, k)| *d <= 2 + k.len() / 4)
-        .min()
-        .map(|(_, k)| k)
+    known.iter().map(|k| (edit_distance(key, k), *k)).filter(|(d, k)| *d <= 2 + k.len() / 4).min().map(|(_, k)| k)
 }
 
 fn edit_distance(a: &str, b: &str) -> usize {
@@ -282,9 +223,7 @@ fn edit_distance(a: &str, b: &str) -> usize {
         let mut diag = row[0];
         row[0] = i + 1;
         for (j, cb) in b.iter().enumerate() {
-            let next = (diag + usize::from(ca != *cb))
-                .min(row[j] + 1)
-                .min(row[j + 1] + 1);
+            let next = (diag + usize::from(ca != *cb)).min(row[j] + 1).min(row[j + 1] + 1);
             diag = row[j + 1];
             row[j + 1] = next;
         }
@@ -312,9 +251,7 @@ mod tests {
     fn unknown_key_suggests_nearest() {
         let t = parse_toml("p.toml", "diameter_umm = 3\n").unwrap();
         let mut s = Section::root("p.toml", &t);
-        let _ = s
-            .f64("diameter_um", Bounds::positive(10.0), Some(1.0))
-            .unwrap();
+        let _ = s.f64("diameter_um", Bounds::positive(10.0), Some(1.0)).unwrap();
         let e = s.finish().unwrap_err();
         assert_eq!(e.key, "diameter_umm");
         assert!(e.message.contains("did you mean `diameter_um`"), "{e}");
@@ -326,10 +263,7 @@ mod tests {
         let mut s = Section::root("p.toml", &t);
         let mut b = s.section("binder").unwrap();
         let e = b.f64("ior", Bounds::positive(10.0), None).unwrap_err();
-        assert_eq!(
-            e.to_string(),
-            "p.toml: key `binder.ior`: -1 is out of range; use a value in (0, 10]"
-        );
+        assert_eq!(e.to_string(), "p.toml: key `binder.ior`: -1 is out of range; use a value in (0, 10]");
     }
 
     #[test]

@@ -25,9 +25,7 @@ pub struct Report {
 
 impl Report {
     pub fn passed(&self) -> bool {
-        self.size_mismatch.is_none()
-            && self.missing.is_empty()
-            && self.channels.iter().all(|c| c.beyond == 0)
+        self.size_mismatch.is_none() && self.missing.is_empty() && self.channels.iter().all(|c| c.beyond == 0)
     }
 }
 
@@ -49,11 +47,7 @@ pub fn compare(a: &ExrImage, b: &ExrImage, atol: f64, rtol: f64) -> Report {
             report.missing.push(ca.name.clone());
             continue;
         };
-        let mut d = ChannelDiff {
-            name: ca.name.clone(),
-            max_abs: 0.0,
-            beyond: 0,
-        };
+        let mut d = ChannelDiff { name: ca.name.clone(), max_abs: 0.0, beyond: 0 };
         for (i, (&x, &y)) in ca.values.iter().zip(vb).enumerate() {
             let (x, y) = (x as f64, y as f64);
             let err = match (x.is_nan(), y.is_nan()) {
@@ -92,10 +86,7 @@ mod tests {
         ExrImage {
             width: values.len() as u32,
             height: 1,
-            channels: vec![Channel {
-                name: "R".into(),
-                values,
-            }],
+            channels: vec![Channel { name: "R".into(), values }],
             half: false,
             metadata: None,
         }
@@ -107,15 +98,9 @@ mod tests {
         assert!(compare(&image(vec![1.0, f32::NAN, 100.0]), &b, 0.0, 0.0).passed());
         let r = compare(&image(vec![1.0005, f32::NAN, 100.05]), &b, 1e-3, 1e-4);
         assert_eq!(r.channels[0].beyond, 1, "{r:?}");
-        assert!(
-            !compare(&image(vec![1.0, 0.0, 100.0]), &b, 1.0, 1.0).passed(),
-            "NaN against a number"
-        );
+        assert!(!compare(&image(vec![1.0, 0.0, 100.0]), &b, 1.0, 1.0).passed(), "NaN against a number");
         let mut c = image(vec![1.0, f32::NAN, 100.0]);
         c.channels[0].name = "G".into();
-        assert_eq!(
-            compare(&c, &b, 0.0, 0.0).missing,
-            vec!["G".to_string(), "R".to_string()]
-        );
+        assert_eq!(compare(&c, &b, 0.0, 0.0).missing, vec!["G".to_string(), "R".to_string()]);
     }
 }

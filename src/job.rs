@@ -47,21 +47,11 @@ pub struct ChannelSet {
 }
 
 impl ChannelSet {
-    pub const ALL: ChannelSet = ChannelSet {
-        rgb: [true; 3],
-        coverage: true,
-        count: true,
-        mean: [true; 3],
-    };
+    pub const ALL: ChannelSet = ChannelSet { rgb: [true; 3], coverage: true, count: true, mean: [true; 3] };
 
     /// From names `R G B A N mean.R mean.G mean.B` and the groups `rgb`, `mean`, `all`.
     pub fn parse(list: &[String]) -> Result<Self, ParamError> {
-        let mut c = ChannelSet {
-            rgb: [false; 3],
-            coverage: false,
-            count: false,
-            mean: [false; 3],
-        };
+        let mut c = ChannelSet { rgb: [false; 3], coverage: false, count: false, mean: [false; 3] };
         for item in list.iter().flat_map(|s| s.split(',')).map(str::trim) {
             match item {
                 "R" => c.rgb[0] = true,
@@ -86,26 +76,14 @@ impl ChannelSet {
                 }
             }
         }
-        if c == (ChannelSet {
-            rgb: [false; 3],
-            coverage: false,
-            count: false,
-            mean: [false; 3],
-        }) {
-            return Err(ParamError::new(
-                "--channels",
-                "",
-                "no channel asked for; give at least one",
-            ));
+        if c == (ChannelSet { rgb: [false; 3], coverage: false, count: false, mean: [false; 3] }) {
+            return Err(ParamError::new("--channels", "", "no channel asked for; give at least one"));
         }
         Ok(c)
     }
 
     fn want(&self) -> Want {
-        Want {
-            sparkles: self.rgb.iter().any(|&b| b) || self.count,
-            mean: self.mean.iter().any(|&b| b),
-        }
+        Want { sparkles: self.rgb.iter().any(|&b| b) || self.count, mean: self.mean.iter().any(|&b| b) }
     }
 
     /// Per-layer channel names in EXR order (which sorts by name), without `A`.
@@ -157,16 +135,11 @@ impl Shard {
             ParamError::new(
                 "--shard",
                 "",
-                format!(
-                    "`{s}` is not I/N with 0 <= I < N, e.g. 3/16 (batch engines give I as their array index)"
-                ),
+                format!("`{s}` is not I/N with 0 <= I < N, e.g. 3/16 (batch engines give I as their array index)"),
             )
         };
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
-        let (index, count) = (
-            i.trim().parse::<u32>().map_err(|_| bad())?,
-            n.trim().parse::<u32>().map_err(|_| bad())?,
-        );
+        let (index, count) = (i.trim().parse::<u32>().map_err(|_| bad())?, n.trim().parse::<u32>().map_err(|_| bad())?);
         if count == 0 || index >= count {
             return Err(bad());
         }
@@ -229,10 +202,7 @@ pub struct Summary {
 impl Summary {
     /// Expected sparkles in the brightest texel of any layer.
     pub fn max_expected(&self) -> f64 {
-        self.layers
-            .iter()
-            .map(|l| l.max_expected)
-            .fold(0.0, f64::max)
+        self.layers.iter().map(|l| l.max_expected).fold(0.0, f64::max)
     }
     pub fn sparkles(&self) -> f64 {
         self.layers.iter().map(|l| l.sparkles).sum()
@@ -314,29 +284,19 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
     let model = Model::new(&job.paint, job.settings)?;
     let mesh = mesh::load(&job.mesh)?;
     if mesh.stats.degenerate_triangles > 0 {
-        summary.warnings.push(format!(
-            "skipped {} degenerate triangles",
-            mesh.stats.degenerate_triangles
-        ));
+        summary.warnings.push(format!("skipped {} degenerate triangles", mesh.stats.degenerate_triangles));
     }
     if mesh.stats.skipped_primitives > 0 {
-        summary.warnings.push(format!(
-            "skipped {} point/line primitives",
-            mesh.stats.skipped_primitives
-        ));
+        summary.warnings.push(format!("skipped {} point/line primitives", mesh.stats.skipped_primitives));
     }
     clock.lap(summary, "load");
-    let unwrap_err = |error| BakeError::Unwrap {
-        path: job.mesh.clone(),
-        error,
+    let unwrap_err = |error| BakeError::Unwrap { path: job.mesh.clone(), error };
+    let xatlas = |summary: &mut Summary, clock: &mut Clock| -> Result<(UvMesh, TexelSet), BakeError> {
+        let m = unwrap::unwrap(&mesh, job.resolution, job.padding).map_err(unwrap_err)?;
+        clock.lap(summary, "unwrap");
+        let set = raster::rasterize(&m, job.resolution, job.gutter);
+        Ok((m, set))
     };
-    let xatlas =
-        |summary: &mut Summary, clock: &mut Clock| -> Result<(UvMesh, TexelSet), BakeError> {
-            let m = unwrap::unwrap(&mesh, job.resolution, job.padding).map_err(unwrap_err)?;
-            clock.lap(summary, "unwrap");
-            let set = raster::rasterize(&m, job.resolution, job.gutter);
-            Ok((m, set))
-        };
     let (uv_mesh, texels) = match job.uv {
         UvMode::Xatlas => xatlas(summary, clock)?,
         UvMode::Existing | UvMode::Auto => match unwrap::existing(&mesh) {
@@ -345,9 +305,7 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
                 let set = raster::rasterize(&m, job.resolution, job.gutter);
                 // Overlapping UVs cannot hold one sparkle per surface point.
                 if job.uv == UvMode::Auto && set.overlapping * 200 > set.texels.len() {
-                    summary
-                        .warnings
-                        .push("the mesh's UVs overlap; unwrapped with xatlas instead".into());
+                    summary.warnings.push("the mesh's UVs overlap; unwrapped with xatlas instead".into());
                     xatlas(summary, clock)?
                 } else {
                     if set.overlapping > 0 {
@@ -365,9 +323,7 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
     };
     clock.lap(summary, "raster");
     if texels.texels.is_empty() {
-        return Err(unwrap_err(UnwrapError::Xatlas(
-            "no texel centre is covered; raise --resolution".into(),
-        )));
+        return Err(unwrap_err(UnwrapError::Xatlas("no texel centre is covered; raise --resolution".into())));
     }
     summary.uv_source = Some(uv_mesh.source);
     summary.texels = texels.texels.len();
@@ -380,11 +336,7 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
             10.0 * job.paint.flake_diameter_m * 1e3
         ));
     }
-    Ok(Prepared {
-        model,
-        uv_mesh,
-        texels,
-    })
+    Ok(Prepared { model, uv_mesh, texels })
 }
 
 /// Which layers, and which atlas rows, a shard bakes: layers round-robin when there are at
@@ -393,18 +345,13 @@ fn shard_part(job: &BakeJob) -> (Vec<usize>, Option<(u32, u32)>) {
     let all: Vec<usize> = (0..job.layers.len()).collect();
     match job.shard {
         None => (all, None),
-        Some(s) if job.layers.len() >= s.count as usize => (
-            all.into_iter()
-                .filter(|i| i % s.count as usize == s.index as usize)
-                .collect(),
-            None,
-        ),
+        Some(s) if job.layers.len() >= s.count as usize => {
+            (all.into_iter().filter(|i| i % s.count as usize == s.index as usize).collect(), None)
+        }
         Some(s) => {
             let h = job.resolution as u64;
-            let rows = (
-                (s.index as u64 * h / s.count as u64) as u32,
-                ((s.index as u64 + 1) * h / s.count as u64) as u32,
-            );
+            let rows =
+                ((s.index as u64 * h / s.count as u64) as u32, ((s.index as u64 + 1) * h / s.count as u64) as u32);
             (all, Some(rows))
         }
     }
@@ -436,20 +383,12 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
         if let Some((a, b)) = rows {
             keep_rows(&mut p, set.width, a, b);
         }
-        summary.layers.push(LayerStats {
-            sparkles: values.sparkles,
-            max_expected: values.max_expected,
-            clamped,
-        });
+        summary.layers.push(LayerStats { sparkles: values.sparkles, max_expected: values.max_expected, clamped });
         if streaming {
             // Each layer goes to its own file as soon as it is baked: memory stays one layer.
             let path = layer_file(&job.out, &job.layers[i].name);
-            let bytes = encode(
-                set,
-                with_coverage(set, job.channels, p.clone()),
-                job.half,
-                &metadata(job, &summary, Some(i)),
-            )?;
+            let bytes =
+                encode(set, with_coverage(set, job.channels, p.clone()), job.half, &metadata(job, &summary, Some(i)))?;
             output::write_atomic(&path, &bytes)?;
             summary.files.push(path);
             if planes.is_empty() {
@@ -469,15 +408,7 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
         }
     }
     if let Some(shard) = job.shard {
-        write_shard(
-            job,
-            &prepared,
-            shard,
-            &layer_ids,
-            rows,
-            planes,
-            &mut summary,
-        )?;
+        write_shard(job, &prepared, shard, &layer_ids, rows, planes, &mut summary)?;
     } else {
         write_outputs(job, &prepared, planes, &mut summary)?;
     }
@@ -507,12 +438,7 @@ fn keep_rows(planes: &mut [Channel], width: u32, a: u32, b: u32) {
 
 /// The per-layer EXR planes (`R`, `G`, `B`, `N`, `mean.*` as asked), pixel-indexed, gutter
 /// pixels repeating their cell; and how many values a half float cannot hold.
-fn layer_planes(
-    set: &TexelSet,
-    v: &LayerValues,
-    channels: ChannelSet,
-    half: bool,
-) -> (Vec<Channel>, u64) {
+fn layer_planes(set: &TexelSet, v: &LayerValues, channels: ChannelSet, half: bool) -> (Vec<Channel>, u64) {
     let size = (set.width * set.height) as usize;
     let value = |name: &str, i: usize| -> f32 {
         match name {
@@ -538,16 +464,11 @@ fn layer_planes(
                 values[pix as usize] = values[set.texels[src as usize].pixel as usize];
             }
             if half {
-                clamped += set
-                    .texels
-                    .iter()
-                    .filter(|t| values[t.pixel as usize] > HALF_MAX)
-                    .count() as u64;
+                clamped += set.texels.iter().filter(|t| values[t.pixel as usize] > HALF_MAX).count() as u64;
+                // Round now, so that the preview and a merge of shards see what the file holds.
+                values.iter_mut().for_each(|v| *v = output::to_half(*v));
             }
-            Channel {
-                name: name.to_string(),
-                values,
-            }
+            Channel { name: name.to_string(), values }
         })
         .collect();
     (planes, clamped)
@@ -558,10 +479,7 @@ fn coverage_plane(set: &TexelSet) -> Channel {
     for t in &set.texels {
         values[t.pixel as usize] = t.coverage;
     }
-    Channel {
-        name: "A".into(),
-        values,
-    }
+    Channel { name: "A".into(), values }
 }
 
 fn with_coverage(set: &TexelSet, channels: ChannelSet, mut planes: Vec<Channel>) -> Vec<Channel> {
@@ -571,20 +489,8 @@ fn with_coverage(set: &TexelSet, channels: ChannelSet, mut planes: Vec<Channel>)
     planes
 }
 
-fn encode(
-    set: &TexelSet,
-    channels: Vec<Channel>,
-    half: bool,
-    metadata: &str,
-) -> Result<Vec<u8>, WriteError> {
-    encode_sized(
-        set.width,
-        set.height,
-        channels,
-        half,
-        metadata,
-        Path::new("exr"),
-    )
+fn encode(set: &TexelSet, channels: Vec<Channel>, half: bool, metadata: &str) -> Result<Vec<u8>, WriteError> {
+    encode_sized(set.width, set.height, channels, half, metadata, Path::new("exr"))
 }
 
 fn encode_sized(
@@ -595,17 +501,12 @@ fn encode_sized(
     metadata: &str,
     path: &Path,
 ) -> Result<Vec<u8>, WriteError> {
-    output::encode_exr(w, h, channels, half, metadata).map_err(|reason| WriteError {
-        path: path.to_path_buf(),
-        reason,
-    })
+    output::encode_exr(w, h, channels, half, metadata).map_err(|reason| WriteError { path: path.to_path_buf(), reason })
 }
 
 /// `X.exr` → `X.<layer>.exr`.
 pub fn layer_file(out: &Path, layer: &str) -> PathBuf {
-    let stem = out
-        .file_stem()
-        .map_or("out".into(), |s| s.to_string_lossy().into_owned());
+    let stem = out.file_stem().map_or("out".into(), |s| s.to_string_lossy().into_owned());
     out.with_file_name(format!("{stem}.{layer}.exr"))
 }
 
@@ -624,25 +525,12 @@ fn write_outputs(
 ) -> Result<(), BakeError> {
     let set = &prepared.texels;
     let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
-    let name = job
-        .mesh
-        .file_stem()
-        .map_or("mesh".into(), |s| s.to_string_lossy().into_owned());
-    files.push((
-        sibling(&job.out, "glb"),
-        output::encode_glb(&prepared.uv_mesh, &name),
-    ));
-    if let Some(png) = preview(
-        set,
-        planes.first().map(Vec::as_slice).unwrap_or(&[]),
-        &job.out,
-    )? {
+    let name = job.mesh.file_stem().map_or("mesh".into(), |s| s.to_string_lossy().into_owned());
+    files.push((sibling(&job.out, "glb"), output::encode_glb(&prepared.uv_mesh, &name)));
+    if let Some(png) = preview(set, planes.first().map(Vec::as_slice).unwrap_or(&[]), &job.out)? {
         files.push((sibling(&job.out, "png"), png));
     }
-    files.push((
-        sibling(&job.out, "json"),
-        metadata(job, summary, None).into_bytes(),
-    ));
+    files.push((sibling(&job.out, "json"), metadata(job, summary, None).into_bytes()));
     let meta = metadata(job, summary, None);
     match job.layout {
         Layout::Files => {} // written while baking
@@ -651,23 +539,11 @@ fn write_outputs(
             let mut channels: Vec<Channel> = Vec::new();
             for (l, p) in job.layers.iter().zip(planes) {
                 channels.extend(p.into_iter().map(|c| Channel {
-                    name: if single {
-                        c.name
-                    } else {
-                        format!("{}.{}", l.name, c.name)
-                    },
+                    name: if single { c.name } else { format!("{}.{}", l.name, c.name) },
                     values: c.values,
                 }));
             }
-            files.push((
-                job.out.clone(),
-                encode(
-                    set,
-                    with_coverage(set, job.channels, channels),
-                    job.half,
-                    &meta,
-                )?,
-            ));
+            files.push((job.out.clone(), encode(set, with_coverage(set, job.channels, channels), job.half, &meta)?));
         }
         Layout::Grid => {
             let (cols, rows) = grid_shape(job.layers.len());
@@ -676,26 +552,19 @@ fn write_outputs(
             let tile = |group: [&str; 3]| -> Option<Vec<Channel>> {
                 let mut out: Vec<Channel> = ["R", "G", "B", "A"]
                     .iter()
-                    .map(|n| Channel {
-                        name: n.to_string(),
-                        values: vec![0.0; cols * w * rows * h],
-                    })
+                    .map(|n| Channel { name: n.to_string(), values: vec![0.0; cols * w * rows * h] })
                     .collect();
                 let mut any = false;
                 for (l, p) in planes.iter().enumerate() {
                     let (tx, ty) = (l % cols, l / cols);
-                    let sources: Vec<Option<&Channel>> = group
-                        .iter()
-                        .map(|g| p.iter().find(|c| c.name == *g))
-                        .chain([Some(&coverage)])
-                        .collect();
+                    let sources: Vec<Option<&Channel>> =
+                        group.iter().map(|g| p.iter().find(|c| c.name == *g)).chain([Some(&coverage)]).collect();
                     for (k, src) in sources.into_iter().enumerate() {
                         let Some(src) = src else { continue };
                         any |= k < 3;
                         for y in 0..h {
                             let dst = (ty * h + y) * cols * w + tx * w;
-                            out[k].values[dst..dst + w]
-                                .copy_from_slice(&src.values[y * w..(y + 1) * w]);
+                            out[k].values[dst..dst + w].copy_from_slice(&src.values[y * w..(y + 1) * w]);
                         }
                     }
                 }
@@ -703,17 +572,11 @@ fn write_outputs(
             };
             let (gw, gh) = ((cols * w) as u32, (rows * h) as u32);
             if let Some(c) = tile(["R", "G", "B"]) {
-                files.push((
-                    job.out.clone(),
-                    encode_sized(gw, gh, c, job.half, &meta, &job.out)?,
-                ));
+                files.push((job.out.clone(), encode_sized(gw, gh, c, job.half, &meta, &job.out)?));
             }
             if let Some(c) = tile(["mean.R", "mean.G", "mean.B"]) {
                 let path = sibling(&job.out, "mean.exr");
-                files.push((
-                    path.clone(),
-                    encode_sized(gw, gh, c, job.half, &meta, &path)?,
-                ));
+                files.push((path.clone(), encode_sized(gw, gh, c, job.half, &meta, &path)?));
             }
         }
     }
@@ -726,27 +589,13 @@ fn write_outputs(
 
 /// The preview PNG of the first layer, when its colour and mean channels were baked.
 fn preview(set: &TexelSet, planes: &[Channel], out: &Path) -> Result<Option<Vec<u8>>, WriteError> {
-    let find = |n: &str| {
-        planes
-            .iter()
-            .find(|c| c.name == n)
-            .map(|c| c.values.as_slice())
-    };
-    let (Some(r), Some(g), Some(b), Some(mean)) = (find("R"), find("G"), find("B"), find("mean.G"))
-    else {
+    let find = |n: &str| planes.iter().find(|c| c.name == n).map(|c| c.values.as_slice());
+    let (Some(r), Some(g), Some(b), Some(mean)) = (find("R"), find("G"), find("B"), find("mean.G")) else {
         return Ok(None);
     };
     let white = mean.iter().copied().fold(0.0f32, f32::max);
-    let png = output::encode_png(
-        set.width,
-        set.height,
-        [r, g, b],
-        if white > 0.0 { white } else { 1.0 },
-    )
-    .map_err(|reason| WriteError {
-        path: sibling(out, "png"),
-        reason,
-    })?;
+    let png = output::encode_png(set.width, set.height, [r, g, b], if white > 0.0 { white } else { 1.0 })
+        .map_err(|reason| WriteError { path: sibling(out, "png"), reason })?;
     Ok(Some(png))
 }
 
@@ -782,29 +631,18 @@ fn metadata(job: &BakeJob, summary: &Summary, only: Option<usize>) -> String {
             match job.layout {
                 Layout::Grid => {
                     let (w, h) = (job.resolution, job.resolution);
-                    o["tile"] =
-                        serde_json::json!([(i % cols) as u32 * w, (i / cols) as u32 * h, w, h]);
+                    o["tile"] = serde_json::json!([(i % cols) as u32 * w, (i / cols) as u32 * h, w, h]);
                 }
                 Layout::Files => {
-                    o["file"] = layer_file(&job.out, &l.name)
-                        .file_name()
-                        .map(|f| f.to_string_lossy().into_owned())
-                        .into()
+                    o["file"] =
+                        layer_file(&job.out, &l.name).file_name().map(|f| f.to_string_lossy().into_owned()).into()
                 }
                 Layout::Layers => {
-                    o["channel_prefix"] = if job.layers.len() == 1 {
-                        String::new()
-                    } else {
-                        format!("{}.", l.name)
-                    }
-                    .into()
+                    o["channel_prefix"] =
+                        if job.layers.len() == 1 { String::new() } else { format!("{}.", l.name) }.into()
                 }
             }
-            if let Some(s) = summary.layers.get(if only.is_some() {
-                summary.layers.len() - 1
-            } else {
-                i
-            }) {
+            if let Some(s) = summary.layers.get(if only.is_some() { summary.layers.len() - 1 } else { i }) {
                 o["sparkles"] = s.sparkles.into();
                 o["max_expected_per_texel"] = s.max_expected.into();
                 o["clamped"] = s.clamped.into();
@@ -855,16 +693,12 @@ fn write_shard(
     let set = &prepared.texels;
     let mut channels = Vec::new();
     for (&i, p) in layer_ids.iter().zip(planes) {
-        channels.extend(p.into_iter().map(|c| Channel {
-            name: format!("{}.{}", job.layers[i].name, c.name),
-            values: c.values,
-        }));
+        channels.extend(
+            p.into_iter().map(|c| Channel { name: format!("{}.{}", job.layers[i].name, c.name), values: c.values }),
+        );
     }
-    let stats: Vec<serde_json::Value> = summary
-        .layers
-        .iter()
-        .map(|s| serde_json::json!([s.sparkles, s.max_expected, s.clamped]))
-        .collect();
+    let stats: Vec<serde_json::Value> =
+        summary.layers.iter().map(|s| serde_json::json!([s.sparkles, s.max_expected, s.clamped])).collect();
     let meta = serde_json::json!({
         "scene": record(job),
         "shard": {"index": shard.index, "count": shard.count, "layers": layer_ids, "rows": rows.map(|(a, b)| [a, b])},
@@ -879,10 +713,7 @@ fn write_shard(
 /// Joins shard files into the outputs of the whole bake, byte-identical to baking on one
 /// machine. The scene is read from the shards' metadata; `out` names the result.
 pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
-    let merge_err = |path: &Path, reason: String| BakeError::Merge {
-        path: path.to_path_buf(),
-        reason,
-    };
+    let merge_err = |path: &Path, reason: String| BakeError::Merge { path: path.to_path_buf(), reason };
     let mut parts = Vec::new();
     for path in shards {
         let image = output::read_exr(path).map_err(|r| merge_err(path, r))?;
@@ -902,30 +733,17 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
     let mut seen = vec![false; count as usize];
     for (path, _, meta) in &parts {
         if meta["scene"] != scene {
-            return Err(merge_err(
-                path,
-                format!("baked from another scene than {}", first_path.display()),
-            ));
+            return Err(merge_err(path, format!("baked from another scene than {}", first_path.display())));
         }
         let i = meta["shard"]["index"].as_u64().unwrap_or(u64::MAX) as usize;
-        if meta["shard"]["count"].as_u64() != Some(count)
-            || i >= seen.len()
-            || std::mem::replace(&mut seen[i], true)
-        {
-            return Err(merge_err(
-                path,
-                "shard index repeated or out of range".into(),
-            ));
+        if meta["shard"]["count"].as_u64() != Some(count) || i >= seen.len() || std::mem::replace(&mut seen[i], true) {
+            return Err(merge_err(path, "shard index repeated or out of range".into()));
         }
     }
     if let Some(missing) = seen.iter().position(|s| !s) {
-        return Err(merge_err(
-            out,
-            format!("shard {missing}/{count} is missing; give every shard"),
-        ));
+        return Err(merge_err(out, format!("shard {missing}/{count} is missing; give every shard")));
     }
-    let table: toml::Table =
-        toml::Table::try_from(&scene).map_err(|e| merge_err(first_path, e.to_string()))?;
+    let table: toml::Table = toml::Table::try_from(&scene).map_err(|e| merge_err(first_path, e.to_string()))?;
     let mut options = Options::from_table(&first_path.display().to_string(), &table)?;
     options.out = Some(out.to_path_buf());
     let job = options.build()?;
@@ -939,15 +757,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
     let mut planes: Vec<Vec<Channel>> = job
         .layers
         .iter()
-        .map(|_| {
-            names
-                .iter()
-                .map(|n| Channel {
-                    name: n.to_string(),
-                    values: vec![0.0; size],
-                })
-                .collect()
-        })
+        .map(|_| names.iter().map(|n| Channel { name: n.to_string(), values: vec![0.0; size] }).collect())
         .collect();
     summary.layers = vec![LayerStats::default(); job.layers.len()];
     for (path, image, meta) in &parts {
@@ -958,34 +768,18 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
             .filter_map(|v| v.as_u64())
             .map(|v| v as usize)
             .collect();
-        let rows = meta["shard"]["rows"].as_array().map(|r| {
-            (
-                r[0].as_u64().unwrap_or(0) as usize,
-                r[1].as_u64().unwrap_or(0) as usize,
-            )
-        });
-        let (lo, hi) = rows.map_or((0, size), |(a, b)| {
-            (a * set.width as usize, b * set.width as usize)
-        });
+        let rows = meta["shard"]["rows"]
+            .as_array()
+            .map(|r| (r[0].as_u64().unwrap_or(0) as usize, r[1].as_u64().unwrap_or(0) as usize));
+        let (lo, hi) = rows.map_or((0, size), |(a, b)| (a * set.width as usize, b * set.width as usize));
         for (k, &i) in ids.iter().enumerate() {
-            let layer = job
-                .layers
-                .get(i)
-                .ok_or_else(|| merge_err(path, format!("layer {i} is not in the scene")))?;
+            let layer = job.layers.get(i).ok_or_else(|| merge_err(path, format!("layer {i} is not in the scene")))?;
             for plane in &mut planes[i] {
                 let src = image
                     .channel(&format!("{}.{}", layer.name, plane.name))
-                    .ok_or_else(|| {
-                        merge_err(
-                            path,
-                            format!("channel {}.{} missing", layer.name, plane.name),
-                        )
-                    })?;
+                    .ok_or_else(|| merge_err(path, format!("channel {}.{} missing", layer.name, plane.name)))?;
                 if src.len() != size {
-                    return Err(merge_err(
-                        path,
-                        "atlas size differs from the scene's".into(),
-                    ));
+                    return Err(merge_err(path, "atlas size differs from the scene's".into()));
                 }
                 plane.values[lo..hi].copy_from_slice(&src[lo..hi]);
             }
@@ -997,19 +791,13 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
         }
     }
     if job.layout == Layout::Files {
-        for (i, p) in planes.drain(..).enumerate() {
+        for (i, p) in planes.iter().enumerate() {
             let path = layer_file(&job.out, &job.layers[i].name);
-            let bytes = encode(
-                set,
-                with_coverage(set, job.channels, p),
-                job.half,
-                &metadata_one(&job, &summary, i),
-            )?;
+            let bytes =
+                encode(set, with_coverage(set, job.channels, p.clone()), job.half, &metadata_one(&job, &summary, i))?;
             output::write_atomic(&path, &bytes)?;
             summary.files.push(path);
         }
-    }
-    if job.layout == Layout::Files {
         planes.truncate(1); // only the preview needs them now
     }
     write_outputs(&job, &prepared, planes, &mut summary)?;
@@ -1020,9 +808,6 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
 /// The metadata of the file of layer `i` in the `files` layout, as the streaming bake wrote it
 /// (with the statistics of the layers up to `i`).
 fn metadata_one(job: &BakeJob, summary: &Summary, i: usize) -> String {
-    let partial = Summary {
-        layers: summary.layers[..=i].to_vec(),
-        ..summary.clone()
-    };
+    let partial = Summary { layers: summary.layers[..=i].to_vec(), ..summary.clone() };
     metadata(job, &partial, Some(i))
 }

@@ -182,26 +182,23 @@ struct MergeArgs {
     shards: Vec<PathBuf>,
 }
 
-/// Parses `X,Y,Z` into a finite, non-zero vector, normalised.
+/// Parses `X,Y,Z` into a finite, non-zero vector. It is kept as given (and recorded so in the
+/// outputs); the library normalises it.
 fn parse_vec3(s: &str) -> Result<DVec3, String> {
     let v = parse_point(s)?;
     if v.length_squared() < 1e-24 {
         return Err(format!("`{s}` is a zero vector; give a direction"));
     }
-    Ok(v.normalize())
+    Ok(v)
 }
 
 /// Parses `X,Y,Z` into a finite point.
 fn parse_point(s: &str) -> Result<DVec3, String> {
-    let parts: Vec<Option<f64>> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
-        .collect();
+    let parts: Vec<Option<f64>> =
+        s.split(',').map(|t| t.trim().parse::<f64>().ok().filter(|v| v.is_finite())).collect();
     match parts.as_slice() {
         [Some(x), Some(y), Some(z)] => Ok(DVec3::new(*x, *y, *z)),
-        _ => Err(format!(
-            "`{s}` is not three finite comma-separated numbers like 0.2,1,-0.1"
-        )),
+        _ => Err(format!("`{s}` is not three finite comma-separated numbers like 0.2,1,-0.1")),
     }
 }
 
@@ -263,14 +260,8 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
 
 fn set_threads(threads: Option<usize>) -> Result<(), Box<dyn std::error::Error>> {
     match threads {
-        Some(0) => Err(Box::new(ParamError::new(
-            "--threads",
-            "",
-            "0 threads; give at least 1",
-        ))),
-        Some(n) => Ok(rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()?),
+        Some(0) => Err(Box::new(ParamError::new("--threads", "", "0 threads; give at least 1"))),
+        Some(n) => Ok(rayon::ThreadPoolBuilder::new().num_threads(n).build_global()?),
         None => Ok(()),
     }
 }
@@ -289,22 +280,14 @@ fn report(summary: &job::Summary, perf: bool) {
 fn merge(args: MergeArgs) -> Result<(), Box<dyn std::error::Error>> {
     let summary = job::merge(&args.out, &args.shards)?;
     report(&summary, false);
-    println!(
-        "merged {} shard(s) into {}",
-        args.shards.len(),
-        args.out.display()
-    );
+    println!("merged {} shard(s) into {}", args.shards.len(), args.out.display());
     Ok(())
 }
 
 fn diff(args: DiffArgs) -> Result<bool, Box<dyn std::error::Error>> {
     for (flag, v) in [("--atol", args.atol), ("--rtol", args.rtol)] {
         if !(v >= 0.0 && v.is_finite()) {
-            return Err(Box::new(ParamError::new(
-                flag,
-                "",
-                format!("{v} is not a finite tolerance >= 0"),
-            )));
+            return Err(Box::new(ParamError::new(flag, "", format!("{v} is not a finite tolerance >= 0"))));
         }
     }
     let a = output::read_exr(&args.a)?;
@@ -318,29 +301,15 @@ fn diff(args: DiffArgs) -> Result<bool, Box<dyn std::error::Error>> {
         println!("{m:<16} present in only one image");
     }
     for c in &r.channels {
-        println!(
-            "{:<16} max abs error {:.6e}, {} texel(s) beyond tolerance",
-            c.name, c.max_abs, c.beyond
-        );
+        println!("{:<16} max abs error {:.6e}, {} texel(s) beyond tolerance", c.name, c.max_abs, c.beyond);
     }
     if let Some(path) = &args.diff_image {
-        let red: Vec<f32> = r
-            .excess
-            .iter()
-            .map(|&e| if e > 1.0 { 1.0 } else { 0.0 })
-            .collect();
+        let red: Vec<f32> = r.excess.iter().map(|&e| if e > 1.0 { 1.0 } else { 0.0 }).collect();
         let grey: Vec<f32> = r.excess.iter().map(|&e| (e.min(1.0)) * 0.5).collect();
         let png = output::encode_png(a.width, a.height, [&red, &grey, &grey], 0.5)?;
         output::write_atomic(path, &png)?;
     }
-    println!(
-        "{}",
-        if r.passed() {
-            "same within tolerance"
-        } else {
-            "DIFFERENT beyond tolerance"
-        }
-    );
+    println!("{}", if r.passed() { "same within tolerance" } else { "DIFFERENT beyond tolerance" });
     Ok(r.passed())
 }
 
@@ -351,21 +320,13 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
         "masking" => DepthModel::Masking,
         "no-masking" => DepthModel::NoMasking,
         other => {
-            return Err(Box::new(ParamError::new(
-                "--model",
-                "",
-                format!("`{other}` is not masking or no-masking"),
-            )));
+            return Err(Box::new(ParamError::new("--model", "", format!("`{other}` is not masking or no-masking"))));
         }
     };
-    let model = Model::new(
-        &paint,
-        Settings {
-            depth_model,
-            ..Settings::default()
-        },
-    )?;
-    let b = model.brdf(args.normal, args.light_dir, args.view_dir, light);
+    let model = Model::new(&paint, Settings { depth_model, ..Settings::default() })?;
+    let (normal, light_dir, view_dir) =
+        (args.normal.normalize(), args.light_dir.normalize(), args.view_dir.normalize());
+    let b = model.brdf(normal, light_dir, view_dir, light);
     let deg = |c: f64| c.clamp(-1.0, 1.0).acos().to_degrees();
     if args.json {
         let r = b.refracted;
@@ -374,9 +335,9 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
             "f": b.f,
             "mean": b.mean,
             "count_per_m2": b.count_per_m2,
-            "light_dir": args.light_dir.to_array(),
-            "view_dir": args.view_dir.to_array(),
-            "normal": args.normal.to_array(),
+            "light_dir": light_dir.to_array(),
+            "view_dir": view_dir.to_array(),
+            "normal": normal.to_array(),
             "light_radius_deg": args.light_radius_deg,
             "theta_light_deg": r.map(|r| deg(r.cos_theta_l)),
             "theta_view_deg": r.map(|r| deg(r.cos_theta_v)),
@@ -389,39 +350,17 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
     println!("paint            {}", paint.name);
     match b.refracted {
         Some(r) => {
-            println!(
-                "theta' / theta   {:.3} / {:.3} deg (outside)",
-                deg(r.cos_theta_l),
-                deg(r.cos_theta_v)
-            );
-            println!(
-                "inside binder    {:.3} / {:.3} deg",
-                deg(r.cos_theta_lp),
-                deg(r.cos_theta_vp)
-            );
-            println!(
-                "flake normal     beta {:.3} deg, incidence alpha {:.3} deg",
-                deg(r.cos_beta),
-                deg(r.cos_alpha)
-            );
+            println!("theta' / theta   {:.3} / {:.3} deg (outside)", deg(r.cos_theta_l), deg(r.cos_theta_v));
+            println!("inside binder    {:.3} / {:.3} deg", deg(r.cos_theta_lp), deg(r.cos_theta_vp));
+            println!("flake normal     beta {:.3} deg, incidence alpha {:.3} deg", deg(r.cos_beta), deg(r.cos_alpha));
         }
-        None => println!(
-            "geometry         no sparkle possible (opposite sides, grazing, or total internal reflection)"
-        ),
+        None => {
+            println!("geometry         no sparkle possible (opposite sides, grazing, or total internal reflection)")
+        }
     }
-    println!(
-        "f_flake          {:.6e} {:.6e} {:.6e} 1/sr",
-        b.f[0], b.f[1], b.f[2]
-    );
-    println!(
-        "f cos theta'     {:.6e} {:.6e} {:.6e} 1/sr (mean L / E_perp)",
-        b.mean[0], b.mean[1], b.mean[2]
-    );
-    println!(
-        "sparkles         {:.6e} per m^2 ({:.4} per mm^2, with masking)",
-        b.count_per_m2,
-        b.count_per_m2 * 1e-6
-    );
+    println!("f_flake          {:.6e} {:.6e} {:.6e} 1/sr", b.f[0], b.f[1], b.f[2]);
+    println!("f cos theta'     {:.6e} {:.6e} {:.6e} 1/sr (mean L / E_perp)", b.mean[0], b.mean[1], b.mean[2]);
+    println!("sparkles         {:.6e} per m^2 ({:.4} per mm^2, with masking)", b.count_per_m2, b.count_per_m2 * 1e-6);
     Ok(())
 }
 

@@ -39,22 +39,14 @@ pub enum MeshError {
     /// The file could not be read or parsed as glTF.
     Read { path: PathBuf, reason: String },
     /// The file is glTF but its content is unusable; `hint` says what would fix it.
-    Invalid {
-        path: PathBuf,
-        what: String,
-        hint: &'static str,
-    },
+    Invalid { path: PathBuf, what: String, hint: &'static str },
 }
 
 impl fmt::Display for MeshError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             MeshError::Read { path, reason } => {
-                write!(
-                    f,
-                    "{}: cannot load glTF: {reason}; give a valid .gltf or .glb file",
-                    path.display()
-                )
+                write!(f, "{}: cannot load glTF: {reason}; give a valid .gltf or .glb file", path.display())
             }
             MeshError::Invalid { path, what, hint } => {
                 write!(f, "{}: {what}; {hint}", path.display())
@@ -67,43 +59,23 @@ impl std::error::Error for MeshError {}
 
 /// Loads every triangle of the default scene of a `.gltf` or `.glb` file.
 pub fn load(path: &Path) -> Result<Mesh, MeshError> {
-    let read = |reason: String| MeshError::Read {
-        path: path.to_path_buf(),
-        reason: reason.to_lowercase(),
-    };
+    let read = |reason: String| MeshError::Read { path: path.to_path_buf(), reason: reason.to_lowercase() };
     let bytes = std::fs::read(path).map_err(|e| read(e.to_string()))?;
     let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| read(e.to_string()))?;
-    let buffers = gltf::import_buffers(&gltf.document, path.parent(), gltf.blob.clone())
-        .map_err(|e| read(e.to_string()))?;
-    let invalid = |what: String, hint| MeshError::Invalid {
-        path: path.to_path_buf(),
-        what,
-        hint,
-    };
+    let buffers =
+        gltf::import_buffers(&gltf.document, path.parent(), gltf.blob.clone()).map_err(|e| read(e.to_string()))?;
+    let invalid = |what: String, hint| MeshError::Invalid { path: path.to_path_buf(), what, hint };
 
-    let Some(scene) = gltf
-        .document
-        .default_scene()
-        .or_else(|| gltf.document.scenes().next())
-    else {
-        return Err(invalid(
-            "the file has no scene".into(),
-            "export the mesh inside a scene",
-        ));
+    let Some(scene) = gltf.document.default_scene().or_else(|| gltf.document.scenes().next()) else {
+        return Err(invalid("the file has no scene".into(), "export the mesh inside a scene"));
     };
-    let mut mesh = Mesh {
-        uvs: Some(Vec::new()),
-        ..Mesh::default()
-    };
+    let mut mesh = Mesh { uvs: Some(Vec::new()), ..Mesh::default() };
     let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
     let mut visited = 0usize;
     while let Some((node, parent)) = stack.pop() {
         visited += 1;
         if visited > 1_000_000 {
-            return Err(invalid(
-                "the node hierarchy does not end (a cycle?)".into(),
-                "fix the node children",
-            ));
+            return Err(invalid("the node hierarchy does not end (a cycle?)".into(), "fix the node children"));
         }
         let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
         if !world.is_finite() {
@@ -114,14 +86,8 @@ pub fn load(path: &Path) -> Result<Mesh, MeshError> {
         }
         if let Some(m) = node.mesh() {
             for prim in m.primitives() {
-                let what = format!(
-                    "mesh {} ({}) primitive {}",
-                    m.index(),
-                    m.name().unwrap_or("unnamed"),
-                    prim.index()
-                );
-                add_primitive(&mut mesh, &prim, &buffers, world, &what)
-                    .map_err(|(w, h)| invalid(w, h))?;
+                let what = format!("mesh {} ({}) primitive {}", m.index(), m.name().unwrap_or("unnamed"), prim.index());
+                add_primitive(&mut mesh, &prim, &buffers, world, &what).map_err(|(w, h)| invalid(w, h))?;
             }
         }
         stack.extend(node.children().map(|c| (c, world)));
@@ -131,10 +97,7 @@ pub fn load(path: &Path) -> Result<Mesh, MeshError> {
             "no triangles to bake ({} primitives, {} points/lines skipped, {} degenerate triangles)",
             mesh.stats.primitives, mesh.stats.skipped_primitives, mesh.stats.degenerate_triangles
         );
-        return Err(invalid(
-            what,
-            "give a mesh with triangle primitives of non-zero area",
-        ));
+        return Err(invalid(what, "give a mesh with triangle primitives of non-zero area"));
     }
     Ok(mesh)
 }
@@ -150,19 +113,13 @@ fn add_primitive(
 ) -> Result<(), Invalid> {
     mesh.stats.primitives += 1;
     let mode = prim.mode();
-    if matches!(
-        mode,
-        Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip
-    ) {
+    if matches!(mode, Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip) {
         mesh.stats.skipped_primitives += 1;
         return Ok(());
     }
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
     let Some(positions) = reader.read_positions() else {
-        return Err((
-            format!("{what} has no POSITION attribute"),
-            "export positions",
-        ));
+        return Err((format!("{what} has no POSITION attribute"), "export positions"));
     };
     let local: Vec<Vec3> = positions.map(Vec3::from).collect();
     if let Some(i) = local.iter().position(|p| !p.is_finite()) {
@@ -177,16 +134,10 @@ fn add_primitive(
         None => (0..n).collect(),
     };
     if let Some(&bad) = indices.iter().find(|&&i| i >= n) {
-        return Err((
-            format!("{what}: index {bad} is out of range for {n} vertices"),
-            "fix the index buffer",
-        ));
+        return Err((format!("{what}: index {bad} is out of range for {n} vertices"), "fix the index buffer"));
     }
     let tris: Vec<[u32; 3]> = match mode {
-        Mode::Triangles => indices
-            .chunks_exact(3)
-            .map(|t| [t[0], t[1], t[2]])
-            .collect(),
+        Mode::Triangles => indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
         // Alternate the winding of every other strip triangle so that all face the same way.
         Mode::TriangleStrip => (2..indices.len())
             .map(|i| {
@@ -197,9 +148,7 @@ fn add_primitive(
                 }
             })
             .collect(),
-        Mode::TriangleFan => (2..indices.len())
-            .map(|i| [indices[0], indices[i - 1], indices[i]])
-            .collect(),
+        Mode::TriangleFan => (2..indices.len()).map(|i| [indices[0], indices[i - 1], indices[i]]).collect(),
         _ => unreachable!("points and lines returned above"),
     };
     let normal_matrix = Mat3::from_mat4(world).inverse().transpose();
@@ -208,14 +157,9 @@ fn add_primitive(
     let pos: Vec<Vec3> = local.iter().map(|&p| world.transform_point3(p)).collect();
     let normals: Vec<Vec3> = match reader.read_normals() {
         Some(ns) => {
-            let ns: Vec<Vec3> = ns
-                .map(|v| (normal_matrix * Vec3::from(v)).normalize_or_zero())
-                .collect();
+            let ns: Vec<Vec3> = ns.map(|v| (normal_matrix * Vec3::from(v)).normalize_or_zero()).collect();
             if ns.len() != pos.len() || ns.iter().any(|v| !v.is_finite()) {
-                return Err((
-                    format!("{what}: NORMAL does not match POSITION"),
-                    "fix the normals or remove them",
-                ));
+                return Err((format!("{what}: NORMAL does not match POSITION"), "fix the normals or remove them"));
             }
             ns
         }
@@ -223,8 +167,7 @@ fn add_primitive(
             mesh.stats.computed_normals += 1;
             let mut acc = vec![Vec3::ZERO; pos.len()];
             for t in &tris {
-                let w = (pos[t[1] as usize] - pos[t[0] as usize])
-                    .cross(pos[t[2] as usize] - pos[t[0] as usize]);
+                let w = (pos[t[1] as usize] - pos[t[0] as usize]).cross(pos[t[2] as usize] - pos[t[0] as usize]);
                 let w = if flip { -w } else { w };
                 for &i in t {
                     acc[i as usize] += w; // |cross| is twice the area: area-weighted
@@ -237,10 +180,7 @@ fn add_primitive(
         (Some(tc), Some(uvs)) => {
             let tc: Vec<Vec2> = tc.into_f32().map(Vec2::from).collect();
             if tc.len() != pos.len() {
-                return Err((
-                    format!("{what}: TEXCOORD_0 does not match POSITION"),
-                    "fix the texture coordinates",
-                ));
+                return Err((format!("{what}: TEXCOORD_0 does not match POSITION"), "fix the texture coordinates"));
             }
             uvs.extend(tc);
         }
@@ -253,11 +193,7 @@ fn add_primitive(
         let [a, b, c] = t.map(|i| pos[i as usize]);
         let cross = (b - a).cross(c - a);
         let scale = (b - a).length_squared().max((c - a).length_squared());
-        if t[0] == t[1]
-            || t[1] == t[2]
-            || t[0] == t[2]
-            || !(cross.length_squared() > 1e-14 * scale * scale)
-        {
+        if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] || !(cross.length_squared() > 1e-14 * scale * scale) {
             mesh.stats.degenerate_triangles += 1;
             continue;
         }
@@ -267,11 +203,7 @@ fn add_primitive(
                 normals[i as usize] = face;
             }
         }
-        mesh.triangles.push(if flip {
-            [t[0] + base, t[2] + base, t[1] + base]
-        } else {
-            t.map(|i| i + base)
-        });
+        mesh.triangles.push(if flip { [t[0] + base, t[2] + base, t[1] + base] } else { t.map(|i| i + base) });
     }
     mesh.positions.extend(pos);
     mesh.normals.extend(normals);

@@ -7,8 +7,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use exr::prelude::{
-    AnyChannel, AnyChannels, AttributeValue, Blocks, Compression, Encoding, FlatSamples, Image,
-    Layer, LayerAttributes, LineOrder, SmallVec, Text, WritableImage, f16,
+    AnyChannel, AnyChannels, AttributeValue, Blocks, Compression, Encoding, FlatSamples, Image, Layer, LayerAttributes,
+    LineOrder, SmallVec, Text, WritableImage, f16,
 };
 
 use glam::{Vec2, Vec3};
@@ -36,10 +36,7 @@ impl fmt::Display for WriteError {
 impl std::error::Error for WriteError {}
 
 fn write_err(path: &Path, e: impl fmt::Display) -> WriteError {
-    WriteError {
-        path: path.to_path_buf(),
-        reason: e.to_string().to_lowercase(),
-    }
+    WriteError { path: path.to_path_buf(), reason: e.to_string().to_lowercase() }
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
@@ -47,9 +44,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| write_err(dir, e))?;
     }
-    let name = path
-        .file_name()
-        .map_or("out".into(), |n| n.to_string_lossy().into_owned());
+    let name = path.file_name().map_or("out".into(), |n| n.to_string_lossy().into_owned());
     let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
@@ -65,6 +60,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
 
 /// The largest finite half float; larger values are clamped to it (and counted by the caller).
 pub const HALF_MAX: f32 = 65504.0;
+
+/// `v` rounded to the nearest half float, clamped to the largest finite one.
+#[inline]
+pub fn to_half(v: f32) -> f32 {
+    f16::from_f32(v.min(HALF_MAX)).to_f32()
+}
 
 /// One channel to write: name and one value per pixel, row-major from the top.
 #[derive(Debug, Clone, PartialEq)]
@@ -90,12 +91,7 @@ pub fn encode_exr(
         .into_iter()
         .map(|c| {
             let samples = if half {
-                FlatSamples::F16(
-                    c.values
-                        .iter()
-                        .map(|&v| f16::from_f32(v.min(HALF_MAX)))
-                        .collect(),
-                )
+                FlatSamples::F16(c.values.iter().map(|&v| f16::from_f32(v.min(HALF_MAX))).collect())
             } else {
                 FlatSamples::F32(c.values)
             };
@@ -103,32 +99,15 @@ pub fn encode_exr(
         })
         .collect();
     let mut attrs = LayerAttributes::default();
-    attrs.software_name = Some(Text::from(concat!(
-        "sparklebake ",
-        env!("CARGO_PKG_VERSION")
-    )));
+    attrs.software_name = Some(Text::from(concat!("sparklebake ", env!("CARGO_PKG_VERSION"))));
     // One attribute only: the exr crate writes custom attributes in hash-map order, which
     // changes from run to run, and the bytes must not.
-    attrs.other.insert(
-        Text::from(METADATA),
-        AttributeValue::Text(Text::from(metadata)),
-    );
-    let encoding = Encoding {
-        compression: Compression::ZIP16,
-        blocks: Blocks::ScanLines,
-        line_order: LineOrder::Increasing,
-    };
-    let layer = Layer::new(
-        size,
-        attrs,
-        encoding,
-        AnyChannels::sort(SmallVec::from_vec(list)),
-    );
+    attrs.other.insert(Text::from(METADATA), AttributeValue::Text(Text::from(metadata)));
+    let encoding =
+        Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
+    let layer = Layer::new(size, attrs, encoding, AnyChannels::sort(SmallVec::from_vec(list)));
     let mut buf = std::io::Cursor::new(Vec::new());
-    Image::from_layer(layer)
-        .write()
-        .to_buffered(&mut buf)
-        .map_err(|e| e.to_string())?;
+    Image::from_layer(layer).write().to_buffered(&mut buf).map_err(|e| e.to_string())?;
     Ok(buf.into_inner())
 }
 
@@ -145,10 +124,7 @@ pub struct ExrImage {
 
 impl ExrImage {
     pub fn channel(&self, name: &str) -> Option<&[f32]> {
-        self.channels
-            .iter()
-            .find(|c| c.name == name)
-            .map(|c| c.values.as_slice())
+        self.channels.iter().find(|c| c.name == name).map(|c| c.values.as_slice())
     }
 }
 
@@ -162,42 +138,23 @@ pub fn read_exr(path: &Path) -> Result<ExrImage, String> {
         )
     })?;
     let layer = image.layer_data;
-    let half = layer
-        .channel_data
-        .list
-        .iter()
-        .all(|c| matches!(c.sample_data, FlatSamples::F16(_)));
+    let half = layer.channel_data.list.iter().all(|c| matches!(c.sample_data, FlatSamples::F16(_)));
     let channels = layer
         .channel_data
         .list
         .iter()
-        .map(|c| Channel {
-            name: c.name.to_string(),
-            values: c.sample_data.values_as_f32().collect(),
-        })
+        .map(|c| Channel { name: c.name.to_string(), values: c.sample_data.values_as_f32().collect() })
         .collect();
     let metadata = match layer.attributes.other.get(&Text::from(METADATA)) {
         Some(AttributeValue::Text(t)) => Some(t.to_string()),
         _ => None,
     };
-    Ok(ExrImage {
-        width: layer.size.0 as u32,
-        height: layer.size.1 as u32,
-        channels,
-        half,
-        metadata,
-    })
+    Ok(ExrImage { width: layer.size.0 as u32, height: layer.size.1 as u32, channels, half, metadata })
 }
 
 /// Encodes the mesh with its atlas UVs as a binary glTF.
 pub fn encode_glb(mesh: &UvMesh, name: &str) -> Vec<u8> {
-    encode_triangles_glb(
-        &mesh.positions,
-        &mesh.normals,
-        Some(&mesh.uvs),
-        &mesh.triangles,
-        name,
-    )
+    encode_triangles_glb(&mesh.positions, &mesh.normals, Some(&mesh.uvs), &mesh.triangles, name)
 }
 
 /// Encodes triangles as a binary glTF (positions, normals, optional `TEXCOORD_0`, u32 indices),
@@ -217,21 +174,15 @@ pub fn encode_triangles_glb(
             lo[k] = lo[k].min(p[k]);
             hi[k] = hi[k].max(p[k]);
         }
-        p.to_array()
-            .iter()
-            .for_each(|v| bin.extend(v.to_le_bytes()));
+        p.to_array().iter().for_each(|v| bin.extend(v.to_le_bytes()));
     }
     let normals_at = bin.len();
     for v in normals {
-        v.to_array()
-            .iter()
-            .for_each(|x| bin.extend(x.to_le_bytes()));
+        v.to_array().iter().for_each(|x| bin.extend(x.to_le_bytes()));
     }
     let uvs_at = bin.len();
     for uv in uvs.unwrap_or(&[]) {
-        uv.to_array()
-            .iter()
-            .for_each(|x| bin.extend(x.to_le_bytes()));
+        uv.to_array().iter().for_each(|x| bin.extend(x.to_le_bytes()));
     }
     let indices_at = bin.len();
     for t in triangles {
@@ -241,10 +192,7 @@ pub fn encode_triangles_glb(
     while bin.len() % 4 != 0 {
         bin.push(0);
     }
-    let mut views = vec![
-        (0, normals_at, 34962),
-        (normals_at, uvs_at - normals_at, 34962),
-    ];
+    let mut views = vec![(0, normals_at, 34962), (normals_at, uvs_at - normals_at, 34962)];
     let mut accessors = vec![
         serde_json::json!({"bufferView": 0, "componentType": 5126, "count": n, "type": "VEC3", "min": lo, "max": hi}),
         serde_json::json!({"bufferView": 1, "componentType": 5126, "count": n, "type": "VEC3"}),
@@ -252,7 +200,8 @@ pub fn encode_triangles_glb(
     let mut attributes = serde_json::json!({"POSITION": 0, "NORMAL": 1});
     if uvs.is_some() {
         attributes["TEXCOORD_0"] = accessors.len().into();
-        accessors.push(serde_json::json!({"bufferView": views.len(), "componentType": 5126, "count": n, "type": "VEC2"}));
+        accessors
+            .push(serde_json::json!({"bufferView": views.len(), "componentType": 5126, "count": n, "type": "VEC2"}));
         views.push((uvs_at, indices_at - uvs_at, 34962));
     }
     let indices = accessors.len();
@@ -293,34 +242,19 @@ pub fn encode_triangles_glb(
 
 /// Encodes a tone-mapped sRGB preview of a luminance map: `1 - exp(-L / white)` per channel,
 /// so the mean flake lobe shows as a dim glow and sparkles saturate.
-pub fn encode_png(
-    width: u32,
-    height: u32,
-    rgb: [&[f32]; 3],
-    white: f32,
-) -> Result<Vec<u8>, String> {
+pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Result<Vec<u8>, String> {
     let mut pixels = Vec::with_capacity((width * height * 3) as usize);
     for i in 0..(width * height) as usize {
         for c in rgb {
             let x = 1.0 - (-c[i] / white).exp();
-            let s = if x <= 0.003_130_8 {
-                12.92 * x
-            } else {
-                1.055 * x.powf(1.0 / 2.4) - 0.055
-            };
+            let s = if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 };
             pixels.push((s.clamp(0.0, 1.0) * 255.0 + 0.5) as u8);
         }
     }
     let mut out = Vec::new();
     let encoder = image::codecs::png::PngEncoder::new(&mut out);
-    image::ImageEncoder::write_image(
-        encoder,
-        &pixels,
-        width,
-        height,
-        image::ExtendedColorType::Rgb8,
-    )
-    .map_err(|e| e.to_string())?;
+    image::ImageEncoder::write_image(encoder, &pixels, width, height, image::ExtendedColorType::Rgb8)
+        .map_err(|e| e.to_string())?;
     Ok(out)
 }
 
@@ -339,10 +273,7 @@ mod tests {
         std::fs::create_dir_all(blocked.join("x")).unwrap();
         assert!(write_atomic(&blocked, b"new").is_err());
         assert_eq!(std::fs::read(&target).unwrap(), b"old");
-        let left: Vec<_> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(left.len(), 2, "{left:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

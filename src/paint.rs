@@ -15,10 +15,7 @@ pub enum Orientation {
     Gaussian { sigma_rad: f64 },
     /// Piecewise-linear density over `cos(beta)` at the given polar angles (radians, increasing,
     /// starting at 0), zero past the last one. Normalised by the model.
-    Table {
-        beta_rad: Vec<f64>,
-        density: Vec<f64>,
-    },
+    Table { beta_rad: Vec<f64>, density: Vec<f64> },
 }
 
 /// One paint, validated, in SI units. Names follow `MODEL.md` section 1.
@@ -64,10 +61,7 @@ pub fn resolve(spec: &str) -> Result<Paint, ParamError> {
         ParamError::new(
             spec,
             "",
-            format!(
-                "no such paint file and no such preset; give a .toml path or one of: {}",
-                PRESETS.join(", ")
-            ),
+            format!("no such paint file and no such preset; give a .toml path or one of: {}", PRESETS.join(", ")),
         )
     })
 }
@@ -76,14 +70,7 @@ pub fn resolve(spec: &str) -> Result<Paint, ParamError> {
 pub fn load(path: &Path) -> Result<Paint, ParamError> {
     let origin = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| {
-        ParamError::new(
-            &origin,
-            "",
-            format!(
-                "cannot read: {}; check the path",
-                e.to_string().to_lowercase()
-            ),
-        )
+        ParamError::new(&origin, "", format!("cannot read: {}; check the path", e.to_string().to_lowercase()))
     })?;
     parse(&origin, &text, path.parent())
 }
@@ -92,19 +79,14 @@ pub fn load(path: &Path) -> Result<Paint, ParamError> {
 pub fn parse(origin: &str, text: &str, dir: Option<&Path>) -> Result<Paint, ParamError> {
     let table = parse_toml(origin, text)?;
     let mut root = Section::root(origin, &table);
-    let name = root.string("name")?.unwrap_or_else(|| {
-        Path::new(origin)
-            .file_stem()
-            .map_or("paint".into(), |s| s.to_string_lossy().into_owned())
-    });
+    let name = root
+        .string("name")?
+        .unwrap_or_else(|| Path::new(origin).file_stem().map_or("paint".into(), |s| s.to_string_lossy().into_owned()));
     let mut flakes = root.section("flakes")?;
     let ds = flakes.f64("area_per_volume_per_mm", Bounds::closed(0.0, 1e5), None)?;
     let diameter = flakes.f64("diameter_um", Bounds::closed(0.1, 1e4), None)?;
     let spread = flakes.f64("area_spread", Bounds::closed(0.0, 10.0), Some(0.3))?;
-    let orientation = match (
-        flakes.has("orientation_sigma_deg"),
-        flakes.has("orientation_table"),
-    ) {
+    let orientation = match (flakes.has("orientation_sigma_deg"), flakes.has("orientation_table")) {
         (true, true) => {
             return Err(ParamError::new(
                 origin,
@@ -113,15 +95,9 @@ pub fn parse(origin: &str, text: &str, dir: Option<&Path>) -> Result<Paint, Para
             ));
         }
         (_, false) => {
-            let sigma = flakes.f64(
-                "orientation_sigma_deg",
-                Bounds::closed(0.01, 90.0),
-                Some(10.0),
-            )?;
+            let sigma = flakes.f64("orientation_sigma_deg", Bounds::closed(0.01, 90.0), Some(10.0))?;
             flakes.allow("orientation_table");
-            Orientation::Gaussian {
-                sigma_rad: sigma.to_radians(),
-            }
+            Orientation::Gaussian { sigma_rad: sigma.to_radians() }
         }
         (false, true) => {
             let file = flakes.string("orientation_table")?.unwrap_or_default();
@@ -137,16 +113,8 @@ pub fn parse(origin: &str, text: &str, dir: Option<&Path>) -> Result<Paint, Para
     let mut binder = root.section("binder")?;
     let ior = binder.f64("ior", Bounds::closed(0.1, 10.0), Some(1.5))?;
     let thickness = binder.f64("thickness_um", Bounds::positive(1e5), Some(20.0))?;
-    let k = binder.rgb(
-        "absorption_per_mm",
-        Bounds::closed(0.0, 1e6),
-        Some([0.0; 3]),
-    )?;
-    let c1 = binder.rgb(
-        "scattering_per_mm",
-        Bounds::closed(0.0, 1e6),
-        Some([0.0; 3]),
-    )?;
+    let k = binder.rgb("absorption_per_mm", Bounds::closed(0.0, 1e6), Some([0.0; 3]))?;
+    let c1 = binder.rgb("scattering_per_mm", Bounds::closed(0.0, 1e6), Some([0.0; 3]))?;
     binder.finish()?;
     root.finish()?;
 
@@ -187,11 +155,7 @@ fn read_orientation_csv(path: &Path, key: &str, origin: &str) -> Result<Orientat
             continue;
         }
         let bad = |what: &str| {
-            ParamError::new(
-                &shown,
-                format!("line {}", i + 1),
-                format!("{what}; each line is `beta_deg,density`"),
-            )
+            ParamError::new(&shown, format!("line {}", i + 1), format!("{what}; each line is `beta_deg,density`"))
         };
         let mut cols = line.split(',').map(str::trim);
         let (Some(b), Some(d), None) = (cols.next(), cols.next(), cols.next()) else {
@@ -203,8 +167,7 @@ fn read_orientation_csv(path: &Path, key: &str, origin: &str) -> Result<Orientat
             }
             return Err(bad("expected two numbers"));
         };
-        if !(0.0..=90.0).contains(&b) || beta_rad.last().is_some_and(|&p: &f64| b.to_radians() <= p)
-        {
+        if !(0.0..=90.0).contains(&b) || beta_rad.last().is_some_and(|&p: &f64| b.to_radians() <= p) {
             return Err(bad("beta_deg must increase within [0, 90]"));
         }
         if !(d.is_finite() && d >= 0.0) {
@@ -319,33 +282,18 @@ mod tests {
         for name in PRESETS {
             let p = preset(name).unwrap();
             assert_eq!(p.name, name);
-            assert!(
-                p.flake_area_m2 > 1e-12 && p.flake_area_m2 < 1e-8,
-                "{name}: {}",
-                p.flake_area_m2
-            );
+            assert!(p.flake_area_m2 > 1e-12 && p.flake_area_m2 < 1e-8, "{name}: {}", p.flake_area_m2);
         }
         let s = preset("silver").unwrap();
         assert_eq!(s.ds_per_m, 40_000.0);
         assert!((s.thickness_m - 20e-6).abs() < 1e-18);
         assert!((s.flake_area_m2 - PI * 1e-10).abs() < 1e-22);
-        assert!(
-            preset("pearl")
-                .unwrap()
-                .transmittance
-                .iter()
-                .all(|&t| t > 0.0)
-        );
+        assert!(preset("pearl").unwrap().transmittance.iter().all(|&t| t > 0.0));
     }
 
     #[test]
     fn out_of_range_value_names_file_key_and_range() {
-        let e = parse(
-            "x.toml",
-            "[flakes]\narea_per_volume_per_mm = -3\ndiameter_um = 20\n",
-            None,
-        )
-        .unwrap_err();
+        let e = parse("x.toml", "[flakes]\narea_per_volume_per_mm = -3\ndiameter_um = 20\n", None).unwrap_err();
         assert_eq!(e.origin, "x.toml");
         assert_eq!(e.key, "flakes.area_per_volume_per_mm");
         assert!(e.message.contains("[0, 100000]"), "{e}");
@@ -353,12 +301,8 @@ mod tests {
 
     #[test]
     fn misspelt_key_is_reported_with_the_right_one() {
-        let e = parse(
-            "x.toml",
-            "[flakes]\narea_per_volume_per_mm = 3\ndiameter_um = 20\nf_0 = 0.5\n",
-            None,
-        )
-        .unwrap_err();
+        let e =
+            parse("x.toml", "[flakes]\narea_per_volume_per_mm = 3\ndiameter_um = 20\nf_0 = 0.5\n", None).unwrap_err();
         assert_eq!(e.key, "flakes.f_0");
         assert!(e.message.contains("`flakes.f0`"), "{e}");
     }
@@ -366,12 +310,7 @@ mod tests {
     #[test]
     fn both_orientation_keys_conflict() {
         let t = "[flakes]\narea_per_volume_per_mm = 3\ndiameter_um = 20\norientation_sigma_deg = 4\norientation_table = \"p.csv\"\n";
-        assert!(
-            parse("x.toml", t, None)
-                .unwrap_err()
-                .message
-                .contains("only one")
-        );
+        assert!(parse("x.toml", t, None).unwrap_err().message.contains("only one"));
     }
 
     #[test]
@@ -381,18 +320,11 @@ mod tests {
         std::fs::write(dir.join("p.csv"), "beta_deg,density\n0,1\n5,0.5\n10,0\n").unwrap();
         let t = "[flakes]\narea_per_volume_per_mm = 3\ndiameter_um = 20\norientation_table = \"p.csv\"\n";
         let p = parse("x.toml", t, Some(&dir)).unwrap();
-        let Orientation::Table { beta_rad, density } = p.orientation else {
-            panic!("not a table")
-        };
+        let Orientation::Table { beta_rad, density } = p.orientation else { panic!("not a table") };
         assert_eq!(density, vec![1.0, 0.5, 0.0]);
         assert!((beta_rad[2] - 10f64.to_radians()).abs() < 1e-15);
         std::fs::write(dir.join("p.csv"), "0,1\n5,-1\n").unwrap();
-        assert!(
-            parse("x.toml", t, Some(&dir))
-                .unwrap_err()
-                .to_string()
-                .contains("line 2")
-        );
+        assert!(parse("x.toml", t, Some(&dir)).unwrap_err().to_string().contains("line 2"));
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -54,11 +54,7 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
     for tri in &mesh.triangles {
         let [ia, ib, ic] = tri.map(|i| i as usize);
         let scale = resolution as f32;
-        let mut p = [
-            mesh.uvs[ia] * scale,
-            mesh.uvs[ib] * scale,
-            mesh.uvs[ic] * scale,
-        ];
+        let mut p = [mesh.uvs[ia] * scale, mesh.uvs[ib] * scale, mesh.uvs[ic] * scale];
         let mut idx = [ia, ib, ic];
         let mut area2 = cross(p[1] - p[0], p[2] - p[0]);
         if area2 < 0.0 {
@@ -75,11 +71,7 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
         let texel_area = world_area / (0.5 * area2);
         let lo = p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO);
         let hi = p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale));
-        let edges = [
-            Edge::new(p[1], p[2]),
-            Edge::new(p[2], p[0]),
-            Edge::new(p[0], p[1]),
-        ];
+        let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
         for y in lo.y as usize..hi.y as usize {
             for x in lo.x as usize..hi.x as usize {
                 let pix = y * w + x;
@@ -100,19 +92,9 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
                 let position = wa * b[0] + wb * b[1] + wc * b[2];
                 let [na, nb, nc] = idx.map(|i| mesh.normals[i]);
                 let normal = (na * b[0] + nb * b[1] + nc * b[2]).normalize_or_zero();
-                let normal = if normal == Vec3::ZERO {
-                    (wb - wa).cross(wc - wa).normalize()
-                } else {
-                    normal
-                };
+                let normal = if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal };
                 owner[pix] = texels.len() as u32;
-                texels.push(Texel {
-                    pixel: pix as u32,
-                    position,
-                    normal,
-                    area_m2: texel_area,
-                    coverage: 0.0,
-                });
+                texels.push(Texel { pixel: pix as u32, position, normal, area_m2: texel_area, coverage: 0.0 });
             }
         }
     }
@@ -123,13 +105,7 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
         t.coverage = (subsamples[t.pixel as usize] as f32 / (SUB * SUB) as f32).min(1.0);
     }
     let gutter = dilate(&mut owner, w, h, gutter);
-    TexelSet {
-        width: resolution,
-        height: resolution,
-        texels,
-        gutter,
-        overlapping,
-    }
+    TexelSet { width: resolution, height: resolution, texels, gutter, overlapping }
 }
 
 /// Grows the owned region by `rings` 8-connected rings; returns the new pixels and their owners.
@@ -143,25 +119,16 @@ fn dilate(owner: &mut [u32], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> 
                     continue;
                 }
                 // The first owned neighbour in a fixed order: deterministic, nearest-first.
-                let found = [
-                    (-1i32, 0i32),
-                    (1, 0),
-                    (0, -1),
-                    (0, 1),
-                    (-1, -1),
-                    (1, -1),
-                    (-1, 1),
-                    (1, 1),
-                ]
-                .iter()
-                .find_map(|(dx, dy)| {
-                    let (nx, ny) = (x as i32 + dx, y as i32 + dy);
-                    if nx < 0 || ny < 0 || nx >= w as i32 || ny >= h as i32 {
-                        return None;
-                    }
-                    let o = owner[ny as usize * w + nx as usize];
-                    (o != EMPTY).then_some(o)
-                });
+                let found = [(-1i32, 0i32), (1, 0), (0, -1), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1)]
+                    .iter()
+                    .find_map(|(dx, dy)| {
+                        let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+                        if nx < 0 || ny < 0 || nx >= w as i32 || ny >= h as i32 {
+                            return None;
+                        }
+                        let o = owner[ny as usize * w + nx as usize];
+                        (o != EMPTY).then_some(o)
+                    });
                 if let Some(o) = found {
                     ring.push(((y * w + x) as u32, o));
                 }
@@ -214,10 +181,7 @@ impl Edge {
 /// Covered subsamples (of 16) of the texel with top-left corner `corner`.
 fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
     let corners = [Vec2::ZERO, Vec2::X, Vec2::Y, Vec2::ONE].map(|o| corner + o);
-    if corners
-        .iter()
-        .all(|&c| edges.iter().all(|e| e.eval(c) >= 0.0))
-    {
+    if corners.iter().all(|&c| edges.iter().all(|e| e.eval(c) >= 0.0)) {
         return (SUB * SUB) as u8;
     }
     let mut n = 0;
@@ -235,11 +199,7 @@ fn barycentric(edges: &[Edge; 3], p: Vec2, area2: f32) -> Option<[f32; 3]> {
     if !edges.iter().all(|e| e.inside(p)) {
         return None;
     }
-    Some([
-        edges[0].eval(p) / area2,
-        edges[1].eval(p) / area2,
-        edges[2].eval(p) / area2,
-    ])
+    Some([edges[0].eval(p) / area2, edges[1].eval(p) / area2, edges[2].eval(p) / area2])
 }
 
 #[cfg(test)]
@@ -272,11 +232,7 @@ mod tests {
     #[test]
     fn full_square_gives_every_texel_once_with_the_right_area() {
         let set = rasterize(&square(2.0, 0.0, 1.0), 64, 0);
-        assert_eq!(
-            set.texels.len(),
-            64 * 64,
-            "shared diagonal must not double or drop texels"
-        );
+        assert_eq!(set.texels.len(), 64 * 64, "shared diagonal must not double or drop texels");
         assert_eq!(set.overlapping, 0);
         assert!((set.area_m2() - 4.0).abs() < 1e-3);
         for t in &set.texels {

@@ -93,14 +93,7 @@ impl Options {
     pub fn load(path: &Path) -> Result<Options, ParamError> {
         let origin = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| {
-            ParamError::new(
-                &origin,
-                "",
-                format!(
-                    "cannot read: {}; check the path",
-                    e.to_string().to_lowercase()
-                ),
-            )
+            ParamError::new(&origin, "", format!("cannot read: {}; check the path", e.to_string().to_lowercase()))
         })?;
         let table = parse_toml(&origin, &text)?;
         let mut o = Options::from_table(&origin, &table)?;
@@ -110,11 +103,7 @@ impl Options {
         o.out = o.out.map(rebase);
         if let Some(p) = o.paint.take() {
             let file = dir.join(&p);
-            o.paint = Some(if paint::preset(&p).is_none() && file.is_file() {
-                file.display().to_string()
-            } else {
-                p
-            });
+            o.paint = Some(if paint::preset(&p).is_none() && file.is_file() { file.display().to_string() } else { p });
         }
         Ok(o)
     }
@@ -122,31 +111,25 @@ impl Options {
     /// Reads options from a TOML table (a scene file, or the record in an EXR's metadata).
     pub fn from_table(origin: &str, table: &toml::Table) -> Result<Options, ParamError> {
         let mut s = Section::root(origin, table);
-        let int =
-            |s: &mut Section, key: &'static str, hi: f64| -> Result<Option<u64>, ParamError> {
-                if !s.has(key) {
-                    s.allow(key);
-                    return Ok(None);
-                }
-                let x = s.f64(key, Bounds::closed(0.0, hi), None)?;
-                if x.fract() != 0.0 {
-                    return Err(ParamError::new(
-                        origin,
-                        s.key(key),
-                        format!("{x} is not a whole number"),
-                    ));
-                }
-                Ok(Some(x as u64))
-            };
-        let num =
-            |s: &mut Section, key: &'static str, b: Bounds| -> Result<Option<f64>, ParamError> {
-                if s.has(key) {
-                    s.f64(key, b, None).map(Some)
-                } else {
-                    s.allow(key);
-                    Ok(None)
-                }
-            };
+        let int = |s: &mut Section, key: &'static str, hi: f64| -> Result<Option<u64>, ParamError> {
+            if !s.has(key) {
+                s.allow(key);
+                return Ok(None);
+            }
+            let x = s.f64(key, Bounds::closed(0.0, hi), None)?;
+            if x.fract() != 0.0 {
+                return Err(ParamError::new(origin, s.key(key), format!("{x} is not a whole number")));
+            }
+            Ok(Some(x as u64))
+        };
+        let num = |s: &mut Section, key: &'static str, b: Bounds| -> Result<Option<f64>, ParamError> {
+            if s.has(key) {
+                s.f64(key, b, None).map(Some)
+            } else {
+                s.allow(key);
+                Ok(None)
+            }
+        };
         let mut o = Options {
             mesh: s.string("mesh")?.map(PathBuf::from),
             resolution: int(&mut s, "resolution", MAX_RESOLUTION as f64)?.map(|x| x as u32),
@@ -184,16 +167,8 @@ impl Options {
         view.finish()?;
         let mut acc = s.section("accuracy")?;
         o.table_size = int(&mut acc, "table_size", 16_777_216.0)?.map(|x| x as u32);
-        o.bernoulli_threshold = num(
-            &mut acc,
-            "bernoulli_threshold",
-            Bounds::closed(f64::MIN, f64::MAX),
-        )?;
-        o.normal_threshold = num(
-            &mut acc,
-            "normal_threshold",
-            Bounds::closed(f64::MIN, f64::MAX),
-        )?;
+        o.bernoulli_threshold = num(&mut acc, "bernoulli_threshold", Bounds::closed(f64::MIN, f64::MAX))?;
+        o.normal_threshold = num(&mut acc, "normal_threshold", Bounds::closed(f64::MIN, f64::MAX))?;
         o.depth_cutoff = num(&mut acc, "depth_cutoff", Bounds::closed(f64::MIN, f64::MAX))?;
         acc.finish()?;
         s.finish()?;
@@ -214,9 +189,7 @@ impl Options {
         let vecs = |v: &Option<Vec<DVec3>>| {
             v.as_ref().map(|v| {
                 toml::Value::Array(
-                    v.iter()
-                        .map(|d| toml::Value::Array(d.to_array().map(toml::Value::Float).to_vec()))
-                        .collect(),
+                    v.iter().map(|d| toml::Value::Array(d.to_array().map(toml::Value::Float).to_vec())).collect(),
                 )
             })
         };
@@ -236,9 +209,7 @@ impl Options {
         put(
             &mut t,
             "channels",
-            self.channels
-                .as_ref()
-                .map(|c| toml::Value::Array(c.iter().cloned().map(toml::Value::String).collect())),
+            self.channels.as_ref().map(|c| toml::Value::Array(c.iter().cloned().map(toml::Value::String).collect())),
         );
         put(&mut t, "pair", self.pair);
         put(&mut t, "shard", self.shard.clone());
@@ -291,9 +262,7 @@ impl Options {
         let defaults = Settings::default();
         let settings = Settings {
             depth_model,
-            p_evaluation: self
-                .table_size
-                .map_or(defaults.p_evaluation, |n| Evaluation::Table(n as usize)),
+            p_evaluation: self.table_size.map_or(defaults.p_evaluation, |n| Evaluation::Table(n as usize)),
             bernoulli_below: self.bernoulli_threshold.unwrap_or(defaults.bernoulli_below),
             normal_above: self.normal_threshold.unwrap_or(defaults.normal_above),
             depth_cutoff: self.depth_cutoff.unwrap_or(defaults.depth_cutoff),
@@ -302,19 +271,14 @@ impl Options {
         settings.validate("--accuracy")?;
 
         let mut lights: Vec<Light> = Vec::new();
-        let radius = AngularRadius::from_deg(
-            self.light_radius_deg.unwrap_or(AngularRadius::SUN_DEG),
-            "--light-radius-deg",
-        )?;
+        let radius =
+            AngularRadius::from_deg(self.light_radius_deg.unwrap_or(AngularRadius::SUN_DEG), "--light-radius-deg")?;
         let mut dirs = self.light_dir.clone().unwrap_or_default();
         if let Some(set) = &self.light_set {
             dirs.extend(direction_set(set, "--light-set")?);
         }
         for &d in &dirs {
-            lights.push(Light::Directional {
-                to_light: unit(d, "--light-dir")?,
-                radius,
-            });
+            lights.push(Light::Directional { to_light: unit(d, "--light-dir")?, radius });
         }
         if let Some(ps) = &self.light_pos {
             let r = self.light_radius_m.unwrap_or(0.05);
@@ -325,28 +289,17 @@ impl Options {
                     format!("{r} is not > 0; give the lamp's radius in metres"),
                 ));
             }
-            lights.extend(ps.iter().map(|&position| Light::Sphere {
-                position,
-                radius_m: r,
-            }));
+            lights.extend(ps.iter().map(|&position| Light::Sphere { position, radius_m: r }));
         }
         if lights.is_empty() {
-            lights.push(Light::Directional {
-                to_light: DVec3::from(DEFAULT_LIGHT).normalize(),
-                radius,
-            });
+            lights.push(Light::Directional { to_light: DVec3::from(DEFAULT_LIGHT).normalize(), radius });
         }
         let mut views: Vec<View> = Vec::new();
         let mut vdirs = self.view_dir.clone().unwrap_or_default();
         if let Some(set) = &self.view_set {
             vdirs.extend(direction_set(set, "--view-set")?);
         }
-        views.extend(
-            vdirs
-                .iter()
-                .map(|&d| unit(d, "--view-dir").map(View::Distant))
-                .collect::<Result<Vec<_>, _>>()?,
-        );
+        views.extend(vdirs.iter().map(|&d| unit(d, "--view-dir").map(View::Distant)).collect::<Result<Vec<_>, _>>()?);
         views.extend(self.camera.iter().flatten().map(|&c| View::Camera(c)));
         if views.is_empty() {
             views.push(View::Distant(DVec3::from(DEFAULT_VIEW).normalize()));
@@ -368,20 +321,14 @@ impl Options {
                 .iter()
                 .zip(&views)
                 .enumerate()
-                .map(|(i, (&light, &view))| NamedLayer {
-                    name: format!("p{i:0w$}"),
-                    layer: Layer { light, view },
-                })
+                .map(|(i, (&light, &view))| NamedLayer { name: format!("p{i:0w$}"), layer: Layer { light, view } })
                 .collect()
         } else {
             let (wl, wv) = (digits(lights.len()), digits(views.len()));
             let mut v = Vec::new();
             for (i, &light) in lights.iter().enumerate() {
                 for (j, &view) in views.iter().enumerate() {
-                    v.push(NamedLayer {
-                        name: format!("l{i:0wl$}v{j:0wv$}"),
-                        layer: Layer { light, view },
-                    });
+                    v.push(NamedLayer { name: format!("l{i:0wl$}v{j:0wv$}"), layer: Layer { light, view } });
                 }
             }
             v
@@ -413,37 +360,20 @@ fn digits(n: usize) -> usize {
 }
 
 fn choice(flag: &str, got: &str, allowed: &[&str]) -> ParamError {
-    ParamError::new(
-        flag,
-        "",
-        format!("`{got}` is not one of: {}", allowed.join(", ")),
-    )
+    ParamError::new(flag, "", format!("`{got}` is not one of: {}", allowed.join(", ")))
 }
 
 fn unit(d: DVec3, flag: &str) -> Result<DVec3, ParamError> {
     if d.is_finite() && d.length_squared() > 1e-24 {
         Ok(d.normalize())
     } else {
-        Err(ParamError::new(
-            flag,
-            "",
-            format!(
-                "{:?} is not a direction; give a non-zero finite vector",
-                d.to_array()
-            ),
-        ))
+        Err(ParamError::new(flag, "", format!("{:?} is not a direction; give a non-zero finite vector", d.to_array())))
     }
 }
 
 fn vectors(s: &mut Section, key: &'static str) -> Result<Option<Vec<DVec3>>, ParamError> {
     let (origin, full) = (s.origin(), s.key(key));
-    let bad = || {
-        ParamError::new(
-            origin,
-            &full,
-            "must be [x, y, z] or a list of them, finite numbers",
-        )
-    };
+    let bad = || ParamError::new(origin, &full, "must be [x, y, z] or a list of them, finite numbers");
     let Some(v) = s.raw(key) else { return Ok(None) };
     let num = |v: &toml::Value| match v {
         toml::Value::Float(x) if x.is_finite() => Some(*x),
@@ -461,32 +391,20 @@ fn vectors(s: &mut Section, key: &'static str) -> Result<Option<Vec<DVec3>>, Par
     if a.iter().all(|x| !x.is_array()) {
         return one(v).map(|d| Some(vec![d])).ok_or_else(bad);
     }
-    a.iter()
-        .map(|x| one(x).ok_or_else(bad))
-        .collect::<Result<Vec<_>, _>>()
-        .map(Some)
+    a.iter().map(|x| one(x).ok_or_else(bad)).collect::<Result<Vec<_>, _>>().map(Some)
 }
 
 /// A set of unit directions around +Y (glTF up): `hemisphere:N` (Fibonacci spiral, even
 /// spread), `ring:ELEV_DEG:N` (N azimuths at one elevation), `grid:NELEV:NAZIM`.
 pub fn direction_set(spec: &str, flag: &str) -> Result<Vec<DVec3>, ParamError> {
     let bad = |why: &str| {
-        ParamError::new(
-            flag,
-            "",
-            format!("`{spec}` {why}; use hemisphere:N, ring:ELEV_DEG:N or grid:NELEV:NAZIM"),
-        )
+        ParamError::new(flag, "", format!("`{spec}` {why}; use hemisphere:N, ring:ELEV_DEG:N or grid:NELEV:NAZIM"))
     };
     let parts: Vec<&str> = spec.split(':').collect();
     let count = |s: &str| {
-        s.parse::<usize>()
-            .ok()
-            .filter(|&n| (1..=4096).contains(&n))
-            .ok_or_else(|| bad("needs a count in [1, 4096]"))
+        s.parse::<usize>().ok().filter(|&n| (1..=4096).contains(&n)).ok_or_else(|| bad("needs a count in [1, 4096]"))
     };
-    let dir = |elev: f64, azim: f64| {
-        DVec3::new(elev.cos() * azim.cos(), elev.sin(), elev.cos() * azim.sin())
-    };
+    let dir = |elev: f64, azim: f64| DVec3::new(elev.cos() * azim.cos(), elev.sin(), elev.cos() * azim.sin());
     match parts.as_slice() {
         ["hemisphere", n] => {
             let n = count(n)?;
@@ -506,9 +424,7 @@ pub fn direction_set(spec: &str, flag: &str) -> Result<Vec<DVec3>, ParamError> {
                 .ok()
                 .filter(|e| *e > 0.0 && *e <= 90.0)
                 .ok_or_else(|| bad("needs an elevation in (0, 90] degrees"))?;
-            Ok((0..n)
-                .map(|j| dir(e.to_radians(), 2.0 * PI * j as f64 / n as f64))
-                .collect())
+            Ok((0..n).map(|j| dir(e.to_radians(), 2.0 * PI * j as f64 / n as f64)).collect())
         }
         ["grid", ne, na] => {
             let (ne, na) = (count(ne)?, count(na)?);
@@ -533,11 +449,7 @@ mod tests {
     fn direction_sets_are_unit_and_above_the_horizon() {
         for spec in ["hemisphere:8", "ring:30:5", "grid:3:4"] {
             let v = direction_set(spec, "x").unwrap();
-            assert!(
-                v.iter()
-                    .all(|d| (d.length() - 1.0).abs() < 1e-12 && d.y > 0.0),
-                "{spec}"
-            );
+            assert!(v.iter().all(|d| (d.length() - 1.0).abs() < 1e-12 && d.y > 0.0), "{spec}");
         }
         assert_eq!(direction_set("grid:3:4", "x").unwrap().len(), 12);
         let ring = direction_set("ring:30:4", "x").unwrap();
@@ -545,16 +457,8 @@ mod tests {
         // An even spread: the mean of a Fibonacci hemisphere points up.
         let h = direction_set("hemisphere:64", "x").unwrap();
         let m: DVec3 = h.iter().sum::<DVec3>() / 64.0;
-        assert!(
-            m.x.abs() < 0.05 && m.z.abs() < 0.05 && (m.y - 0.5).abs() < 0.01,
-            "{m:?}"
-        );
-        assert!(
-            direction_set("cone:3", "--light-set")
-                .unwrap_err()
-                .to_string()
-                .contains("hemisphere:N")
-        );
+        assert!(m.x.abs() < 0.05 && m.z.abs() < 0.05 && (m.y - 0.5).abs() < 0.01, "{m:?}");
+        assert!(direction_set("cone:3", "--light-set").unwrap_err().to_string().contains("hemisphere:N"));
     }
 
     #[test]
@@ -586,15 +490,8 @@ mod tests {
 
     #[test]
     fn flags_override_the_scene_file() {
-        let file = Options {
-            resolution: Some(64),
-            seed: Some(3),
-            ..Options::default()
-        };
-        let flags = Options {
-            seed: Some(5),
-            ..Options::default()
-        };
+        let file = Options { resolution: Some(64), seed: Some(3), ..Options::default() };
+        let flags = Options { seed: Some(5), ..Options::default() };
         let o = file.overlay(flags);
         assert_eq!((o.resolution, o.seed), (Some(64), Some(5)));
     }
@@ -603,10 +500,7 @@ mod tests {
     fn unknown_scene_key_names_the_nearest() {
         let t = parse_toml("s.toml", "[light]\nradius_degs = 1\n").unwrap();
         let e = Options::from_table("s.toml", &t).unwrap_err();
-        assert!(
-            e.to_string().contains("did you mean `light.radius_deg`"),
-            "{e}"
-        );
+        assert!(e.to_string().contains("did you mean `light.radius_deg`"), "{e}");
     }
 
     #[test]
@@ -617,16 +511,8 @@ mod tests {
             pair: Some(true),
             ..Options::default()
         };
-        assert!(
-            o.build()
-                .unwrap_err()
-                .to_string()
-                .contains("cannot be zipped")
-        );
-        let o = Options {
-            view_set: Some("ring:30:3".into()),
-            ..o
-        };
+        assert!(o.build().unwrap_err().to_string().contains("cannot be zipped"));
+        let o = Options { view_set: Some("ring:30:3".into()), ..o };
         assert_eq!(o.build().unwrap().layers.len(), 3);
     }
 }

@@ -17,12 +17,7 @@ pub struct Shape {
 /// A grid of `(n + 1)^2` vertices over `f(u, v)`, `u, v` in [0, 1], two triangles per quad,
 /// wound counter-clockwise seen from the side the normals point to.
 fn grid(n: u32, f: impl Fn(f32, f32) -> (Vec3, Vec3)) -> Shape {
-    let mut s = Shape {
-        positions: Vec::new(),
-        normals: Vec::new(),
-        uvs: Some(Vec::new()),
-        triangles: Vec::new(),
-    };
+    let mut s = Shape { positions: Vec::new(), normals: Vec::new(), uvs: Some(Vec::new()), triangles: Vec::new() };
     for j in 0..=n {
         for i in 0..=n {
             let (u, v) = (i as f32 / n as f32, j as f32 / n as f32);
@@ -45,20 +40,14 @@ fn grid(n: u32, f: impl Fn(f32, f32) -> (Vec3, Vec3)) -> Shape {
 
 /// A square of side `size` m in the XZ plane facing +Y, centred at the origin, UVs over [0, 1].
 pub fn plane(size: f32) -> Shape {
-    grid(1, |u, v| {
-        (Vec3::new((u - 0.5) * size, 0.0, (v - 0.5) * size), Vec3::Y)
-    })
+    grid(1, |u, v| (Vec3::new((u - 0.5) * size, 0.0, (v - 0.5) * size), Vec3::Y))
 }
 
 /// A sphere of radius `r` m with latitude-longitude UVs (`n` segments both ways).
 pub fn sphere(r: f32, n: u32) -> Shape {
     grid(n, |u, v| {
         let (phi, theta) = (-2.0 * PI * u, PI * v);
-        let d = Vec3::new(
-            theta.sin() * phi.cos(),
-            theta.cos(),
-            theta.sin() * phi.sin(),
-        );
+        let d = Vec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
         (d * r, d)
     })
 }

@@ -34,22 +34,13 @@ fn monte_carlo(model: &Model, g: &CellGeometry, m: u64, seed: u64) -> Mc {
     }
     let mf = m as f64;
     let mean = s1.map(|x| x / mf);
-    let se =
-        std::array::from_fn(|c| ((s2[c] / mf - mean[c] * mean[c]).max(0.0) / (mf - 1.0)).sqrt());
-    Mc {
-        mean,
-        se,
-        count: n / mf,
-        counts,
-    }
+    let se = std::array::from_fn(|c| ((s2[c] / mf - mean[c] * mean[c]).max(0.0) / (mf - 1.0)).sqrt());
+    Mc { mean, se, count: n / mf, counts }
 }
 
 /// A cell area giving `<N>` = `target` at geometry `g`.
 fn area_for(model: &Model, g: &CellGeometry, target: f64) -> f64 {
-    let unit = model
-        .cell(&CellGeometry { area_m2: 1.0, ..*g })
-        .unwrap()
-        .expected_count;
+    let unit = model.cell(&CellGeometry { area_m2: 1.0, ..*g }).unwrap().expected_count;
     target / unit
 }
 
@@ -66,14 +57,7 @@ fn geometry(l: (f64, f64), v: (f64, f64)) -> CellGeometry {
 
 /// Checks the identity at one geometry: the map mean equals `f cos theta'` within 4 standard
 /// errors, the analytic mean written per cell equals the reference, and the mean count is `<N>`.
-fn check_identity(
-    paint: &Paint,
-    settings: Settings,
-    l: (f64, f64),
-    v: (f64, f64),
-    target_n: f64,
-    m: u64,
-) {
+fn check_identity(paint: &Paint, settings: Settings, l: (f64, f64), v: (f64, f64), target_n: f64, m: u64) {
     let model = Model::new(paint, settings).unwrap();
     let mut g = geometry(l, v);
     g.area_m2 = area_for(&model, &g, target_n);
@@ -85,11 +69,7 @@ fn check_identity(
         let want = f[c] * cos_l;
         assert!(want > 0.0);
         // The per-cell analytic mean is exact up to the table's interpolation error.
-        assert!(
-            (cell.mean()[c] / want - 1.0).abs() < 1e-4,
-            "analytic mean {} vs reference {want}",
-            cell.mean()[c]
-        );
+        assert!((cell.mean()[c] / want - 1.0).abs() < 1e-4, "analytic mean {} vs reference {want}", cell.mean()[c]);
         let z = (mc.mean[c] - want) / mc.se[c];
         assert!(
             z.abs() < 4.0,
@@ -98,18 +78,9 @@ fn check_identity(
             mc.mean[c]
         );
     }
-    let var_n = if target_n < settings.bernoulli_below {
-        target_n * (1.0 - target_n)
-    } else {
-        target_n
-    };
+    let var_n = if target_n < settings.bernoulli_below { target_n * (1.0 - target_n) } else { target_n };
     let z = (mc.count - cell.expected_count) / (var_n / m as f64).sqrt();
-    assert!(
-        z.abs() < 4.0,
-        "mean count {} vs {} ({z:.2} se)",
-        mc.count,
-        cell.expected_count
-    );
+    assert!(z.abs() < 4.0, "mean count {} vs {} ({z:.2} se)", mc.count, cell.expected_count);
 }
 
 const M: u64 = 1_000_000;
@@ -117,50 +88,22 @@ const M: u64 = 1_000_000;
 #[test]
 fn identity_at_normal_incidence() {
     // Light straight above; the viewer 8 degrees off, still inside the 10 degree flake spread.
-    check_identity(
-        &paint::preset("silver").unwrap(),
-        Settings::default(),
-        (0.0, 0.0),
-        (8.0, 180.0),
-        1.0,
-        M,
-    );
+    check_identity(&paint::preset("silver").unwrap(), Settings::default(), (0.0, 0.0), (8.0, 180.0), 1.0, M);
 }
 
 #[test]
 fn identity_at_60_degree_light() {
-    check_identity(
-        &paint::preset("silver").unwrap(),
-        Settings::default(),
-        (60.0, 0.0),
-        (50.0, 170.0),
-        1.0,
-        M,
-    );
+    check_identity(&paint::preset("silver").unwrap(), Settings::default(), (60.0, 0.0), (50.0, 170.0), 1.0, M);
 }
 
 #[test]
 fn identity_at_85_degree_light() {
-    check_identity(
-        &paint::preset("silver").unwrap(),
-        Settings::default(),
-        (85.0, 10.0),
-        (80.0, 180.0),
-        1.0,
-        M,
-    );
+    check_identity(&paint::preset("silver").unwrap(), Settings::default(), (85.0, 10.0), (80.0, 180.0), 1.0, M);
 }
 
 #[test]
 fn identity_at_89_degree_view() {
-    check_identity(
-        &paint::preset("silver").unwrap(),
-        Settings::default(),
-        (70.0, 0.0),
-        (89.0, 175.0),
-        1.0,
-        M,
-    );
+    check_identity(&paint::preset("silver").unwrap(), Settings::default(), (70.0, 0.0), (89.0, 175.0), 1.0, M);
 }
 
 #[test]
@@ -184,30 +127,13 @@ fn identity_below_total_internal_reflection() {
 
 #[test]
 fn identity_in_the_bernoulli_regime() {
-    check_identity(
-        &paint::preset("silver").unwrap(),
-        Settings::default(),
-        (40.0, 0.0),
-        (40.0, 180.0),
-        0.05,
-        4 * M,
-    );
+    check_identity(&paint::preset("silver").unwrap(), Settings::default(), (40.0, 0.0), (40.0, 180.0), 0.05, 4 * M);
 }
 
 #[test]
 fn identity_in_the_central_limit_regime() {
-    let s = Settings {
-        normal_above: 50.0,
-        ..Settings::default()
-    };
-    check_identity(
-        &paint::preset("silver").unwrap(),
-        s,
-        (40.0, 0.0),
-        (40.0, 180.0),
-        200.0,
-        200_000,
-    );
+    let s = Settings { normal_above: 50.0, ..Settings::default() };
+    check_identity(&paint::preset("silver").unwrap(), s, (40.0, 0.0), (40.0, 180.0), 200.0, 200_000);
 }
 
 #[test]
@@ -218,11 +144,7 @@ fn depth_attenuation_with_coloured_binder_in_both_models() {
     p.absorption_per_m = [2e4, 6e4, 1.2e5];
     p.transmittance = [0.5, 0.2, 0.0];
     for depth_model in [DepthModel::Masking, DepthModel::NoMasking] {
-        let s = Settings {
-            depth_model,
-            depth_cutoff: 0.0,
-            ..Settings::default()
-        };
+        let s = Settings { depth_model, depth_cutoff: 0.0, ..Settings::default() };
         check_identity(&p, s, (45.0, 0.0), (45.0, 180.0), 2.0, M);
     }
 }
@@ -250,11 +172,7 @@ fn count_per_cell_is_poisson_and_bernoulli_below_the_threshold() {
         let mc = monte_carlo(&model, &g, m, 5);
         let lambda = model.cell(&g).unwrap().expected_count;
         let pmf: Vec<f64> = if lambda < 0.1 {
-            assert_eq!(
-                mc.counts[2..].iter().sum::<u64>(),
-                0,
-                "bernoulli regime drew 2 or more"
-            );
+            assert_eq!(mc.counts[2..].iter().sum::<u64>(), 0, "bernoulli regime drew 2 or more");
             vec![1.0 - lambda, lambda]
         } else {
             let mut p = vec![(-lambda).exp()];
@@ -276,10 +194,7 @@ fn count_per_cell_is_poisson_and_bernoulli_below_the_threshold() {
         }
         let dof = (bins - 1) as f64;
         assert!(dof >= 1.0);
-        assert!(
-            chi2 < dof + 4.0 * (2.0 * dof).sqrt(),
-            "<N> {lambda}: chi2 {chi2} on {dof} dof"
-        );
+        assert!(chi2 < dof + 4.0 * (2.0 * dof).sqrt(), "<N> {lambda}: chi2 {chi2} on {dof} dof");
     }
 }
 
@@ -289,18 +204,11 @@ fn brdf_is_symmetric_in_light_and_view() {
         let p = paint::preset(name).unwrap();
         let model = Model::new(&p, Settings::default()).unwrap();
         let sun = AngularRadius::from_deg(SUN, "test").unwrap();
-        for (l, v) in [
-            ((10.0, 0.0), (20.0, 170.0)),
-            ((60.0, 40.0), (45.0, 200.0)),
-            ((80.0, 0.0), (75.0, 190.0)),
-        ] {
+        for (l, v) in [((10.0, 0.0), (20.0, 170.0)), ((60.0, 40.0), (45.0, 200.0)), ((80.0, 0.0), (75.0, 190.0))] {
             let a = model.brdf(DVec3::Y, dir(l.0, l.1), dir(v.0, v.1), sun).f;
             let b = model.brdf(DVec3::Y, dir(v.0, v.1), dir(l.0, l.1), sun).f;
             for c in 0..3 {
-                assert!(
-                    a[c] > 0.0 && (a[c] / b[c] - 1.0).abs() < 1e-9,
-                    "{name}: {a:?} vs {b:?}"
-                );
+                assert!(a[c] > 0.0 && (a[c] / b[c] - 1.0).abs() < 1e-9, "{name}: {a:?} vs {b:?}");
             }
         }
     }
@@ -311,10 +219,7 @@ fn halving_the_light_makes_sparkles_four_times_rarer_and_brighter() {
     let p = paint::preset("silver").unwrap();
     let model = Model::new(&p, Settings::default()).unwrap();
     let g = geometry((30.0, 0.0), (32.0, 180.0));
-    let half = CellGeometry {
-        light_radius: g.light_radius / 2.0,
-        ..g
-    };
+    let half = CellGeometry { light_radius: g.light_radius / 2.0, ..g };
     let (a, b) = (model.cell(&g).unwrap(), model.cell(&half).unwrap());
     assert!((a.expected_count / b.expected_count - 4.0).abs() < 1e-12);
     for c in 0..3 {
@@ -326,11 +231,7 @@ fn halving_the_light_makes_sparkles_four_times_rarer_and_brighter() {
 #[test]
 fn zero_light_radius_is_rejected() {
     let e = AngularRadius::from_deg(0.0, "--light-radius-deg").unwrap_err();
-    assert!(
-        e.to_string()
-            .starts_with("--light-radius-deg: light angular radius 0 rad"),
-        "{e}"
-    );
+    assert!(e.to_string().starts_with("--light-radius-deg: light angular radius 0 rad"), "{e}");
     assert!(AngularRadius::from_deg(-1.0, "x").is_err());
     assert!(AngularRadius::from_deg(f64::NAN, "x").is_err());
 }
@@ -342,12 +243,7 @@ fn cells_give_identical_bits_in_any_order() {
     let mut g = geometry((30.0, 0.0), (30.0, 180.0));
     g.area_m2 = area_for(&model, &g, 3.0);
     let cell = model.cell(&g).unwrap();
-    let eval = |i: u64| {
-        model
-            .sample(&cell, &mut CellRng::new(99, 4, i))
-            .luminance
-            .map(f64::to_bits)
-    };
+    let eval = |i: u64| model.sample(&cell, &mut CellRng::new(99, 4, i)).luminance.map(f64::to_bits);
     let forward: Vec<_> = (0..5000).map(eval).collect();
     // A fixed permutation (multiplication by a unit modulo 5000) instead of the identity order.
     let mut shuffled = vec![[0u64; 3]; 5000];

@@ -1,41 +1,22 @@
 //! The bake pipeline end to end: physics on flat and curved meshes, the unwrap round trip, and
 //! byte-identical output for any thread count.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use glam::{DVec3, Quat, Vec3};
 use sparklebake::bake::{Layer, Light, View, Want, bake_layer};
 
-const ALL: Want = Want {
-    sparkles: true,
-    mean: true,
-};
+#[path = "common/cli.rs"]
+mod cli;
+use cli::{bin, run_ok, scratch};
+
+const ALL: Want = Want { sparkles: true, mean: true };
 use sparklebake::output::read_exr;
 use sparklebake::paint;
 use sparklebake::raster::rasterize;
 use sparklebake::shapes;
 use sparklebake::sparkle::{AngularRadius, CellGeometry, Model, Settings};
 use sparklebake::unwrap::{UvMesh, UvSource};
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sparklebake-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sparklebake"))
-}
-
-fn run_ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "command failed: {stderr}");
-    assert!(!stderr.contains("panicked"));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
 
 fn uv_mesh(s: shapes::Shape, rotation: Quat) -> UvMesh {
     UvMesh {
@@ -68,10 +49,7 @@ fn plane_identity(rotation: Quat, light: DVec3, view: DVec3) {
         let (mut s1, mut s2, mut analytic) = (0.0, 0.0, 0.0);
         for (l, mean) in v.luminance.iter().zip(&v.mean) {
             // One geometry, up to the f32 rounding of the rotated, interpolated normals.
-            assert!(
-                (mean[c] / v.mean[0][c] - 1.0).abs() < 1e-4,
-                "a flat plane has one geometry"
-            );
+            assert!((mean[c] / v.mean[0][c] - 1.0).abs() < 1e-4, "a flat plane has one geometry");
             s1 += l[c] as f64;
             s2 += (l[c] as f64).powi(2);
             analytic += mean[c] as f64;
@@ -79,10 +57,7 @@ fn plane_identity(rotation: Quat, light: DVec3, view: DVec3) {
         let (mean, analytic) = (s1 / m, analytic / m);
         let se = ((s2 / m - mean * mean) / (m - 1.0)).sqrt();
         let z = (mean - analytic) / se;
-        assert!(
-            z.abs() < 4.0,
-            "channel {c}: map mean {mean} vs analytic {analytic} ({z:.2} se)"
-        );
+        assert!(z.abs() < 4.0, "channel {c}: map mean {mean} vs analytic {analytic} ({z:.2} se)");
     }
     let n_mean = v.sparkles / m;
     // Per-texel <N> from the model at the plane's geometry.
@@ -100,25 +75,14 @@ fn plane_identity(rotation: Quat, light: DVec3, view: DVec3) {
         .unwrap()
         .expected_count;
     assert!((v.max_expected / expected - 1.0).abs() < 1e-4);
-    let var = if expected < 0.1 {
-        expected * (1.0 - expected)
-    } else {
-        expected
-    };
+    let var = if expected < 0.1 { expected * (1.0 - expected) } else { expected };
     let z = (n_mean - expected) / (var / m).sqrt();
-    assert!(
-        z.abs() < 4.0,
-        "mean count {n_mean} vs {expected} ({z:.2} se)"
-    );
+    assert!(z.abs() < 4.0, "mean count {n_mean} vs {expected} ({z:.2} se)");
 }
 
 #[test]
 fn flat_plane_map_mean_is_the_analytic_mean() {
-    plane_identity(
-        Quat::IDENTITY,
-        DVec3::new(-0.5, 1.0, 0.1),
-        DVec3::new(0.45, 1.0, -0.05),
-    );
+    plane_identity(Quat::IDENTITY, DVec3::new(-0.5, 1.0, 0.1), DVec3::new(0.45, 1.0, -0.05));
 }
 
 #[test]
@@ -136,39 +100,21 @@ fn sphere_mean_peaks_where_the_normal_is_the_half_vector() {
     let paint = paint::preset("silver").unwrap();
     let model = Model::new(&paint, Settings::default()).unwrap();
     let set = rasterize(&uv_mesh(shapes::sphere(0.5, 64), Quat::IDENTITY), 256, 0);
-    let (light, view) = (
-        DVec3::new(0.6, 0.8, 0.2).normalize(),
-        DVec3::new(-0.3, 0.5, 0.8).normalize(),
-    );
+    let (light, view) = (DVec3::new(0.6, 0.8, 0.2).normalize(), DVec3::new(-0.3, 0.5, 0.8).normalize());
     let layer = Layer {
-        light: Light::Directional {
-            to_light: light,
-            radius: AngularRadius::from_deg(0.267, "test").unwrap(),
-        },
+        light: Light::Directional { to_light: light, radius: AngularRadius::from_deg(0.267, "test").unwrap() },
         view: View::Distant(view),
     };
     let v = bake_layer(&model, &set, &layer, 0, 1, false, ALL, None);
     // The mean is f cos theta': the cosine pulls its peak towards the light by a few degrees.
     // f itself is symmetric in light and view, so it peaks where the normal is the half vector.
     let f = |i: usize| v.mean[i][1] as f64 / set.texels[i].normal.as_dvec3().dot(light).max(1e-9);
-    let peak = (0..set.texels.len())
-        .max_by(|&a, &b| f(a).total_cmp(&f(b)))
-        .unwrap();
+    let peak = (0..set.texels.len()).max_by(|&a, &b| f(a).total_cmp(&f(b))).unwrap();
     let half = (light + view).normalize();
-    let angle = set.texels[peak]
-        .normal
-        .as_dvec3()
-        .dot(half)
-        .acos()
-        .to_degrees();
+    let angle = set.texels[peak].normal.as_dvec3().dot(half).acos().to_degrees();
     // Neighbouring texels differ in normal by about 1.4 degrees.
     assert!(angle < 1.5, "f peaks {angle} degrees from the half vector");
-    let (mean_peak, _) = v
-        .mean
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1[1].total_cmp(&b.1[1]))
-        .unwrap();
+    let (mean_peak, _) = v.mean.iter().enumerate().max_by(|a, b| a.1[1].total_cmp(&b.1[1])).unwrap();
     let n = set.texels[mean_peak].normal.as_dvec3();
     assert!(
         n.dot(half).acos().to_degrees() < 6.0 && n.dot(light) > half.dot(light),
@@ -197,63 +143,34 @@ fn sphere_mean_peaks_where_the_normal_is_the_half_vector() {
     }
     for (k, (drawn, analytic, var, _)) in regions.iter().enumerate() {
         let z = (drawn - analytic) / var.sqrt();
-        assert!(
-            *analytic > 0.0 && z.abs() < 4.0,
-            "region {k}: drawn {drawn} vs analytic {analytic} ({z:.2} se)"
-        );
+        assert!(*analytic > 0.0 && z.abs() < 4.0, "region {k}: drawn {drawn} vs analytic {analytic} ({z:.2} se)");
     }
     let per_texel = regions.map(|r| r.1 / r.3);
-    assert!(
-        per_texel[0] > 3.0 * per_texel[1],
-        "the highlight is not brighter: {per_texel:?}"
-    );
+    assert!(per_texel[0] > 3.0 * per_texel[1], "the highlight is not brighter: {per_texel:?}");
 }
 
 #[test]
 fn mesh_without_uvs_unwraps_bakes_and_round_trips() {
     let dir = scratch("unwrap");
     let out = dir.join("panel.exr");
-    let stdout = run_ok(
-        bin()
-            .args([
-                "bake",
-                "--mesh",
-                "meshes/panel.glb",
-                "--resolution",
-                "256",
-                "--out",
-            ])
-            .arg(&out),
-    );
+    let stdout = run_ok(bin().args(["bake", "--mesh", "meshes/panel.glb", "--resolution", "256", "--out"]).arg(&out));
     assert!(stdout.contains("baked"), "{stdout}");
     let input = sparklebake::mesh::load(Path::new("meshes/panel.glb")).unwrap();
     assert!(input.uvs.is_none());
     let baked = sparklebake::mesh::load(&dir.join("panel.glb")).unwrap();
     assert_eq!(baked.triangles.len(), input.triangles.len());
     let uvs = baked.uvs.expect("the written mesh has TEXCOORD_0");
-    assert!(
-        uvs.iter()
-            .all(|uv| uv.x >= 0.0 && uv.x <= 1.0 && uv.y >= 0.0 && uv.y <= 1.0)
-    );
+    assert!(uvs.iter().all(|uv| uv.x >= 0.0 && uv.x <= 1.0 && uv.y >= 0.0 && uv.y <= 1.0));
     // The written UVs address the atlas: re-baking with them covers as many texels.
     let exr = read_exr(&out).unwrap();
     let coverage = exr.channel("A").unwrap();
     let cells = coverage.iter().filter(|&&a| a > 0.0).count();
     assert!(cells > 256 * 256 / 3, "only {cells} cells");
     for name in ["R", "G", "B", "N", "mean.R", "mean.G", "mean.B", "A"] {
-        assert!(
-            exr.channel(name)
-                .unwrap()
-                .iter()
-                .all(|x| x.is_finite() && *x >= 0.0),
-            "channel {name}"
-        );
+        assert!(exr.channel(name).unwrap().iter().all(|x| x.is_finite() && *x >= 0.0), "channel {name}");
     }
     let meta = exr.metadata.unwrap();
-    assert!(
-        meta.contains("\"paint\": \"silver\"") && meta.contains("\"seed\": 1"),
-        "{meta}"
-    );
+    assert!(meta.contains("\"paint\": \"silver\"") && meta.contains("\"seed\": 1"), "{meta}");
     assert!(dir.join("panel.png").is_file() && dir.join("panel.json").is_file());
     let again = dir.join("again.exr");
     run_ok(
@@ -263,17 +180,8 @@ fn mesh_without_uvs_unwraps_bakes_and_round_trips() {
             .arg("--out")
             .arg(&again),
     );
-    let cells_again = read_exr(&again)
-        .unwrap()
-        .channel("A")
-        .unwrap()
-        .iter()
-        .filter(|&&a| a > 0.0)
-        .count();
-    assert!(
-        (cells_again as f64 / cells as f64 - 1.0).abs() < 0.01,
-        "{cells_again} vs {cells}"
-    );
+    let cells_again = read_exr(&again).unwrap().channel("A").unwrap().iter().filter(|&&a| a > 0.0).count();
+    assert!((cells_again as f64 / cells as f64 - 1.0).abs() < 0.01, "{cells_again} vs {cells}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -284,16 +192,7 @@ fn output_bytes_do_not_depend_on_the_thread_count() {
         let out = dir.join(format!("t{threads}.exr"));
         run_ok(
             bin()
-                .args([
-                    "bake",
-                    "--mesh",
-                    "meshes/sphere.glb",
-                    "--resolution",
-                    "128",
-                    "--threads",
-                    threads,
-                    "--out",
-                ])
+                .args(["bake", "--mesh", "meshes/sphere.glb", "--resolution", "128", "--threads", threads, "--out"])
                 .arg(&out),
         );
     }
@@ -302,15 +201,7 @@ fn output_bytes_do_not_depend_on_the_thread_count() {
         let b = std::fs::read(dir.join(format!("t2.{ext}"))).unwrap();
         assert!(a == b, "{ext} differs between 1 and 2 threads");
     }
-    let n: f32 = read_exr(&dir.join("t1.exr"))
-        .unwrap()
-        .channel("N")
-        .unwrap()
-        .iter()
-        .sum();
-    assert!(
-        n > 0.0,
-        "the scene must draw sparkles for the comparison to mean anything"
-    );
+    let n: f32 = read_exr(&dir.join("t1.exr")).unwrap().channel("N").unwrap().iter().sum();
+    assert!(n > 0.0, "the scene must draw sparkles for the comparison to mean anything");
     std::fs::remove_dir_all(&dir).ok();
 }

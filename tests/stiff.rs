@@ -43,21 +43,12 @@ fn cases() -> Vec<Case> {
     };
     let mut v = Vec::new();
     for eta in [1.0, 1.0001, 3.0, 0.7] {
-        v.push(base(
-            &format!("eta {eta}"),
-            Paint {
-                ior: eta,
-                ..silver.clone()
-            },
-        ));
+        v.push(base(&format!("eta {eta}"), Paint { ior: eta, ..silver.clone() }));
     }
     for th in [1e-12, 1e-6, 1.0, 1e3, 1e6] {
         // T ~ 2k at normal incidence, so k = T H / (2 H) gives about the wanted optical depth.
         let k = th / (2.0 * silver.thickness_m);
-        let mut p = Paint {
-            absorption_per_m: [k, 2.0 * k, 0.5 * k],
-            ..silver.clone()
-        };
+        let mut p = Paint { absorption_per_m: [k, 2.0 * k, 0.5 * k], ..silver.clone() };
         if th < 1e-3 {
             p.ds_per_m = th / silver.thickness_m; // flakes themselves add optical depth
         }
@@ -83,18 +74,10 @@ fn cases() -> Vec<Case> {
         v.push(c);
     }
     for sigma in [0.1f64, 60.0] {
-        let p = Paint {
-            orientation: Orientation::Gaussian {
-                sigma_rad: sigma.to_radians(),
-            },
-            ..silver.clone()
-        };
+        let p = Paint { orientation: Orientation::Gaussian { sigma_rad: sigma.to_radians() }, ..silver.clone() };
         v.push(base(&format!("sigma {sigma} deg"), p));
     }
-    let wide = Paint {
-        flake_area_sd_m2: 3.0 * silver.flake_area_m2,
-        ..silver.clone()
-    };
+    let wide = Paint { flake_area_sd_m2: 3.0 * silver.flake_area_m2, ..silver.clone() };
     v.push(base("S spread 3x mean", wide));
     v
 }
@@ -117,13 +100,8 @@ fn extreme_cases_are_finite_and_keep_the_identity() {
             let reference = f_reference(&case.paint, &model, l, v);
             let Some(unit) = model.cell(&g) else {
                 // No cell means no sparkle is possible; the analytic BRDF must agree.
-                let zero =
-                    reference.is_none_or(|f| f.iter().all(|&x| x == 0.0) || case.paint.ior < 1.0);
-                assert!(
-                    zero,
-                    "{}: geometry {gi}: model has no cell, reference {reference:?}",
-                    case.name
-                );
+                let zero = reference.is_none_or(|f| f.iter().all(|&x| x == 0.0) || case.paint.ior < 1.0);
+                assert!(zero, "{}: geometry {gi}: model has no cell, reference {reference:?}", case.name);
                 continue;
             };
             g.area_m2 = match case.area {
@@ -142,17 +120,10 @@ fn extreme_cases_are_finite_and_keep_the_identity() {
             let mut sum = [0.0; 3];
             for i in 0..m {
                 let s = model.sample(&cell, &mut CellRng::new(1, gi as u64, i));
-                assert!(
-                    s.count.is_finite() && s.count >= 0.0,
-                    "{what}: count {}",
-                    s.count
-                );
+                assert!(s.count.is_finite() && s.count >= 0.0, "{what}: count {}", s.count);
                 for c in 0..3 {
                     let x = s.luminance[c];
-                    assert!(
-                        x.is_finite() && x >= 0.0,
-                        "{what}: cell {i} channel {c}: {x}"
-                    );
+                    assert!(x.is_finite() && x >= 0.0, "{what}: cell {i} channel {c}: {x}");
                     sum[c] += x;
                 }
             }

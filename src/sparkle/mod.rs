@@ -78,11 +78,7 @@ impl Settings {
         if let Evaluation::Table(n) = self.p_evaluation {
             Bounds::closed(2.0, 16_777_216.0).check(origin, "table-size", table(n))?;
         }
-        Bounds::closed(2.0, 16_777_216.0).check(
-            origin,
-            "sigma-table-size",
-            table(self.sigma_table),
-        )?;
+        Bounds::closed(2.0, 16_777_216.0).check(origin, "sigma-table-size", table(self.sigma_table))?;
         Bounds::closed(0.0, 1.0).check(origin, "bernoulli-threshold", self.bernoulli_below)?;
         Bounds::closed(1.0, f64::MAX).check(origin, "normal-threshold", self.normal_above)?;
         Bounds::closed(0.0, 0.5).check(origin, "depth-cutoff", self.depth_cutoff)?;
@@ -230,11 +226,7 @@ impl Model {
         settings.validate("settings")?;
         let (mean, sd) = (paint.flake_area_m2, paint.flake_area_sd_m2);
         let (mean_area, mean_area_sq) = truncated_normal_moments(mean, sd);
-        let tables = FlakeTables::new(
-            &paint.orientation,
-            settings.p_evaluation,
-            settings.sigma_table,
-        );
+        let tables = FlakeTables::new(&paint.orientation, settings.p_evaluation, settings.sigma_table);
         Ok(Model {
             settings,
             tables,
@@ -246,15 +238,9 @@ impl Model {
             mean_area_m2: mean_area,
             mean_area_sq_m4: mean_area_sq,
             area: (mean, sd),
-            tau_fixed: std::array::from_fn(|c| {
-                paint.absorption_per_m[c] + paint.scattering_per_m[c]
-            }),
+            tau_fixed: std::array::from_fn(|c| paint.absorption_per_m[c] + paint.scattering_per_m[c]),
             tau_flakes: std::array::from_fn(|c| paint.ds_per_m * (1.0 - paint.transmittance[c])),
-            cutoff_depth_t: if settings.depth_cutoff > 0.0 {
-                -settings.depth_cutoff.ln()
-            } else {
-                f64::INFINITY
-            },
+            cutoff_depth_t: if settings.depth_cutoff > 0.0 { -settings.depth_cutoff.ln() } else { f64::INFINITY },
         })
     }
 
@@ -271,13 +257,7 @@ impl Model {
     /// Refraction and the specular flake normal; `None` when no flake can mirror the light into
     /// the viewer (opposite sides, grazing, or total internal reflection).
     #[inline]
-    pub fn refract(
-        &self,
-        normal: DVec3,
-        to_light: DVec3,
-        to_view: DVec3,
-        double_sided: bool,
-    ) -> Option<Refracted> {
+    pub fn refract(&self, normal: DVec3, to_light: DVec3, to_view: DVec3, double_sided: bool) -> Option<Refracted> {
         let mut n = normal;
         let mut cl = n.dot(to_light);
         let mut cv = n.dot(to_view);
@@ -311,14 +291,10 @@ impl Model {
     /// `T` per channel: the attenuation exponent per unit depth, down and back, 1/m.
     #[inline]
     pub fn attenuation(&self, r: &Refracted) -> [f64; 3] {
-        let (sl, sv) = (
-            self.tables.sigma(r.cos_theta_lp),
-            self.tables.sigma(r.cos_theta_vp),
-        );
+        let (sl, sv) = (self.tables.sigma(r.cos_theta_lp), self.tables.sigma(r.cos_theta_vp));
         let (il, iv) = (1.0 / r.cos_theta_lp, 1.0 / r.cos_theta_vp);
         std::array::from_fn(|c| {
-            (self.tau_fixed[c] + self.tau_flakes[c] * sl) * il
-                + (self.tau_fixed[c] + self.tau_flakes[c] * sv) * iv
+            (self.tau_fixed[c] + self.tau_flakes[c] * sl) * il + (self.tau_fixed[c] + self.tau_flakes[c] * sv) * iv
         })
     }
 
@@ -337,24 +313,17 @@ impl Model {
         let delta2 = g.light_radius * g.light_radius;
         // Eq. (4), with the light's size inside the binder from eq. (7).
         let pr = p * delta2 * r.cos_theta_l / (8.0 * eta2 * r.cos_theta_lp * r.cos_alpha);
-        let depth_m = if t_min > 0.0 {
-            h.min(self.cutoff_depth_t / t_min)
-        } else {
-            h
-        };
+        let depth_m = if t_min > 0.0 { h.min(self.cutoff_depth_t / t_min) } else { h };
         let (depth_rate, expected_count) = match self.settings.depth_model {
             DepthModel::Masking => (0.0, g.area_m2 * self.nu_per_m3 * depth_m * pr), // eq. (5)
-            DepthModel::NoMasking => (
-                t_min,
-                g.area_m2 * self.nu_per_m3 * pr * depth_integral(t_min, depth_m),
-            ), // eq. (6)
+            DepthModel::NoMasking => (t_min, g.area_m2 * self.nu_per_m3 * pr * depth_integral(t_min, depth_m)), // eq. (6)
         };
         let fresnel_flake = schlick(self.f0, r.cos_alpha);
         // Section 6: L = sum_k r_p T_eta S_k cos(alpha) exp(-T z_k) / (pi Delta² A cos theta_p).
         let k = r.transmission * r.cos_alpha / (PI * delta2 * g.area_m2 * r.cos_theta_vp);
         // Section 7: f cos theta' = DS P r_p T_eta cos theta' (1 - exp(-T H)) / T / (8 pi eta² cos theta_p cos theta'_p).
-        let m = self.ds_per_m * p * r.transmission * r.cos_theta_l
-            / (8.0 * PI * eta2 * r.cos_theta_vp * r.cos_theta_lp);
+        let m =
+            self.ds_per_m * p * r.transmission * r.cos_theta_l / (8.0 * PI * eta2 * r.cos_theta_vp * r.cos_theta_lp);
         Some(Cell {
             expected_count,
             sparkle_scale: fresnel_flake.map(|f| f * k),
@@ -387,21 +356,14 @@ impl Model {
                 l[c] += cell.sparkle_scale[c] * s * (-cell.atten_rate[c] * z).exp();
             }
         }
-        Sample {
-            luminance: l,
-            count: n as f64,
-        }
+        Sample { luminance: l, count: n as f64 }
     }
 
     /// Depth of one sparkle from the density `~ exp(-depth_rate z)` on `[0, depth_m]`, by inversion.
     #[inline]
     fn draw_depth(&self, cell: &Cell, u: f64) -> f64 {
         let x = cell.depth_rate * cell.depth_m;
-        let z = if x < 1e-9 {
-            u * cell.depth_m
-        } else {
-            -(u * (-x).exp_m1()).ln_1p() / cell.depth_rate
-        };
+        let z = if x < 1e-9 { u * cell.depth_m } else { -(u * (-x).exp_m1()).ln_1p() / cell.depth_rate };
         z.clamp(0.0, cell.depth_m)
     }
 
@@ -414,10 +376,7 @@ impl Model {
         let mut l = [0.0; 3];
         for c in 0..3 {
             let a = cell.atten_rate[c];
-            let e1 = cell.sparkle_scale[c]
-                * self.mean_area_m2
-                * depth_integral(cell.depth_rate + a, cell.depth_m)
-                / g0;
+            let e1 = cell.sparkle_scale[c] * self.mean_area_m2 * depth_integral(cell.depth_rate + a, cell.depth_m) / g0;
             let e2 = cell.sparkle_scale[c].powi(2)
                 * self.mean_area_sq_m4
                 * depth_integral(cell.depth_rate + 2.0 * a, cell.depth_m)
@@ -428,13 +387,9 @@ impl Model {
             // Cov(N, sum) = <N> E[L_k]: the correlation of count and sum is E[L_k] / sqrt(E[L_k²]).
             let rho = (e1 / e2.sqrt()).min(1.0);
             let sd = (mean_n * e2).sqrt();
-            l[c] =
-                (mean_n * e1 + sd * (rho * z1 + (1.0 - rho * rho).max(0.0).sqrt() * z2)).max(0.0);
+            l[c] = (mean_n * e1 + sd * (rho * z1 + (1.0 - rho * rho).max(0.0).sqrt() * z2)).max(0.0);
         }
-        Sample {
-            luminance: l,
-            count: (mean_n + mean_n.sqrt() * z1).round().max(0.0),
-        }
+        Sample { luminance: l, count: (mean_n + mean_n.sqrt() * z1).round().max(0.0) }
     }
 
     /// `E[L_k²] / E[L_k]²` of one sparkle: the factor by which the variance of the cell's sum
@@ -444,42 +399,22 @@ impl Model {
         std::array::from_fn(|c| {
             let a = cell.atten_rate[c];
             let m1 = self.mean_area_m2 * depth_integral(cell.depth_rate + a, cell.depth_m) / g0;
-            let m2 =
-                self.mean_area_sq_m4 * depth_integral(cell.depth_rate + 2.0 * a, cell.depth_m) / g0;
+            let m2 = self.mean_area_sq_m4 * depth_integral(cell.depth_rate + 2.0 * a, cell.depth_m) / g0;
             m2 / (m1 * m1)
         })
     }
 
     /// The flake BRDF and expected sparkle density at one geometry, for people tuning paints.
-    pub fn brdf(
-        &self,
-        normal: DVec3,
-        to_light: DVec3,
-        to_view: DVec3,
-        light: AngularRadius,
-    ) -> Brdf {
-        let g = CellGeometry {
-            normal,
-            to_light,
-            to_view,
-            light_radius: light.rad(),
-            area_m2: 1.0,
-            double_sided: false,
-        };
+    pub fn brdf(&self, normal: DVec3, to_light: DVec3, to_view: DVec3, light: AngularRadius) -> Brdf {
+        let g =
+            CellGeometry { normal, to_light, to_view, light_radius: light.rad(), area_m2: 1.0, double_sided: false };
         let r = self.refract(normal, to_light, to_view, false);
         let cell = self.cell(&g);
         let mean = cell.map_or([0.0; 3], |c| c.mean());
         let cos_l = r.map_or(0.0, |r| r.cos_theta_l);
         // Undo the depth cut-off and the no-masking depth weighting: nu H Pr with A = 1 m².
-        let count = cell.map_or(0.0, |c| {
-            c.expected_count * self.thickness_m / depth_integral(c.depth_rate, c.depth_m)
-        });
-        Brdf {
-            f: mean.map(|m| if cos_l > 0.0 { m / cos_l } else { 0.0 }),
-            mean,
-            count_per_m2: count,
-            refracted: r,
-        }
+        let count = cell.map_or(0.0, |c| c.expected_count * self.thickness_m / depth_integral(c.depth_rate, c.depth_m));
+        Brdf { f: mean.map(|m| if cos_l > 0.0 { m / cos_l } else { 0.0 }), mean, count_per_m2: count, refracted: r }
     }
 }
 
@@ -530,11 +465,7 @@ fn schlick(f0: [f64; 3], cos_alpha: f64) -> [f64; 3] {
 #[inline]
 pub fn depth_integral(t: f64, h: f64) -> f64 {
     let x = t * h;
-    if x.abs() < 1e-12 {
-        h
-    } else {
-        h * (-(-x).exp_m1() / x)
-    }
+    if x.abs() < 1e-12 { h } else { h * (-(-x).exp_m1() / x) }
 }
 
 /// `E[S]` and `E[S²]` of a normal of mean `mean > 0` and deviation `sd`, truncated to `S > 0`.

@@ -29,9 +29,7 @@ pub struct CellRng(Xoshiro256PlusPlus);
 impl CellRng {
     #[inline]
     pub fn new(seed: u64, layer: u64, cell: u64) -> Self {
-        CellRng(Xoshiro256PlusPlus::seed_from_u64(stream_key(
-            seed, layer, cell,
-        )))
+        CellRng(Xoshiro256PlusPlus::seed_from_u64(stream_key(seed, layer, cell)))
     }
 
     /// Uniform deviate in [0, 1) with 53 random bits.
@@ -98,9 +96,7 @@ impl CellRng {
             if k < 0.0 || (us < 0.013 && v > us) {
                 continue;
             }
-            if v.ln() + inv_alpha.ln() - (a / (us * us) + b).ln()
-                <= -lambda + k * loglam - ln_factorial(k)
-            {
+            if v.ln() + inv_alpha.ln() - (a / (us * us) + b).ln() <= -lambda + k * loglam - ln_factorial(k) {
                 return k as u64;
             }
         }
@@ -192,19 +188,10 @@ mod tests {
     #[test]
     fn streams_are_fixed_by_key_not_by_order() {
         let a: Vec<f64> = (0..100).map(|c| CellRng::new(7, 2, c).uniform()).collect();
-        let b: Vec<f64> = (0..100)
-            .rev()
-            .map(|c| CellRng::new(7, 2, c).uniform())
-            .collect();
+        let b: Vec<f64> = (0..100).rev().map(|c| CellRng::new(7, 2, c).uniform()).collect();
         assert!(a.iter().eq(b.iter().rev()));
-        assert_ne!(
-            CellRng::new(7, 2, 3).uniform(),
-            CellRng::new(7, 3, 2).uniform()
-        );
-        assert_ne!(
-            CellRng::new(8, 2, 3).uniform(),
-            CellRng::new(7, 2, 3).uniform()
-        );
+        assert_ne!(CellRng::new(7, 2, 3).uniform(), CellRng::new(7, 3, 2).uniform());
+        assert_ne!(CellRng::new(8, 2, 3).uniform(), CellRng::new(7, 2, 3).uniform());
     }
 
     #[test]
@@ -221,10 +208,7 @@ mod tests {
         ];
         for (x, want) in cases {
             let got = erfc(x);
-            assert!(
-                ((got - want) / want).abs() < 1e-13,
-                "erfc({x}) = {got}, want {want}"
-            );
+            assert!(((got - want) / want).abs() < 1e-13, "erfc({x}) = {got}, want {want}");
         }
         assert!((erfc(-1.0) - (2.0 - 0.157_299_207_050_285_13)).abs() < 1e-15);
     }
@@ -234,10 +218,7 @@ mod tests {
         let mut exact = 0.0f64;
         for k in 1..200u32 {
             exact += (k as f64).ln();
-            assert!(
-                (ln_factorial(k as f64) - exact).abs() < 1e-11 * exact.max(1.0),
-                "k = {k}"
-            );
+            assert!((ln_factorial(k as f64) - exact).abs() < 1e-11 * exact.max(1.0), "k = {k}");
         }
     }
 
@@ -271,10 +252,7 @@ mod tests {
             dof += 1;
         }
         let k = (dof - 1) as f64;
-        assert!(
-            chi2 < k + 4.0 * (2.0 * k).sqrt(),
-            "lambda {lambda}: chi2 {chi2} over {k} dof"
-        );
+        assert!(chi2 < k + 4.0 * (2.0 * k).sqrt(), "lambda {lambda}: chi2 {chi2} over {k} dof");
     }
 
     #[test]
@@ -301,9 +279,6 @@ mod tests {
             sum += s;
         }
         let got = sum / m as f64;
-        assert!(
-            (got - want).abs() < 4.0 * (var / m as f64).sqrt(),
-            "{got} vs {want}"
-        );
+        assert!((got - want).abs() < 4.0 * (var / m as f64).sqrt(), "{got} vs {want}");
     }
 }

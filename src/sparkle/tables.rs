@@ -68,9 +68,7 @@ impl FlakeTables {
                 })
                 .collect();
         }
-        t.sigma = (0..=sigma_entries)
-            .map(|i| t.sigma_direct(i as f64 / sigma_entries as f64))
-            .collect();
+        t.sigma = (0..=sigma_entries).map(|i| t.sigma_direct(i as f64 / sigma_entries as f64)).collect();
         t
     }
 
@@ -82,9 +80,7 @@ impl FlakeTables {
         match &self.orientation {
             Orientation::Gaussian { sigma_rad } => (-0.5 * (beta / sigma_rad).powi(2)).exp(),
             Orientation::Table { beta_rad, density } => {
-                let i = beta_rad
-                    .partition_point(|&b| b <= beta)
-                    .clamp(1, beta_rad.len() - 1);
+                let i = beta_rad.partition_point(|&b| b <= beta).clamp(1, beta_rad.len() - 1);
                 let (b0, b1) = (beta_rad[i - 1], beta_rad[i]);
                 let w = ((beta - b0) / (b1 - b0)).clamp(0.0, 1.0);
                 density[i - 1] + w * (density[i] - density[i - 1])
@@ -115,10 +111,7 @@ impl FlakeTables {
     /// `theta_p` from the paint normal, from `cos(theta_p)` (interpolated).
     #[inline]
     pub fn sigma(&self, cos_theta_p: f64) -> f64 {
-        lerp(
-            &self.sigma,
-            cos_theta_p.clamp(0.0, 1.0) * (self.sigma.len() - 1) as f64,
-        )
+        lerp(&self.sigma, cos_theta_p.clamp(0.0, 1.0) * (self.sigma.len() - 1) as f64)
     }
 
     /// `<sigma>` by quadrature over the flake normals.
@@ -170,9 +163,7 @@ mod tests {
     use super::*;
 
     fn gauss(deg: f64) -> Orientation {
-        Orientation::Gaussian {
-            sigma_rad: deg.to_radians(),
-        }
+        Orientation::Gaussian { sigma_rad: deg.to_radians() }
     }
 
     #[test]
@@ -181,10 +172,7 @@ mod tests {
             let t = FlakeTables::new(&gauss(deg), Evaluation::Table(1024), 64);
             // Integrate the interpolated table over cos(beta) on a grid independent of the table's.
             let total = simpson(0.0, t.beta_max(), 100_000, |b| t.p(b.cos()) * b.sin());
-            assert!(
-                (total - 1.0).abs() < 1e-4,
-                "sigma {deg} deg: integral {total}"
-            );
+            assert!((total - 1.0).abs() < 1e-4, "sigma {deg} deg: integral {total}");
         }
     }
 
@@ -196,12 +184,7 @@ mod tests {
             for i in 0..2000 {
                 let c = (t.beta_max() * i as f64 / 2000.0).cos();
                 let err = (t.p(c) - t.p_direct(c)).abs() / peak;
-                assert!(
-                    err < 1e-5,
-                    "sigma {deg}: cos {c}: {} vs {}",
-                    t.p(c),
-                    t.p_direct(c)
-                );
+                assert!(err < 1e-5, "sigma {deg}: cos {c}: {} vs {}", t.p(c), t.p_direct(c));
             }
         }
     }
@@ -227,17 +210,10 @@ mod tests {
     fn isotropic_flakes_project_as_one_half() {
         // A uniform density over cos(beta) is isotropic over the hemisphere: the mean of |n . d|
         // over the hemisphere is 1/2 for every direction d.
-        let o = Orientation::Table {
-            beta_rad: vec![0.0, FRAC_PI_2],
-            density: vec![1.0, 1.0],
-        };
+        let o = Orientation::Table { beta_rad: vec![0.0, FRAC_PI_2], density: vec![1.0, 1.0] };
         let t = FlakeTables::new(&o, Evaluation::Direct, 32);
         for c in [0.0, 0.4, 1.0] {
-            assert!(
-                (t.sigma_direct(c) - 0.5).abs() < 1e-6,
-                "cos {c}: {}",
-                t.sigma_direct(c)
-            );
+            assert!((t.sigma_direct(c) - 0.5).abs() < 1e-6, "cos {c}: {}", t.sigma_direct(c));
         }
         assert!((t.p(0.3) - 1.0).abs() < 1e-9);
     }

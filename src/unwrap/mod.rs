@@ -55,18 +55,12 @@ pub enum UnwrapError {
 impl fmt::Display for UnwrapError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            UnwrapError::NoUvs => write!(
-                f,
-                "the mesh has no TEXCOORD_0; use --uv auto or --uv xatlas to unwrap it"
-            ),
+            UnwrapError::NoUvs => write!(f, "the mesh has no TEXCOORD_0; use --uv auto or --uv xatlas to unwrap it"),
             UnwrapError::UvsOutOfRange { vertex, uv } => write!(
                 f,
                 "TEXCOORD_0 of vertex {vertex} is {uv:?}, outside [0, 1] (tiling UVs cannot address one atlas); use --uv xatlas"
             ),
-            UnwrapError::Xatlas(why) => write!(
-                f,
-                "xatlas unwrap failed: {why}; try another --padding or --resolution"
-            ),
+            UnwrapError::Xatlas(why) => write!(f, "xatlas unwrap failed: {why}; try another --padding or --resolution"),
         }
     }
 }
@@ -79,23 +73,14 @@ pub fn existing(mesh: &Mesh) -> Result<UvMesh, UnwrapError> {
     let used = used_vertices(mesh);
     let eps = 1e-4;
     if let Some((vertex, uv)) = uvs.iter().enumerate().find(|(i, uv)| {
-        used[*i]
-            && !(uv.is_finite()
-                && uv.cmpge(Vec2::splat(-eps)).all()
-                && uv.cmple(Vec2::splat(1.0 + eps)).all())
+        used[*i] && !(uv.is_finite() && uv.cmpge(Vec2::splat(-eps)).all() && uv.cmple(Vec2::splat(1.0 + eps)).all())
     }) {
-        return Err(UnwrapError::UvsOutOfRange {
-            vertex,
-            uv: uv.to_array(),
-        });
+        return Err(UnwrapError::UvsOutOfRange { vertex, uv: uv.to_array() });
     }
     Ok(UvMesh {
         positions: mesh.positions.clone(),
         normals: mesh.normals.clone(),
-        uvs: uvs
-            .iter()
-            .map(|uv| uv.clamp(Vec2::ZERO, Vec2::ONE))
-            .collect(),
+        uvs: uvs.iter().map(|uv| uv.clamp(Vec2::ZERO, Vec2::ONE)).collect(),
         triangles: mesh.triangles.clone(),
         source: UvSource::Existing,
     })
@@ -129,20 +114,14 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
     // Packing fills about half the square on typical meshes: start there, then rescale by the
     // size xatlas reports until the atlas fits with little room to spare.
     let mut tpu = (0.5 * r * r / area).sqrt();
-    let charts =
-        xatlas::Charts::new(&positions, &normals, &indices).map_err(UnwrapError::Xatlas)?;
+    let charts = xatlas::Charts::new(&positions, &normals, &indices).map_err(UnwrapError::Xatlas)?;
     let mut best: Option<(xatlas::Packed, f64)> = None;
     for _ in 0..8 {
-        let packed = charts
-            .pack(tpu as f32, padding, resolution)
-            .map_err(UnwrapError::Xatlas)?;
+        let packed = charts.pack(tpu as f32, padding, resolution).map_err(UnwrapError::Xatlas)?;
         let side = packed.width.max(packed.height) as f64;
         if side <= r {
             let fill = side / r;
-            if best
-                .as_ref()
-                .is_none_or(|(b, _)| b.width.max(b.height) < packed.width.max(packed.height))
-            {
+            if best.as_ref().is_none_or(|(b, _)| b.width.max(b.height) < packed.width.max(packed.height)) {
                 best = Some((packed, tpu));
             }
             if fill > 0.93 {
@@ -152,9 +131,7 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
         tpu *= 0.97 * r / side.max(1.0);
     }
     let Some((packed, tpu)) = best else {
-        return Err(UnwrapError::Xatlas(format!(
-            "the charts do not fit a {resolution}x{resolution} atlas"
-        )));
+        return Err(UnwrapError::Xatlas(format!("the charts do not fit a {resolution}x{resolution} atlas")));
     };
     // xatlas leaves out faces it deems degenerate (UV (0, 0)); they must not hide real surface.
     let dropped: f64 = packed
@@ -162,8 +139,7 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
         .chunks_exact(3)
         .filter(|t| t.iter().any(|&i| !packed.placed[i as usize]))
         .map(|t| {
-            let [a, b, c] =
-                [0, 1, 2].map(|k| mesh.positions[packed.xref[t[k] as usize] as usize].as_dvec3());
+            let [a, b, c] = [0, 1, 2].map(|k| mesh.positions[packed.xref[t[k] as usize] as usize].as_dvec3());
             0.5 * (b - a).cross(c - a).length()
         })
         .sum();
@@ -175,31 +151,12 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
         )));
     }
     let scale = 1.0 / resolution as f32;
-    let triangles = packed
-        .indices
-        .chunks_exact(3)
-        .map(|t| [t[0], t[1], t[2]])
-        .collect();
+    let triangles = packed.indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
     Ok(UvMesh {
-        positions: packed
-            .xref
-            .iter()
-            .map(|&i| mesh.positions[i as usize])
-            .collect(),
-        normals: packed
-            .xref
-            .iter()
-            .map(|&i| mesh.normals[i as usize])
-            .collect(),
-        uvs: packed
-            .uv
-            .iter()
-            .map(|uv| Vec2::new(uv[0], uv[1]) * scale)
-            .collect(),
+        positions: packed.xref.iter().map(|&i| mesh.positions[i as usize]).collect(),
+        normals: packed.xref.iter().map(|&i| mesh.normals[i as usize]).collect(),
+        uvs: packed.uv.iter().map(|uv| Vec2::new(uv[0], uv[1]) * scale).collect(),
         triangles,
-        source: UvSource::Xatlas {
-            charts: packed.charts,
-            texels_per_m: tpu as f32,
-        },
+        source: UvSource::Xatlas { charts: packed.charts, texels_per_m: tpu as f32 },
     })
 }

@@ -111,8 +111,7 @@ struct PackOptions {
     padding: u32,
 }
 
-type ParameterizeFunc =
-    Option<unsafe extern "C" fn(*const f32, *mut f32, u32, *const u32, u32, bool)>;
+type ParameterizeFunc = Option<unsafe extern "C" fn(*const f32, *mut f32, u32, *const u32, u32, bool)>;
 type ProgressFunc = Option<unsafe extern "C" fn(u32, i32, *mut c_void)>;
 
 unsafe extern "C" {
@@ -123,26 +122,11 @@ unsafe extern "C" {
     #[link_name = "_ZN6xatlas7AddMeshEPNS_5AtlasERKNS_8MeshDeclE"]
     fn xatlas_add_mesh(atlas: *mut Atlas, decl: *const MeshDecl) -> u32;
     #[link_name = "_ZN6xatlas13ComputeChartsEPNS_5AtlasENS_12ChartOptionsEPFvNS_16ProgressCategory4EnumEiPvES5_"]
-    fn xatlas_compute_charts(
-        atlas: *mut Atlas,
-        options: ChartOptions,
-        progress: ProgressFunc,
-        user: *mut c_void,
-    );
+    fn xatlas_compute_charts(atlas: *mut Atlas, options: ChartOptions, progress: ProgressFunc, user: *mut c_void);
     #[link_name = "_ZN6xatlas18ParameterizeChartsEPNS_5AtlasEPFvPKfPfjPKjjbEPFvNS_16ProgressCategory4EnumEiPvESB_"]
-    fn xatlas_parameterize_charts(
-        atlas: *mut Atlas,
-        func: ParameterizeFunc,
-        progress: ProgressFunc,
-        user: *mut c_void,
-    );
+    fn xatlas_parameterize_charts(atlas: *mut Atlas, func: ParameterizeFunc, progress: ProgressFunc, user: *mut c_void);
     #[link_name = "_ZN6xatlas10PackChartsEPNS_5AtlasENS_11PackOptionsEPFvNS_16ProgressCategory4EnumEiPvES5_"]
-    fn xatlas_pack_charts(
-        atlas: *mut Atlas,
-        options: PackOptions,
-        progress: ProgressFunc,
-        user: *mut c_void,
-    );
+    fn xatlas_pack_charts(atlas: *mut Atlas, options: PackOptions, progress: ProgressFunc, user: *mut c_void);
 }
 
 /// One packed atlas, read back from xatlas into owned memory.
@@ -175,11 +159,7 @@ impl Drop for Charts {
 
 impl Charts {
     /// Adds the mesh (positions, normals, three indices per triangle) and computes its charts.
-    pub fn new(
-        positions: &[[f32; 3]],
-        normals: &[[f32; 3]],
-        indices: &[u32],
-    ) -> Result<Self, String> {
+    pub fn new(positions: &[[f32; 3]], normals: &[[f32; 3]], indices: &[u32]) -> Result<Self, String> {
         if positions.len() != normals.len()
             || indices.len() % 3 != 0
             || positions.len() > u32::MAX as usize
@@ -217,12 +197,7 @@ impl Charts {
         }
         // SAFETY: the atlas holds one valid mesh; the options match the header by value.
         unsafe {
-            xatlas_compute_charts(
-                charts.0,
-                ChartOptions::default(),
-                None,
-                std::ptr::null_mut(),
-            );
+            xatlas_compute_charts(charts.0, ChartOptions::default(), None, std::ptr::null_mut());
             xatlas_parameterize_charts(charts.0, None, None, std::ptr::null_mut());
         }
         Ok(charts)
@@ -230,12 +205,7 @@ impl Charts {
 
     /// Packs the charts into a single atlas at `texels_per_unit` texels per metre with
     /// `padding` texels between charts.
-    pub fn pack(
-        &self,
-        texels_per_unit: f32,
-        padding: u32,
-        max_chart_size: u32,
-    ) -> Result<Packed, String> {
+    pub fn pack(&self, texels_per_unit: f32, padding: u32, max_chart_size: u32) -> Result<Packed, String> {
         let pack = PackOptions {
             attempts: 4096,
             texels_per_unit,
@@ -276,11 +246,7 @@ impl Charts {
 /// # Safety
 /// `ptr` must point to `len` initialised values (or `len` must be 0).
 unsafe fn slice<'a, T>(ptr: *const T, len: u32) -> &'a [T] {
-    if len == 0 || ptr.is_null() {
-        &[]
-    } else {
-        unsafe { std::slice::from_raw_parts(ptr, len as usize) }
-    }
+    if len == 0 || ptr.is_null() { &[] } else { unsafe { std::slice::from_raw_parts(ptr, len as usize) } }
 }
 
 #[cfg(test)]
@@ -315,18 +281,12 @@ mod tests {
     #[test]
     fn packs_a_cube_with_every_vertex_in_the_atlas() {
         let (p, n, ix) = cube();
-        let out = Charts::new(&p, &n, &ix)
-            .unwrap()
-            .pack(64.0, 2, 1024)
-            .unwrap();
+        let out = Charts::new(&p, &n, &ix).unwrap().pack(64.0, 2, 1024).unwrap();
         assert_eq!(out.indices.len(), ix.len());
         assert!(out.charts >= 1 && out.width > 0 && out.height > 0);
         for (i, uv) in out.uv.iter().enumerate() {
             assert!(
-                uv[0] >= 0.0
-                    && uv[0] <= out.width as f32
-                    && uv[1] >= 0.0
-                    && uv[1] <= out.height as f32,
+                uv[0] >= 0.0 && uv[0] <= out.width as f32 && uv[1] >= 0.0 && uv[1] <= out.height as f32,
                 "vertex {i}: {uv:?}"
             );
             assert!((out.xref[i] as usize) < p.len());
@@ -344,24 +304,15 @@ mod tests {
                 0.5 * ((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])).abs()
             })
             .sum();
-        assert!(
-            (area / (6.0 * 64.0 * 64.0) - 1.0).abs() < 0.1,
-            "uv area {area}"
-        );
+        assert!((area / (6.0 * 64.0 * 64.0) - 1.0).abs() < 0.1, "uv area {area}");
     }
 
     #[test]
     fn packing_is_repeatable() {
         let (p, n, ix) = cube();
         assert_eq!(
-            Charts::new(&p, &n, &ix)
-                .unwrap()
-                .pack(40.0, 1, 1024)
-                .unwrap(),
-            Charts::new(&p, &n, &ix)
-                .unwrap()
-                .pack(40.0, 1, 1024)
-                .unwrap()
+            Charts::new(&p, &n, &ix).unwrap().pack(40.0, 1, 1024).unwrap(),
+            Charts::new(&p, &n, &ix).unwrap().pack(40.0, 1, 1024).unwrap()
         );
     }
 

@@ -44,23 +44,14 @@ pub fn f_reference(paint: &Paint, model: &Model, l: (f64, f64), v: (f64, f64)) -
     };
     let p = model.tables.p_direct(cos_beta);
     let h = paint.thickness_m;
-    let (sl, sv) = (
-        model.tables.sigma_direct(tlp.cos()),
-        model.tables.sigma_direct(tvp.cos()),
-    );
+    let (sl, sv) = (model.tables.sigma_direct(tlp.cos()), model.tables.sigma_direct(tvp.cos()));
     Some(std::array::from_fn(|c| {
         let tau = |s: f64| {
-            paint.absorption_per_m[c]
-                + paint.scattering_per_m[c]
-                + paint.ds_per_m * (1.0 - paint.transmittance[c]) * s
+            paint.absorption_per_m[c] + paint.scattering_per_m[c] + paint.ds_per_m * (1.0 - paint.transmittance[c]) * s
         };
         let t = tau(sl) / tlp.cos() + tau(sv) / tvp.cos();
         let rp = paint.f0[c] + (1.0 - paint.f0[c]) * (1.0 - cos_alpha).powi(5);
-        let depth = if t * h < 1e-12 {
-            h
-        } else {
-            (1.0 - (-t * h).exp()) / t
-        };
+        let depth = if t * h < 1e-12 { h } else { (1.0 - (-t * h).exp()) / t };
         paint.ds_per_m * p / (2.0 * PI) * rp * (1.0 - fresnel(tl, tlp)) * (1.0 - fresnel(tv, tvp))
             / (4.0 * eta * eta * tvp.cos() * tlp.cos())
             * depth
