@@ -5,7 +5,8 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::raster::TexelSet;
+use crate::output::{HALF_MAX, to_half};
+use crate::raster::{Texel, TexelSet};
 use crate::sparkle::{AngularRadius, CellGeometry, CellRng, Model};
 
 /// The light of one layer.
@@ -33,37 +34,61 @@ pub struct Layer {
     pub view: View,
 }
 
-/// Which values a bake computes: the others cost nothing.
+/// A per-layer quantity written to a map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Want {
-    /// Draw the sparkles (for the luminance or the count).
-    pub sparkles: bool,
-    /// The analytic mean.
-    pub mean: bool,
+pub enum Quantity {
+    /// `L / E_perp` per channel, 1/sr.
+    R,
+    G,
+    B,
+    /// Sparkles drawn in the texel.
+    N,
+    /// Analytic mean of `L / E_perp` per channel, 1/sr.
+    MeanR,
+    MeanG,
+    MeanB,
 }
 
-/// What one layer bake computed per cell, in texel order (`TexelSet::texels`); a vector is
-/// empty when its value was not wanted.
+impl Quantity {
+    pub const ALL: [Quantity; 7] =
+        [Quantity::R, Quantity::G, Quantity::B, Quantity::N, Quantity::MeanR, Quantity::MeanG, Quantity::MeanB];
+
+    /// The EXR channel name.
+    pub fn name(self) -> &'static str {
+        ["R", "G", "B", "N", "mean.R", "mean.G", "mean.B"][self as usize]
+    }
+
+    fn is_mean(self) -> bool {
+        self as usize >= 4
+    }
+}
+
+/// The maps of one layer: one pixel plane per asked quantity, gutter pixels repeating their
+/// cell, values rounded to half floats when the output is half.
 #[derive(Debug, Clone, Default)]
-pub struct LayerValues {
-    /// `L / E_perp` per channel, 1/sr.
-    pub luminance: Vec<[f32; 3]>,
-    /// Sparkles drawn per cell.
-    pub count: Vec<f32>,
-    /// Analytic mean of `L / E_perp`, 1/sr.
-    pub mean: Vec<[f32; 3]>,
+pub struct LayerMaps {
+    pub planes: Vec<(Quantity, Vec<f32>)>,
     /// Sum of the counts.
     pub sparkles: f64,
     /// The largest `<N>` of any cell: sparkles per texel at the highlight.
     pub max_expected: f64,
+    /// Values above the largest half float, clamped (half output only).
+    pub clamped: u64,
 }
 
-/// Per-texel result before it is split into the vectors of [`LayerValues`].
-type TexelValue = ([f32; 3], f32, [f32; 3], f64);
-const NOTHING: TexelValue = ([0.0; 3], 0.0, [0.0; 3], 0.0);
+impl LayerMaps {
+    pub fn get(&self, q: Quantity) -> Option<&[f32]> {
+        self.planes.iter().find(|(p, _)| *p == q).map(|(_, v)| v.as_slice())
+    }
+}
 
-/// Bakes one layer. `double_sided` flips normals of texels seen from behind. With `needed`,
-/// only the texels marked true are evaluated (the others stay zero).
+/// Rows of the atlas per parallel work item.
+const BAND_ROWS: usize = 8;
+
+/// Bakes one layer into pixel planes of the quantities asked for; nothing is computed for the
+/// others. `double_sided` flips normals of texels seen from behind. With `needed`, only the
+/// texels marked true are evaluated (the others stay zero).
+#[allow(clippy::too_many_arguments)]
 pub fn bake_layer(
     model: &Model,
     set: &TexelSet,
@@ -71,64 +96,120 @@ pub fn bake_layer(
     layer_index: u64,
     seed: u64,
     double_sided: bool,
-    want: Want,
+    quantities: &[Quantity],
+    half: bool,
     needed: Option<&[bool]>,
-) -> LayerValues {
-    let per_texel: Vec<TexelValue> = set
-        .texels
-        .par_iter()
+) -> LayerMaps {
+    let (w, size) = (set.width as usize, (set.width * set.height) as usize);
+    let want_sparkles = quantities.iter().any(|q| !q.is_mean());
+    let want_mean = quantities.iter().any(|q| q.is_mean());
+    let mut planes: Vec<Vec<f32>> = quantities.iter().map(|_| vec![0.0f32; size]).collect();
+    // Texels are sorted by pixel, so a band of rows owns a contiguous run of texels and a
+    // disjoint slice of every plane: bands bake in parallel without sharing anything.
+    let band = BAND_ROWS * w;
+    let mut bands: Vec<Vec<&mut [f32]>> = (0..size.div_ceil(band)).map(|_| Vec::new()).collect();
+    for plane in &mut planes {
+        for (b, chunk) in plane.chunks_mut(band).enumerate() {
+            bands[b].push(chunk);
+        }
+    }
+    let stats = bands
+        .into_par_iter()
         .enumerate()
-        .with_min_len(1024)
-        .map(|(i, t)| {
-            if !(want.sparkles || want.mean) || needed.is_some_and(|n| !n[i]) {
-                return NOTHING;
-            }
-            let p = t.position.as_dvec3();
-            let (to_light, light_radius, scale) = match layer.light {
-                Light::Directional { to_light, radius } => (to_light, radius.rad(), 1.0),
-                Light::Sphere { position, radius_m } => {
-                    let d = position - p;
-                    let dist = d.length();
-                    if !(dist > radius_m) {
-                        return NOTHING; // inside the lamp
-                    }
-                    (d / dist, (radius_m / dist).asin(), 1.0 / (dist * dist))
+        .map(|(b, mut slices)| {
+            let (lo, hi) = ((b * band) as u32, ((b + 1) * band) as u32);
+            let first = set.texels.partition_point(|t| t.pixel < lo);
+            let last = set.texels.partition_point(|t| t.pixel < hi);
+            let (mut sparkles, mut max_expected, mut clamped) = (0.0f64, 0.0f64, 0u64);
+            for (i, t) in set.texels[first..last].iter().enumerate() {
+                if needed.is_some_and(|n| !n[first + i]) {
+                    continue;
                 }
-            };
-            let to_view = match layer.view {
-                View::Distant(v) => v,
-                View::Camera(c) => (c - p).normalize_or_zero(),
-            };
-            let g = CellGeometry {
-                normal: t.normal.as_dvec3(),
-                to_light,
-                to_view,
-                light_radius,
-                area_m2: t.area_m2 as f64,
-                double_sided,
-            };
-            let Some(cell) = model.cell(&g) else {
-                return NOTHING;
-            };
-            let (l, n) = if want.sparkles {
-                let s = model.sample(&cell, &mut CellRng::new(seed, layer_index, t.pixel as u64));
-                (s.luminance.map(|l| (l * scale) as f32), s.count as f32)
-            } else {
-                ([0.0; 3], 0.0)
-            };
-            let m = if want.mean { cell.mean().map(|m| (m * scale) as f32) } else { [0.0; 3] };
-            (l, n, m, cell.expected_count)
+                let Some((v, expected)) =
+                    texel(model, t, layer, layer_index, seed, double_sided, want_sparkles, want_mean)
+                else {
+                    continue;
+                };
+                sparkles += v[3] as f64;
+                max_expected = max_expected.max(expected);
+                let at = (t.pixel - lo) as usize;
+                for (slice, q) in slices.iter_mut().zip(quantities) {
+                    let x = v[*q as usize];
+                    slice[at] = if half {
+                        clamped += u64::from(x > HALF_MAX);
+                        to_half(x)
+                    } else {
+                        x
+                    };
+                }
+            }
+            (sparkles, max_expected, clamped)
         })
-        .collect();
-    let mut out = LayerValues::default();
-    if want.sparkles {
-        out.luminance = per_texel.iter().map(|v| v.0).collect();
-        out.count = per_texel.iter().map(|v| v.1).collect();
-        out.sparkles = out.count.iter().map(|&n| n as f64).sum();
+        .collect::<Vec<_>>();
+    for plane in &mut planes {
+        for &(pix, src) in &set.gutter {
+            plane[pix as usize] = plane[set.texels[src as usize].pixel as usize];
+        }
     }
-    if want.mean {
-        out.mean = per_texel.iter().map(|v| v.2).collect();
+    LayerMaps {
+        planes: quantities.iter().copied().zip(planes).collect(),
+        sparkles: stats.iter().map(|s| s.0).sum(),
+        max_expected: stats.iter().map(|s| s.1).fold(0.0, f64::max),
+        clamped: stats.iter().map(|s| s.2).sum(),
     }
-    out.max_expected = per_texel.iter().map(|v| v.3).fold(0.0, f64::max);
-    out
+}
+
+/// The values of one texel in `Quantity` order, and its `<N>`; `None` when it cannot sparkle.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn texel(
+    model: &Model,
+    t: &Texel,
+    layer: &Layer,
+    layer_index: u64,
+    seed: u64,
+    double_sided: bool,
+    want_sparkles: bool,
+    want_mean: bool,
+) -> Option<([f32; 7], f64)> {
+    let p = t.position.as_dvec3();
+    let (to_light, light_radius, scale) = match layer.light {
+        Light::Directional { to_light, radius } => (to_light, radius.rad(), 1.0),
+        Light::Sphere { position, radius_m } => {
+            let d = position - p;
+            let dist = d.length();
+            if !(dist > radius_m) {
+                return None; // inside the lamp
+            }
+            (d / dist, (radius_m / dist).asin(), 1.0 / (dist * dist))
+        }
+    };
+    let to_view = match layer.view {
+        View::Distant(v) => v,
+        View::Camera(c) => (c - p).normalize_or_zero(),
+    };
+    let g = CellGeometry {
+        normal: t.normal.as_dvec3(),
+        to_light,
+        to_view,
+        light_radius,
+        area_m2: t.area_m2 as f64,
+        double_sided,
+    };
+    let cell = model.cell(&g)?;
+    let mut v = [0.0f32; 7];
+    if want_sparkles {
+        let s = model.sample(&cell, &mut CellRng::new(seed, layer_index, t.pixel as u64));
+        for c in 0..3 {
+            v[c] = (s.luminance[c] * scale) as f32;
+        }
+        v[3] = s.count as f32;
+    }
+    if want_mean {
+        let m = cell.mean();
+        for c in 0..3 {
+            v[4 + c] = (m[c] * scale) as f32;
+        }
+    }
+    Some((v, cell.expected_count))
 }

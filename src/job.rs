@@ -6,7 +6,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::bake::{self, Layer, LayerValues, Light, View, Want};
+use crate::bake::{self, Layer, Light, Quantity, View};
 use crate::config::ParamError;
 use crate::mesh::{self, MeshError};
 use crate::output::{self, Channel, HALF_MAX, WriteError};
@@ -82,27 +82,14 @@ impl ChannelSet {
         Ok(c)
     }
 
-    fn want(&self) -> Want {
-        Want { sparkles: self.rgb.iter().any(|&b| b) || self.count, mean: self.mean.iter().any(|&b| b) }
+    /// The per-layer quantities to bake, in channel order.
+    pub fn quantities(&self) -> Vec<Quantity> {
+        let on = [self.rgb[0], self.rgb[1], self.rgb[2], self.count, self.mean[0], self.mean[1], self.mean[2]];
+        Quantity::ALL.into_iter().zip(on).filter(|(_, on)| *on).map(|(q, _)| q).collect()
     }
 
-    /// Per-layer channel names in EXR order (which sorts by name), without `A`.
     fn layer_names(&self) -> Vec<&'static str> {
-        let mut v = Vec::new();
-        for (on, n) in self.rgb.iter().zip(["R", "G", "B"]) {
-            if *on {
-                v.push(n);
-            }
-        }
-        if self.count {
-            v.push("N");
-        }
-        for (on, n) in self.mean.iter().zip(["mean.R", "mean.G", "mean.B"]) {
-            if *on {
-                v.push(n);
-            }
-        }
-        v
+        self.quantities().into_iter().map(Quantity::name).collect()
     }
 
     pub fn names(&self) -> Vec<&'static str> {
@@ -365,25 +352,33 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
     let set = &prepared.texels;
     let (layer_ids, rows) = shard_part(job);
     let needed = rows.map(|(a, b)| rows_needed(set, a, b));
-    let want = job.channels.want();
+    let quantities = job.channels.quantities();
     let streaming = job.layout == Layout::Files && job.shard.is_none();
     let mut planes: Vec<Vec<Channel>> = Vec::new();
     for &i in &layer_ids {
-        let values = bake::bake_layer(
+        let layer = &job.layers[i].layer;
+        let (seed, double_sided, half) = (job.seed, job.double_sided, job.half);
+        let maps = bake::bake_layer(
             &prepared.model,
             set,
-            &job.layers[i].layer,
+            layer,
             i as u64,
-            job.seed,
-            job.double_sided,
-            want,
+            seed,
+            double_sided,
+            &quantities,
+            half,
             needed.as_deref(),
         );
-        let (mut p, clamped) = layer_planes(set, &values, job.channels, job.half);
+        summary.layers.push(LayerStats {
+            sparkles: maps.sparkles,
+            max_expected: maps.max_expected,
+            clamped: maps.clamped,
+        });
+        let mut p: Vec<Channel> =
+            maps.planes.into_iter().map(|(q, values)| Channel { name: q.name().to_string(), values }).collect();
         if let Some((a, b)) = rows {
             keep_rows(&mut p, set.width, a, b);
         }
-        summary.layers.push(LayerStats { sparkles: values.sparkles, max_expected: values.max_expected, clamped });
         if streaming {
             // Each layer goes to its own file as soon as it is baked: memory stays one layer.
             let path = layer_file(&job.out, &job.layers[i].name);
@@ -434,44 +429,6 @@ fn keep_rows(planes: &mut [Channel], width: u32, a: u32, b: u32) {
         p.values[..lo].fill(0.0);
         p.values[hi..].fill(0.0);
     }
-}
-
-/// The per-layer EXR planes (`R`, `G`, `B`, `N`, `mean.*` as asked), pixel-indexed, gutter
-/// pixels repeating their cell; and how many values a half float cannot hold.
-fn layer_planes(set: &TexelSet, v: &LayerValues, channels: ChannelSet, half: bool) -> (Vec<Channel>, u64) {
-    let size = (set.width * set.height) as usize;
-    let value = |name: &str, i: usize| -> f32 {
-        match name {
-            "R" => v.luminance[i][0],
-            "G" => v.luminance[i][1],
-            "B" => v.luminance[i][2],
-            "N" => v.count[i],
-            "mean.R" => v.mean[i][0],
-            "mean.G" => v.mean[i][1],
-            _ => v.mean[i][2],
-        }
-    };
-    let mut clamped = 0u64;
-    let planes = channels
-        .layer_names()
-        .into_iter()
-        .map(|name| {
-            let mut values = vec![0.0f32; size];
-            for (i, t) in set.texels.iter().enumerate() {
-                values[t.pixel as usize] = value(name, i);
-            }
-            for &(pix, src) in &set.gutter {
-                values[pix as usize] = values[set.texels[src as usize].pixel as usize];
-            }
-            if half {
-                clamped += set.texels.iter().filter(|t| values[t.pixel as usize] > HALF_MAX).count() as u64;
-                // Round now, so that the preview and a merge of shards see what the file holds.
-                values.iter_mut().for_each(|v| *v = output::to_half(*v));
-            }
-            Channel { name: name.to_string(), values }
-        })
-        .collect();
-    (planes, clamped)
 }
 
 fn coverage_plane(set: &TexelSet) -> Channel {

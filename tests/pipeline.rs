@@ -4,13 +4,32 @@
 use std::path::Path;
 
 use glam::{DVec3, Quat, Vec3};
-use sparklebake::bake::{Layer, Light, View, Want, bake_layer};
+use sparklebake::bake::{Layer, LayerMaps, Light, Quantity, View, bake_layer};
+use sparklebake::raster::TexelSet;
 
 #[path = "common/cli.rs"]
 mod cli;
 use cli::{bin, run_ok, scratch};
 
-const ALL: Want = Want { sparkles: true, mean: true };
+/// The maps of a layer read back per texel: luminance and mean.
+struct PerTexel {
+    luminance: Vec<[f32; 3]>,
+    mean: Vec<[f32; 3]>,
+    sparkles: f64,
+    max_expected: f64,
+}
+
+fn bake_all(model: &Model, set: &TexelSet, layer: &Layer, seed: u64) -> PerTexel {
+    let maps: LayerMaps = bake_layer(model, set, layer, 0, seed, false, &Quantity::ALL, false, None);
+    let at = |q: Quantity, i: usize| maps.get(q).unwrap()[set.texels[i].pixel as usize];
+    let n = set.texels.len();
+    PerTexel {
+        luminance: (0..n).map(|i| [at(Quantity::R, i), at(Quantity::G, i), at(Quantity::B, i)]).collect(),
+        mean: (0..n).map(|i| [at(Quantity::MeanR, i), at(Quantity::MeanG, i), at(Quantity::MeanB, i)]).collect(),
+        sparkles: maps.sparkles,
+        max_expected: maps.max_expected,
+    }
+}
 use sparklebake::output::read_exr;
 use sparklebake::paint;
 use sparklebake::raster::rasterize;
@@ -42,7 +61,7 @@ fn plane_identity(rotation: Quat, light: DVec3, view: DVec3) {
         },
         view: View::Distant(view.normalize()),
     };
-    let v = bake_layer(&model, &set, &layer, 0, 7, false, ALL, None);
+    let v = bake_all(&model, &set, &layer, 7);
     let m = set.texels.len() as f64;
     assert!(v.mean[0][1] > 0.0, "geometry must sparkle");
     for c in 0..3 {
@@ -105,7 +124,7 @@ fn sphere_mean_peaks_where_the_normal_is_the_half_vector() {
         light: Light::Directional { to_light: light, radius: AngularRadius::from_deg(0.267, "test").unwrap() },
         view: View::Distant(view),
     };
-    let v = bake_layer(&model, &set, &layer, 0, 1, false, ALL, None);
+    let v = bake_all(&model, &set, &layer, 1);
     // The mean is f cos theta': the cosine pulls its peak towards the light by a few degrees.
     // f itself is symmetric in light and view, so it peaks where the normal is the half vector.
     let f = |i: usize| v.mean[i][1] as f64 / set.texels[i].normal.as_dvec3().dot(light).max(1e-9);

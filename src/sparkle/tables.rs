@@ -14,7 +14,7 @@ use crate::paint::Orientation;
 const GAUSS_CUT: f64 = 9.0;
 
 /// Quadrature intervals (Simpson) over `beta` for the normalisation and `<sigma>`.
-const QUAD: usize = 8192;
+const QUAD: usize = 2048;
 
 /// How `P(beta)` is evaluated in the per-cell hot path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,0 +1,47 @@
+//! Bake throughput: `cargo bench --bench bake`. Prints time per layer for arrays of 1, 16 and
+//! 64 layers on the 1 m plane at 512x512, with the per-mesh stages shown apart.
+
+use std::time::Instant;
+
+use sparklebake::job;
+use sparklebake::scene::Options;
+
+fn bake(layers: usize, extra: impl FnOnce(&mut Options)) -> (f64, job::Summary) {
+    let dir = std::env::temp_dir().join(format!("sparklebake-bench-{}", std::process::id()));
+    let mut o = Options {
+        mesh: Some("meshes/plane.glb".into()),
+        resolution: Some(512),
+        light_set: Some(format!("hemisphere:{layers}")),
+        view_dir: Some(vec![glam::DVec3::new(0.2, 1.0, -0.1)]),
+        out: Some(dir.join("bench.exr")),
+        ..Options::default()
+    };
+    extra(&mut o);
+    let job = o.build().expect("valid bench options");
+    let t0 = Instant::now();
+    let summary = job::run(&job).expect("bench bake");
+    let secs = t0.elapsed().as_secs_f64();
+    std::fs::remove_dir_all(&dir).ok();
+    (secs, summary)
+}
+
+fn stage(s: &job::Summary, name: &str) -> f64 {
+    s.stages.iter().filter(|(n, _)| *n == name).map(|(_, t)| t).sum()
+}
+
+fn main() {
+    let threads = rayon::current_num_threads();
+    println!("bake: plane 512x512, all channels, half floats, layout layers, {threads} threads");
+    for layers in [1usize, 16, 64] {
+        let (secs, s) = bake(layers, |_| {});
+        let per_mesh = stage(&s, "load") + stage(&s, "unwrap") + stage(&s, "raster");
+        let (bake, write) = (stage(&s, "bake"), stage(&s, "write"));
+        println!(
+            "bake: {layers:>3} layers: {secs:7.3} s total, per-mesh {:6.1} ms once, per layer {:6.1} ms bake + {:6.1} ms write ({:.1} M texel-layers/s baking)",
+            per_mesh * 1e3,
+            bake / layers as f64 * 1e3,
+            write / layers as f64 * 1e3,
+            (s.texels * layers) as f64 / bake / 1e6,
+        );
+    }
+}
