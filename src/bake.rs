@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::output::{HALF_MAX, to_half};
 use crate::raster::{Texel, TexelSet};
-use crate::sparkle::{AngularRadius, CellGeometry, CellRng, Model};
+use crate::sparkle::{AngularRadius, CellGeometry, CellRng, FlakeGrid, Model};
 
 /// The light of one layer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,6 +74,8 @@ pub struct LayerMaps {
     pub max_expected: f64,
     /// Values above the largest half float, clamped (half output only).
     pub clamped: u64,
+    /// Texels whose `<N>` exceeded the normal threshold, drawn from the central limit.
+    pub central_limit: u64,
 }
 
 impl LayerMaps {
@@ -82,24 +84,41 @@ impl LayerMaps {
     }
 }
 
+/// How a texel's sparkles are drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Flakes {
+    /// The paper's draw: fresh sparkles per layer, keyed by (seed, layer, texel).
+    Independent,
+    /// One flake population per texel for every layer (sparkles stay on the surface).
+    Coherent(FlakeGrid),
+}
+
+/// How a bake draws: the same for every layer of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Draw {
+    pub seed: u64,
+    pub flakes: Flakes,
+    /// Flip normals of texels seen from behind.
+    pub double_sided: bool,
+    /// Round to half floats (clamped to the largest finite one).
+    pub half: bool,
+}
+
 /// Rows of the atlas per parallel work item.
 const BAND_ROWS: usize = 8;
 
 /// Bakes one layer into pixel planes of the quantities asked for; nothing is computed for the
-/// others. `double_sided` flips normals of texels seen from behind. With `needed`, only the
-/// texels marked true are evaluated (the others stay zero).
-#[allow(clippy::too_many_arguments)]
+/// others. With `needed`, only the texels marked true are evaluated (the others stay zero).
 pub fn bake_layer(
     model: &Model,
     set: &TexelSet,
     layer: &Layer,
     layer_index: u64,
-    seed: u64,
-    double_sided: bool,
     quantities: &[Quantity],
-    half: bool,
+    draw: &Draw,
     needed: Option<&[bool]>,
 ) -> LayerMaps {
+    let half = draw.half;
     let (w, size) = (set.width as usize, (set.width * set.height) as usize);
     let want_sparkles = quantities.iter().any(|q| !q.is_mean());
     let want_mean = quantities.iter().any(|q| q.is_mean());
@@ -120,16 +139,16 @@ pub fn bake_layer(
             let (lo, hi) = ((b * band) as u32, ((b + 1) * band) as u32);
             let first = set.texels.partition_point(|t| t.pixel < lo);
             let last = set.texels.partition_point(|t| t.pixel < hi);
-            let (mut sparkles, mut max_expected, mut clamped) = (0.0f64, 0.0f64, 0u64);
+            let (mut sparkles, mut max_expected, mut clamped, mut central) = (0.0f64, 0.0f64, 0u64, 0u64);
             for (i, t) in set.texels[first..last].iter().enumerate() {
                 if needed.is_some_and(|n| !n[first + i]) {
                     continue;
                 }
-                let Some((v, expected)) =
-                    texel(model, t, layer, layer_index, seed, double_sided, want_sparkles, want_mean)
+                let Some((v, expected, clt)) = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean)
                 else {
                     continue;
                 };
+                central += u64::from(clt);
                 sparkles += v[3] as f64;
                 max_expected = max_expected.max(expected);
                 let at = (t.pixel - lo) as usize;
@@ -143,7 +162,7 @@ pub fn bake_layer(
                     };
                 }
             }
-            (sparkles, max_expected, clamped)
+            (sparkles, max_expected, clamped, central)
         })
         .collect::<Vec<_>>();
     for plane in &mut planes {
@@ -156,22 +175,22 @@ pub fn bake_layer(
         sparkles: stats.iter().map(|s| s.0).sum(),
         max_expected: stats.iter().map(|s| s.1).fold(0.0, f64::max),
         clamped: stats.iter().map(|s| s.2).sum(),
+        central_limit: stats.iter().map(|s| s.3).sum(),
     }
 }
 
-/// The values of one texel in `Quantity` order, and its `<N>`; `None` when it cannot sparkle.
+/// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
+/// central limit; `None` when it cannot sparkle.
 #[inline]
-#[allow(clippy::too_many_arguments)]
 fn texel(
     model: &Model,
     t: &Texel,
     layer: &Layer,
     layer_index: u64,
-    seed: u64,
-    double_sided: bool,
+    draw: &Draw,
     want_sparkles: bool,
     want_mean: bool,
-) -> Option<([f32; 7], f64)> {
+) -> Option<([f32; 7], f64, bool)> {
     let p = t.position.as_dvec3();
     let (to_light, light_radius, scale) = match layer.light {
         Light::Directional { to_light, radius } => (to_light, radius.rad(), 1.0),
@@ -188,18 +207,28 @@ fn texel(
         View::Distant(v) => v,
         View::Camera(c) => (c - p).normalize_or_zero(),
     };
-    let g = CellGeometry {
-        normal: t.normal.as_dvec3(),
-        to_light,
-        to_view,
-        light_radius,
-        area_m2: t.area_m2 as f64,
-        double_sided,
+    let area_m2 = t.area_m2 as f64;
+    let normal = t.normal.as_dvec3();
+    let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
+    let (seed, key) = (draw.seed, t.pixel as u64);
+    let (cell, cone) = match draw.flakes {
+        Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone)))?,
+        _ => (model.cell(&g)?, None),
     };
-    let cell = model.cell(&g)?;
     let mut v = [0.0f32; 7];
+    let mut clt = false;
     if want_sparkles {
-        let s = model.sample(&cell, &mut CellRng::new(seed, layer_index, t.pixel as u64));
+        let s = match (draw.flakes, cone) {
+            (Flakes::Coherent(grid), Some(cone)) => {
+                let (s, normal) = model.sample_coherent(&cell, &cone, grid, area_m2, seed, layer_index, key);
+                clt = normal;
+                s
+            }
+            _ => {
+                clt = cell.expected_count > model.settings.normal_above;
+                model.sample(&cell, &mut CellRng::new(seed, layer_index, key))
+            }
+        };
         for c in 0..3 {
             v[c] = (s.luminance[c] * scale) as f32;
         }
@@ -211,5 +240,5 @@ fn texel(
             v[4 + c] = (m[c] * scale) as f32;
         }
     }
-    Some((v, cell.expected_count))
+    Some((v, cell.expected_count, clt))
 }

@@ -6,14 +6,14 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::bake::{self, Layer, Light, Quantity, View};
+use crate::bake::{self, Draw, Flakes, Layer, Light, Quantity, View};
 use crate::config::ParamError;
 use crate::mesh::{self, MeshError};
 use crate::output::{self, Channel, HALF_MAX, WriteError};
 use crate::paint::Paint;
 use crate::raster::{self, TexelSet};
 use crate::scene::Options;
-use crate::sparkle::{Model, Settings};
+use crate::sparkle::{FlakeGrid, Model, Settings};
 use crate::unwrap::{self, UnwrapError, UvMesh, UvMode, UvSource};
 
 /// How the layers of an array are laid out in files.
@@ -157,8 +157,50 @@ pub struct BakeJob {
     pub layout: Layout,
     pub channels: ChannelSet,
     pub shard: Option<Shard>,
+    pub flakes: FlakeMode,
     /// The options this job was built from, recorded in the outputs (without `out`, `shard`).
     pub scene: toml::Table,
+}
+
+/// How sparkles are drawn across the layers of an array.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlakeMode {
+    /// One flake population per texel for every layer (the default for arrays).
+    Coherent,
+    /// Fresh sparkles per layer, as in the paper (the default for a single layer).
+    Independent,
+}
+
+impl FlakeMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            FlakeMode::Coherent => "coherent",
+            FlakeMode::Independent => "independent",
+        }
+    }
+}
+
+impl BakeJob {
+    /// The draw shared by all layers. The coherent grid follows the median light size of the
+    /// array (lamps: as seen from the origin), so it is the same for every shard.
+    pub fn draw(&self) -> Draw {
+        let flakes = match self.flakes {
+            FlakeMode::Independent => Flakes::Independent,
+            FlakeMode::Coherent => {
+                let mut deltas: Vec<f64> = self
+                    .layers
+                    .iter()
+                    .map(|l| match l.layer.light {
+                        Light::Directional { radius, .. } => radius.rad(),
+                        Light::Sphere { position, radius_m } => (radius_m / position.length().max(radius_m)).asin(),
+                    })
+                    .collect();
+                deltas.sort_by(f64::total_cmp);
+                Flakes::Coherent(FlakeGrid::for_light(deltas[deltas.len() / 2], self.paint.ior))
+            }
+        };
+        Draw { seed: self.seed, flakes, double_sided: self.double_sided, half: self.half }
+    }
 }
 
 /// Largest atlas side accepted.
@@ -170,6 +212,8 @@ pub struct LayerStats {
     pub sparkles: f64,
     pub max_expected: f64,
     pub clamped: u64,
+    /// Texels drawn from the central limit (`<N>` above the normal threshold).
+    pub central_limit: u64,
 }
 
 /// What a bake did.
@@ -353,26 +397,17 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
     let (layer_ids, rows) = shard_part(job);
     let needed = rows.map(|(a, b)| rows_needed(set, a, b));
     let quantities = job.channels.quantities();
+    let draw = job.draw();
     let streaming = job.layout == Layout::Files && job.shard.is_none();
     let mut planes: Vec<Vec<Channel>> = Vec::new();
     for &i in &layer_ids {
         let layer = &job.layers[i].layer;
-        let (seed, double_sided, half) = (job.seed, job.double_sided, job.half);
-        let maps = bake::bake_layer(
-            &prepared.model,
-            set,
-            layer,
-            i as u64,
-            seed,
-            double_sided,
-            &quantities,
-            half,
-            needed.as_deref(),
-        );
+        let maps = bake::bake_layer(&prepared.model, set, layer, i as u64, &quantities, &draw, needed.as_deref());
         summary.layers.push(LayerStats {
             sparkles: maps.sparkles,
             max_expected: maps.max_expected,
             clamped: maps.clamped,
+            central_limit: maps.central_limit,
         });
         let mut p: Vec<Channel> =
             maps.planes.into_iter().map(|(q, values)| Channel { name: q.name().to_string(), values }).collect();
@@ -603,6 +638,7 @@ fn metadata(job: &BakeJob, summary: &Summary, only: Option<usize>) -> String {
                 o["sparkles"] = s.sparkles.into();
                 o["max_expected_per_texel"] = s.max_expected.into();
                 o["clamped"] = s.clamped.into();
+                o["central_limit_texels"] = s.central_limit.into();
             }
             o
         })
@@ -612,6 +648,7 @@ fn metadata(job: &BakeJob, summary: &Summary, only: Option<usize>) -> String {
         "paint": job.paint.name,
         "seed": job.seed,
         "model": job.settings.depth_model.name(),
+        "flakes": job.flakes.name(),
         "resolution": job.resolution,
         "layout": job.layout.name(),
         "half": job.half,
@@ -654,8 +691,11 @@ fn write_shard(
             p.into_iter().map(|c| Channel { name: format!("{}.{}", job.layers[i].name, c.name), values: c.values }),
         );
     }
-    let stats: Vec<serde_json::Value> =
-        summary.layers.iter().map(|s| serde_json::json!([s.sparkles, s.max_expected, s.clamped])).collect();
+    let stats: Vec<serde_json::Value> = summary
+        .layers
+        .iter()
+        .map(|s| serde_json::json!([s.sparkles, s.max_expected, s.clamped, s.central_limit]))
+        .collect();
     let meta = serde_json::json!({
         "scene": record(job),
         "shard": {"index": shard.index, "count": shard.count, "layers": layer_ids, "rows": rows.map(|(a, b)| [a, b])},
@@ -745,6 +785,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
             stats.sparkles += s[0].as_f64().unwrap_or(0.0);
             stats.max_expected = stats.max_expected.max(s[1].as_f64().unwrap_or(0.0));
             stats.clamped += s[2].as_u64().unwrap_or(0);
+            stats.central_limit += s[3].as_u64().unwrap_or(0);
         }
     }
     if job.layout == Layout::Files {

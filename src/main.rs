@@ -104,6 +104,10 @@ struct BakeArgs {
     /// groups rgb, mean, all [default: all].
     #[arg(long, value_delimiter = ',')]
     channels: Option<Vec<String>>,
+    /// Sparkles across layers: coherent (one flake population per texel) or independent (fresh
+    /// per layer, as in the paper) [default: coherent for arrays, independent for one layer].
+    #[arg(long)]
+    flakes: Option<String>,
     /// Bake only part I of N (layers round-robin, or bands of rows of a single layer).
     #[arg(long)]
     shard: Option<String>,
@@ -223,6 +227,7 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         channels: args.channels,
         pair: args.pair.then_some(true),
         shard: args.shard,
+        flakes: args.flakes,
         light_dir: some_vec(args.light_dir),
         light_set: args.light_set,
         light_radius_deg: args.light_radius_deg,

@@ -9,7 +9,7 @@ use glam::DVec3;
 
 use crate::bake::{Layer, Light, View};
 use crate::config::{Bounds, ParamError, Section, parse_toml};
-use crate::job::{BakeJob, ChannelSet, Layout, MAX_RESOLUTION, NamedLayer, Shard};
+use crate::job::{BakeJob, ChannelSet, FlakeMode, Layout, MAX_RESOLUTION, NamedLayer, Shard};
 use crate::paint;
 use crate::sparkle::{AngularRadius, DepthModel, Evaluation, Settings};
 use crate::unwrap::UvMode;
@@ -32,6 +32,7 @@ pub struct Options {
     pub channels: Option<Vec<String>>,
     pub pair: Option<bool>,
     pub shard: Option<String>,
+    pub flakes: Option<String>,
     pub light_dir: Option<Vec<DVec3>>,
     pub light_set: Option<String>,
     pub light_radius_deg: Option<f64>,
@@ -74,6 +75,7 @@ impl Options {
             channels,
             pair,
             shard,
+            flakes,
             light_dir,
             light_set,
             light_radius_deg,
@@ -151,6 +153,7 @@ impl Options {
             },
             pair: s.bool("pair")?,
             shard: s.string("shard")?,
+            flakes: s.string("flakes")?,
             ..Options::default()
         };
         let mut light = s.section("light")?;
@@ -213,6 +216,7 @@ impl Options {
         );
         put(&mut t, "pair", self.pair);
         put(&mut t, "shard", self.shard.clone());
+        put(&mut t, "flakes", self.flakes.clone());
         put(&mut light, "dir", vecs(&self.light_dir));
         put(&mut light, "set", self.light_set.clone());
         put(&mut light, "radius_deg", self.light_radius_deg);
@@ -334,6 +338,13 @@ impl Options {
             v
         };
         let shard = self.shard.as_deref().map(Shard::parse).transpose()?;
+        let flakes = match self.flakes.as_deref() {
+            None if layers.len() > 1 => FlakeMode::Coherent,
+            None => FlakeMode::Independent,
+            Some("coherent") => FlakeMode::Coherent,
+            Some("independent") => FlakeMode::Independent,
+            Some(other) => return Err(choice("--flakes", other, &["coherent", "independent"])),
+        };
         Ok(BakeJob {
             mesh: self.mesh.clone().unwrap_or_else(|| DEFAULT_MESH.into()),
             resolution,
@@ -350,6 +361,7 @@ impl Options {
             layout,
             channels,
             shard,
+            flakes,
             scene: self.to_table(),
         })
     }

@@ -72,6 +72,7 @@ golden! {
     sphere: ["--mesh", "meshes/sphere.glb", "--resolution", "96", "--light-dir", "0.5,0.8,0.3", "--view-dir", "-0.2,0.6,0.8"];
     panel_unwrapped: ["--mesh", "meshes/panel.glb", "--resolution", "96"];
     array_of_four: ["--mesh", "meshes/plane.glb", "--resolution", "48", "--light-set", "ring:45:4", "--view-dir", "0,1,0.3"];
+    array_independent: ["--mesh", "meshes/plane.glb", "--resolution", "48", "--light-set", "ring:45:2", "--flakes", "independent", "--channels", "rgb,N"];
 }
 
 /// The check must notice one texel off by more than the tolerance.

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use glam::{DVec3, Quat, Vec3};
-use sparklebake::bake::{Layer, LayerMaps, Light, Quantity, View, bake_layer};
+use sparklebake::bake::{Draw, Flakes, Layer, LayerMaps, Light, Quantity, View, bake_layer};
 use sparklebake::raster::TexelSet;
 
 #[path = "common/cli.rs"]
@@ -20,7 +20,8 @@ struct PerTexel {
 }
 
 fn bake_all(model: &Model, set: &TexelSet, layer: &Layer, seed: u64) -> PerTexel {
-    let maps: LayerMaps = bake_layer(model, set, layer, 0, seed, false, &Quantity::ALL, false, None);
+    let draw = Draw { seed, flakes: Flakes::Independent, double_sided: false, half: false };
+    let maps: LayerMaps = bake_layer(model, set, layer, 0, &Quantity::ALL, &draw, None);
     let at = |q: Quantity, i: usize| maps.get(q).unwrap()[set.texels[i].pixel as usize];
     let n = set.texels.len();
     PerTexel {

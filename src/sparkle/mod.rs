@@ -9,6 +9,7 @@
 //! Luminances are per unit illuminance `E_perp` of the light on a plane normal to it, in 1/sr.
 //! Lengths are metres, areas m², angles radians; directions are unit vectors in any one frame.
 
+mod coherent;
 pub mod random;
 pub mod tables;
 
@@ -18,6 +19,7 @@ use glam::DVec3;
 
 use crate::config::{Bounds, ParamError};
 use crate::paint::Paint;
+pub use coherent::{Cone, FlakeGrid};
 pub use random::CellRng;
 use random::normal_cdf;
 pub use tables::{Evaluation, FlakeTables};
@@ -150,6 +152,12 @@ pub struct Refracted {
     pub cos_alpha: f64,
     /// `(1 - r_eta(theta')) (1 - r_eta(theta))`: transmission through the interface, both ways.
     pub transmission: f64,
+    /// The paint normal used (flipped for a double-sided surface seen from behind), unit.
+    pub normal: DVec3,
+    /// `n_f`: the specular flake normal, unit, same frame as the inputs.
+    pub half: DVec3,
+    /// `v`: the view direction refracted into the binder, unit.
+    pub view_in: DVec3,
 }
 
 /// The expectation of one cell: enough to draw its sparkles and to write its analytic mean.
@@ -285,6 +293,9 @@ impl Model {
             cos_beta,
             cos_alpha,
             transmission,
+            normal: n,
+            half: h * inv_len,
+            view_in: vv,
         })
     }
 
@@ -301,6 +312,12 @@ impl Model {
     /// The expectation of one cell; `None` when it can have no sparkle.
     #[inline]
     pub fn cell(&self, g: &CellGeometry) -> Option<Cell> {
+        self.evaluate(g).map(|(cell, _)| cell)
+    }
+
+    /// The expectation of one cell with the refracted geometry it came from.
+    #[inline]
+    fn evaluate(&self, g: &CellGeometry) -> Option<(Cell, Refracted)> {
         let r = self.refract(g.normal, g.to_light, g.to_view, g.double_sided)?;
         let p = self.tables.p(r.cos_beta);
         if !(p > 0.0) || r.transmission <= 0.0 {
@@ -324,7 +341,7 @@ impl Model {
         // Section 7: f cos theta' = DS P r_p T_eta cos theta' (1 - exp(-T H)) / T / (8 pi eta² cos theta_p cos theta'_p).
         let m =
             self.ds_per_m * p * r.transmission * r.cos_theta_l / (8.0 * PI * eta2 * r.cos_theta_vp * r.cos_theta_lp);
-        Some(Cell {
+        let cell = Cell {
             expected_count,
             sparkle_scale: fresnel_flake.map(|f| f * k),
             depth_m,
@@ -333,7 +350,8 @@ impl Model {
             mean_scale: fresnel_flake.map(|f| m * f),
             attenuation: t,
             thickness_m: h,
-        })
+        };
+        Some((cell, r))
     }
 
     /// Draws the sparkles of `cell` (`MODEL.md` section 5).
@@ -369,7 +387,7 @@ impl Model {
 
     /// The central-limit draw: count and per-channel sums from a joint normal with the exact
     /// compound-Poisson mean and covariance, clamped at 0.
-    fn sample_normal(&self, cell: &Cell, rng: &mut CellRng) -> Sample {
+    pub(crate) fn sample_normal(&self, cell: &Cell, rng: &mut CellRng) -> Sample {
         let mean_n = cell.expected_count;
         let (z1, z2) = (rng.normal(), rng.normal());
         let g0 = depth_integral(cell.depth_rate, cell.depth_m);
@@ -454,7 +472,7 @@ pub fn fresnel(cos_i: f64, cos_t: f64, eta: f64) -> f64 {
 
 /// `r_p(alpha)` by Schlick's approximation, per channel.
 #[inline]
-fn schlick(f0: [f64; 3], cos_alpha: f64) -> [f64; 3] {
+pub(crate) fn schlick(f0: [f64; 3], cos_alpha: f64) -> [f64; 3] {
     let m = 1.0 - cos_alpha;
     let m5 = (m * m) * (m * m) * m;
     f0.map(|f| f + (1.0 - f) * m5)

@@ -40,6 +40,10 @@ pub struct FlakeTables {
     p: Vec<f64>,
     /// `<sigma>` at `cos(theta_p) = i / (len - 1)`.
     sigma: Vec<f64>,
+    /// Nodes `(s, P)` of the piecewise-linear `P` in increasing `s`, with `P` replaced by its
+    /// maximum over this and all later nodes: with `P` at `s0` it bounds `P` over `s >= s0`.
+    /// Empty for a direct Gaussian, which decreases monotonically.
+    suffix_max: Vec<(f64, f64)>,
 }
 
 impl FlakeTables {
@@ -58,6 +62,7 @@ impl FlakeTables {
             evaluation,
             p: Vec::new(),
             sigma: Vec::new(),
+            suffix_max: Vec::new(),
         };
         t.norm = simpson(0.0, beta_max, QUAD, |b| t.raw(b) * b.sin());
         if let Evaluation::Table(n) = evaluation {
@@ -68,6 +73,19 @@ impl FlakeTables {
                 })
                 .collect();
         }
+        let mut nodes: Vec<(f64, f64)> = match (evaluation, orientation) {
+            (Evaluation::Table(n), _) => {
+                t.p.iter().enumerate().map(|(i, &p)| (t.s_max * i as f64 / n as f64, p)).collect()
+            }
+            (Evaluation::Direct, Orientation::Table { beta_rad, density }) => {
+                beta_rad.iter().zip(density).map(|(b, d)| ((b / 2.0).sin(), d / t.norm)).collect()
+            }
+            (Evaluation::Direct, Orientation::Gaussian { .. }) => Vec::new(),
+        };
+        for i in (0..nodes.len().saturating_sub(1)).rev() {
+            nodes[i].1 = nodes[i].1.max(nodes[i + 1].1);
+        }
+        t.suffix_max = nodes;
         t.sigma = (0..=sigma_entries).map(|i| t.sigma_direct(i as f64 / sigma_entries as f64)).collect();
         t
     }
@@ -105,6 +123,17 @@ impl FlakeTables {
             return 0.0;
         }
         lerp(&self.p, s / self.s_max * n as f64)
+    }
+
+    /// An upper bound of `P` (as [`FlakeTables::p`] evaluates it) over all flake normals with
+    /// `sin(beta / 2) >= s0`.
+    pub fn p_bound(&self, s0: f64) -> f64 {
+        if s0 >= self.s_max {
+            return 0.0;
+        }
+        let at = self.p(1.0 - 2.0 * s0 * s0);
+        let i = self.suffix_max.partition_point(|&(s, _)| s < s0);
+        self.suffix_max.get(i).map_or(at, |&(_, m)| m.max(at))
     }
 
     /// `<sigma>(theta_p)`, the mean projected area of a unit flake seen along a ray at polar angle
@@ -196,6 +225,27 @@ mod tests {
         let s = 0.2f64.to_radians();
         let t = FlakeTables::new(&gauss(0.2), Evaluation::Direct, 16);
         assert!((t.p_direct(1.0) * s * s - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn bound_holds_beyond_every_point() {
+        let bumpy = Orientation::Table {
+            beta_rad: [0.0f64, 4.0, 9.0, 15.0, 30.0].map(f64::to_radians).to_vec(),
+            density: vec![0.5, 1.0, 0.2, 0.6, 0.0],
+        };
+        for o in [gauss(7.0), bumpy] {
+            for e in [Evaluation::Table(64), Evaluation::Direct] {
+                let t = FlakeTables::new(&o, e, 16);
+                for i in 0..400 {
+                    let s0 = 0.3 * i as f64 / 400.0;
+                    let bound = t.p_bound(s0);
+                    for j in 0..200 {
+                        let s = s0 + (0.3 - s0) * j as f64 / 200.0;
+                        assert!(t.p(1.0 - 2.0 * s * s) <= bound * (1.0 + 1e-12), "{o:?} {e:?} s0 {s0} s {s}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -1,0 +1,173 @@
+//! Coherent sparkles: one flake population per texel, the same under every light and view.
+//!
+//! The flakes of a texel form a Poisson process over (normal, area, depth) with intensity
+//! `A nu H P(beta) / (2 pi)` per steradian of normal. Flake normals are indexed by a square grid
+//! over the Lambert azimuthal equal-area projection of the hemisphere (`r = 2 sin(beta / 2)`),
+//! so every grid cell has the solid angle of its projected area. A grid cell's flakes come from
+//! a stream keyed by (seed, texel, cell), drawn by thinning an upper bound of `P` over the cell:
+//! the population never depends on the layer. A layer's sparkles are the flakes whose normal
+//! lies in the admissible cone of eq. (4) around its specular flake normal; only the few grid
+//! cells that the cone touches are ever generated.
+
+use std::f64::consts::PI;
+
+use glam::{DVec2, DVec3};
+
+use super::{Cell, CellGeometry, CellRng, DepthModel, Model, Sample, schlick};
+
+/// The grid over flake normals: square cells of side `cell` in the equal-area projection
+/// (about `cell` radians near the paint normal). Set once per bake from the array's typical
+/// cone size; it defines the population, so every layer and shard of a bake must share it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlakeGrid {
+    pub cell: f64,
+}
+
+impl FlakeGrid {
+    /// A grid whose cells are about twice the cone of a light of angular radius `delta` (rad)
+    /// seen at normal incidence through a binder of index `eta`.
+    pub fn for_light(delta: f64, eta: f64) -> Self {
+        let gamma = delta / (2.0 * eta.max(1.0)); // half-angle of the cone of flake normals
+        FlakeGrid { cell: (2.0 * gamma).clamp(1e-6, 0.05) }
+    }
+}
+
+/// Stream tags of grid cells have the top bit set, so they never meet a layer index.
+const CELL_TAG: u64 = 1 << 63;
+
+/// What a layer needs to pick its sparkles from a texel's population.
+#[derive(Debug, Clone, Copy)]
+pub struct Cone {
+    /// `n_f` and `v` in the frame of the paint normal (tangent, bitangent, normal), which is a
+    /// function of the normal only, so that the population is attached to the surface.
+    half: DVec3,
+    view: DVec3,
+    /// Cosine of the half-angle of the admissible cone: its solid angle is `pi Delta'_b² / (4 cos alpha)`.
+    cos_gamma: f64,
+    /// `(1 - r_eta(theta'))(1 - r_eta(theta)) / (pi Delta² A cos theta_p)`, 1/(sr m²).
+    scale: f64,
+}
+
+impl Model {
+    /// The expectation of a cell and the cone that selects its sparkles in coherent mode.
+    pub fn coherent_cell(&self, g: &CellGeometry) -> Option<(Cell, Cone)> {
+        let (cell, r) = self.evaluate(g)?;
+        let n = r.normal;
+        let (t, b) = n.any_orthonormal_pair();
+        let local = |d: DVec3| DVec3::new(d.dot(t), d.dot(b), d.dot(n));
+        let delta2 = g.light_radius * g.light_radius;
+        // Delta'_b² of eq. (7) along the light, then 1 - cos(gamma) = Omega / (2 pi).
+        let delta_in2 = delta2 * r.cos_theta_l / (self.eta * self.eta * r.cos_theta_lp);
+        let one_minus = (delta_in2 / (8.0 * r.cos_alpha.max(1e-300))).min(2.0);
+        let cone = Cone {
+            half: local(r.half),
+            view: local(r.view_in),
+            cos_gamma: 1.0 - one_minus,
+            scale: r.transmission / (PI * delta2 * g.area_m2 * r.cos_theta_vp),
+        };
+        Some((cell, cone))
+    }
+
+    /// The sparkles of one texel in coherent mode: the flakes of its population inside the cone.
+    /// Returns the sample and whether it fell back to the central-limit draw (keyed by
+    /// `(seed, layer, texel)`) because `<N>` exceeded the normal threshold.
+    pub fn sample_coherent(
+        &self,
+        cell: &Cell,
+        cone: &Cone,
+        grid: FlakeGrid,
+        area_m2: f64,
+        seed: u64,
+        layer: u64,
+        texel: u64,
+    ) -> (Sample, bool) {
+        if cell.expected_count > self.settings.normal_above {
+            return (self.sample_normal(cell, &mut CellRng::new(seed, layer, texel)), true);
+        }
+        let h = grid.cell;
+        // Projected centre of the cone and a radius that contains its projection: the map
+        // stretches lengths by at most 1 / cos(beta / 2) <= sqrt(2) on the hemisphere.
+        let half = cone.half;
+        let sin_half_beta = ((1.0 - half.z) * 0.5).max(0.0).sqrt();
+        let r_c = 2.0 * sin_half_beta;
+        let planar = DVec2::new(half.x, half.y);
+        let len = planar.length();
+        let centre = if len > 0.0 { planar * (r_c / len) } else { DVec2::ZERO };
+        let gamma = cone.cos_gamma.clamp(-1.0, 1.0).acos();
+        let reach = std::f64::consts::SQRT_2 * gamma * 1.05 + 1e-12;
+        let (i0, i1) = (((centre.x - reach) / h).floor() as i64, ((centre.x + reach) / h).floor() as i64);
+        let (j0, j1) = (((centre.y - reach) / h).floor() as i64, ((centre.y + reach) / h).floor() as i64);
+        // Flakes per unit projected area at density bound 1: A nu H / (2 pi).
+        let density = area_m2 * self.nu_per_m3 * self.thickness_m / (2.0 * PI);
+        let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
+        let mut l = [0.0; 3];
+        let mut count = 0u64;
+        for i in i0..=i1 {
+            for j in j0..=j1 {
+                let (x0, y0) = (i as f64 * h, j as f64 * h);
+                // The point of the grid cell nearest the pole bounds P over the cell.
+                let nx = if x0 > 0.0 {
+                    x0
+                } else if x0 + h < 0.0 {
+                    x0 + h
+                } else {
+                    0.0
+                };
+                let ny = if y0 > 0.0 {
+                    y0
+                } else if y0 + h < 0.0 {
+                    y0 + h
+                } else {
+                    0.0
+                };
+                let r_min = (nx * nx + ny * ny).sqrt();
+                let bound = self.tables.p_bound(0.5 * r_min);
+                if !(bound > 0.0) {
+                    continue;
+                }
+                let key = CELL_TAG | ((i as u64 & 0x7fff_ffff) << 32) | (j as u64 & 0xffff_ffff);
+                let mut rng = CellRng::new(seed, key, texel);
+                let n = rng.poisson(density * bound * h * h);
+                for _ in 0..n {
+                    // Every value of a flake is drawn before any test, in a fixed order, so the
+                    // population is the same whichever layer looks at it.
+                    let (x, y) = (x0 + h * rng.uniform(), y0 + h * rng.uniform());
+                    let accept = rng.uniform() * bound;
+                    let s = rng.positive_normal(self.area.0, self.area.1);
+                    let z = rng.uniform() * self.thickness_m;
+                    let visible = rng.uniform();
+                    let r2 = x * x + y * y;
+                    if r2 > 2.0 {
+                        continue;
+                    }
+                    let cos_beta = 1.0 - 0.5 * r2;
+                    if accept > self.tables.p(cos_beta) {
+                        continue;
+                    }
+                    let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
+                    let m = DVec3::new(x * k, y * k, cos_beta);
+                    if m.dot(half) < cone.cos_gamma || z > cell.depth_m {
+                        continue;
+                    }
+                    let atten_base = match self.settings.depth_model {
+                        DepthModel::Masking => 0.0,
+                        DepthModel::NoMasking => {
+                            if visible >= (-t_min * z).exp() {
+                                continue; // masked or shadowed by the flakes above
+                            }
+                            t_min
+                        }
+                    };
+                    let cos_alpha = m.dot(cone.view).clamp(0.0, 1.0);
+                    let rp = schlick(self.f0, cos_alpha);
+                    let e = cone.scale * s * cos_alpha;
+                    for c in 0..3 {
+                        l[c] += rp[c] * e * (-(cell.attenuation[c] - atten_base) * z).exp();
+                    }
+                    count += 1;
+                }
+            }
+        }
+        (Sample { luminance: l, count: count as f64 }, false)
+    }
+}
