@@ -29,6 +29,24 @@ fn stage(s: &job::Summary, name: &str) -> f64 {
     s.stages.iter().filter(|(n, _)| *n == name).map(|(_, t)| t).sum()
 }
 
+/// Coherent against independent flakes: 16 layers, a ring of lights 2 degrees apart.
+fn coherence() {
+    for flakes in ["independent", "coherent"] {
+        let (_, s) = bake(16, |o| {
+            o.light_set = None;
+            o.light_dir = Some((0..16).map(|i| glam::DVec3::new(-0.35 + 0.035 * i as f64, 1.0, 0.05)).collect());
+            o.flakes = Some(flakes.into());
+        });
+        let b = stage(&s, "bake");
+        println!(
+            "bake: {flakes:>11} flakes, 16 layers: {:6.1} ms per layer ({:.1} M texel-layers/s), {} sparkles",
+            b / 16.0 * 1e3,
+            (s.texels * 16) as f64 / b / 1e6,
+            s.sparkles()
+        );
+    }
+}
+
 fn main() {
     let threads = rayon::current_num_threads();
     println!("bake: plane 512x512, all channels, half floats, layout layers, {threads} threads");
@@ -44,4 +62,5 @@ fn main() {
             (s.texels * layers) as f64 / bake / 1e6,
         );
     }
+    coherence();
 }

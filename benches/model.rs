@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use glam::DVec3;
 use sparklebake::paint;
-use sparklebake::sparkle::{CellGeometry, CellRng, Model, Settings};
+use sparklebake::sparkle::{CellGeometry, CellRng, FlakeGrid, Model, Settings};
 
 fn main() {
     let model = Model::new(&paint::preset("silver").unwrap(), Settings::default()).unwrap();
@@ -39,6 +39,25 @@ fn main() {
         let secs = t0.elapsed().as_secs_f64();
         println!(
             "model: <N> ~ {target:>5}: {:>6.2} M cells/s on one core ({cells} cells in {secs:.3} s)",
+            cells as f64 / secs / 1e6
+        );
+        // The same cells drawn from their coherent flake populations.
+        let grid = FlakeGrid::for_light(probe.light_radius, 1.5);
+        let t0 = Instant::now();
+        let mut acc = 0.0;
+        let cells = cells / 4;
+        for i in 0..cells {
+            let w = (i % 1024) as f64 * 1e-5;
+            let g = CellGeometry { normal: DVec3::new(w, 1.0, -w).normalize(), area_m2: area, ..probe };
+            if let Some((cell, cone)) = model.coherent_cell(&g) {
+                let (s, _) = model.sample_coherent(&cell, &cone, grid, area, 1, 0, i);
+                acc += s.luminance[0] + cell.mean()[0];
+            }
+        }
+        black_box(acc);
+        let secs = t0.elapsed().as_secs_f64();
+        println!(
+            "model: <N> ~ {target:>5}: {:>6.2} M cells/s on one core, coherent flakes ({cells} cells in {secs:.3} s)",
             cells as f64 / secs / 1e6
         );
     }

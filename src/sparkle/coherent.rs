@@ -13,6 +13,7 @@ use std::f64::consts::PI;
 
 use glam::{DVec2, DVec3};
 
+use super::random::{POISSON_INVERSION_BELOW, key_uniform, poisson_inversion, stream_key};
 use super::{Cell, CellGeometry, CellRng, DepthModel, Model, Sample, schlick};
 
 /// The grid over flake normals: square cells of side `cell` in the equal-area projection
@@ -34,6 +35,8 @@ impl FlakeGrid {
 
 /// Stream tags of grid cells have the top bit set, so they never meet a layer index.
 const CELL_TAG: u64 = 1 << 63;
+/// Tag of the per-flake streams within a grid cell's stream.
+const FLAKE_TAG: u64 = 0x666c_616b_6573; // "flakes"
 
 /// What a layer needs to pick its sparkles from a texel's population.
 #[derive(Debug, Clone, Copy)]
@@ -94,7 +97,10 @@ impl Model {
         let len = planar.length();
         let centre = if len > 0.0 { planar * (r_c / len) } else { DVec2::ZERO };
         let gamma = cone.cos_gamma.clamp(-1.0, 1.0).acos();
-        let reach = std::f64::consts::SQRT_2 * gamma * 1.05 + 1e-12;
+        // Lengths on the sphere near n_f map to at most 1 / cos(beta_max / 2) times themselves,
+        // beta_max the largest polar angle the cone reaches.
+        let beta_max = (2.0 * sin_half_beta.min(1.0).asin() + gamma).min(std::f64::consts::PI);
+        let reach = gamma * 1.02 / (0.5 * beta_max).cos().max(0.5) + 1e-12;
         let (i0, i1) = (((centre.x - reach) / h).floor() as i64, ((centre.x + reach) / h).floor() as i64);
         let (j0, j1) = (((centre.y - reach) / h).floor() as i64, ((centre.y + reach) / h).floor() as i64);
         // Flakes per unit projected area at density bound 1: A nu H / (2 pi).
@@ -125,17 +131,26 @@ impl Model {
                 if !(bound > 0.0) {
                     continue;
                 }
-                let key = CELL_TAG | ((i as u64 & 0x7fff_ffff) << 32) | (j as u64 & 0xffff_ffff);
-                let mut rng = CellRng::new(seed, key, texel);
-                let n = rng.poisson(density * bound * h * h);
-                for _ in 0..n {
-                    // Every value of a flake is drawn before any test, in a fixed order, so the
-                    // population is the same whichever layer looks at it.
+                let tag = CELL_TAG | ((i as u64 & 0x7fff_ffff) << 32) | (j as u64 & 0xffff_ffff);
+                let key = stream_key(seed, tag, texel);
+                let mu = density * bound * h * h;
+                // The count comes from a uniform hashed from the key: an empty grid cell, the
+                // usual case, costs no generator.
+                let n = if mu < POISSON_INVERSION_BELOW {
+                    poisson_inversion(mu, key_uniform(key))
+                } else {
+                    CellRng::from_key(!key).poisson(mu)
+                };
+                if n == 0 {
+                    continue;
+                }
+                let mut rng = CellRng::from_key(key);
+                for f in 0..n {
+                    // A flake's normal comes from the cell's stream, three uniforms each; its area,
+                    // depth and visibility from a stream of its own, drawn only when it is in the
+                    // cone. Neither depends on the layer, so the population is the same for all.
                     let (x, y) = (x0 + h * rng.uniform(), y0 + h * rng.uniform());
                     let accept = rng.uniform() * bound;
-                    let s = rng.positive_normal(self.area.0, self.area.1);
-                    let z = rng.uniform() * self.thickness_m;
-                    let visible = rng.uniform();
                     let r2 = x * x + y * y;
                     if r2 > 2.0 {
                         continue;
@@ -146,7 +161,14 @@ impl Model {
                     }
                     let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
                     let m = DVec3::new(x * k, y * k, cos_beta);
-                    if m.dot(half) < cone.cos_gamma || z > cell.depth_m {
+                    if m.dot(half) < cone.cos_gamma {
+                        continue;
+                    }
+                    let mut own = CellRng::from_key(stream_key(key, FLAKE_TAG, f));
+                    let s = own.positive_normal(self.area.0, self.area.1);
+                    let z = own.uniform() * self.thickness_m;
+                    let visible = own.uniform();
+                    if z > cell.depth_m {
                         continue;
                     }
                     let atten_base = match self.settings.depth_model {

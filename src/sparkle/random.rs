@@ -29,7 +29,13 @@ pub struct CellRng(Xoshiro256PlusPlus);
 impl CellRng {
     #[inline]
     pub fn new(seed: u64, layer: u64, cell: u64) -> Self {
-        CellRng(Xoshiro256PlusPlus::seed_from_u64(stream_key(seed, layer, cell)))
+        Self::from_key(stream_key(seed, layer, cell))
+    }
+
+    /// The generator of a stream key from [`stream_key`].
+    #[inline]
+    pub fn from_key(key: u64) -> Self {
+        CellRng(Xoshiro256PlusPlus::seed_from_u64(key))
     }
 
     /// Uniform deviate in [0, 1) with 53 random bits.
@@ -65,17 +71,8 @@ impl CellRng {
 
     /// Poisson deviate of mean `lambda >= 0`: inversion below 10, Hörmann's PTRS above.
     pub fn poisson(&mut self, lambda: f64) -> u64 {
-        if lambda < 10.0 {
-            let mut p = (-lambda).exp();
-            let mut cdf = p;
-            let u = self.uniform();
-            let mut k = 0u64;
-            while u >= cdf && k < 200 {
-                k += 1;
-                p *= lambda / k as f64;
-                cdf += p;
-            }
-            return k;
+        if lambda < POISSON_INVERSION_BELOW {
+            return poisson_inversion(lambda, self.uniform());
         }
         // W. Hörmann, "The transformed rejection method for generating Poisson random variables",
         // Insurance: Mathematics and Economics 12 (1993), algorithm PTRS.
@@ -101,6 +98,31 @@ impl CellRng {
             }
         }
     }
+}
+
+/// Means below this are drawn by inversion of one uniform.
+pub const POISSON_INVERSION_BELOW: f64 = 10.0;
+
+/// The Poisson deviate of mean `lambda` (below [`POISSON_INVERSION_BELOW`]) whose distribution
+/// function first exceeds the uniform `u`.
+#[inline]
+pub fn poisson_inversion(lambda: f64, u: f64) -> u64 {
+    let mut p = (-lambda).exp();
+    let mut cdf = p;
+    let mut k = 0u64;
+    while u >= cdf && k < 200 {
+        k += 1;
+        p *= lambda / k as f64;
+        cdf += p;
+    }
+    k
+}
+
+/// A uniform deviate in [0, 1) that is a pure function of `key`, for decisions that should not
+/// pay for seeding a generator (most cells have no flake at all).
+#[inline]
+pub fn key_uniform(key: u64) -> f64 {
+    (mix64(key ^ 0x5851_f42d_4c95_7f2d) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
 /// `ln(k!)` for integer-valued `k >= 0` (Stirling series past a small table).

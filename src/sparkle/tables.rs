@@ -115,14 +115,7 @@ impl FlakeTables {
     /// `P(beta)`, density over `cos(beta)`, as the model evaluates it.
     #[inline]
     pub fn p(&self, cos_beta: f64) -> f64 {
-        let Evaluation::Table(n) = self.evaluation else {
-            return self.p_direct(cos_beta);
-        };
-        let s = ((1.0 - cos_beta) * 0.5).max(0.0).sqrt();
-        if s >= self.s_max {
-            return 0.0;
-        }
-        lerp(&self.p, s / self.s_max * n as f64)
+        self.p_at(((1.0 - cos_beta) * 0.5).max(0.0).sqrt())
     }
 
     /// An upper bound of `P` (as [`FlakeTables::p`] evaluates it) over all flake normals with
@@ -131,9 +124,23 @@ impl FlakeTables {
         if s0 >= self.s_max {
             return 0.0;
         }
-        let at = self.p(1.0 - 2.0 * s0 * s0);
-        let i = self.suffix_max.partition_point(|&(s, _)| s < s0);
+        let at = self.p_at(s0);
+        // The first node at or beyond s0; the table's nodes are uniform in s.
+        let i = match self.evaluation {
+            Evaluation::Table(n) => (s0 / self.s_max * n as f64).ceil() as usize,
+            Evaluation::Direct => self.suffix_max.partition_point(|&(s, _)| s < s0),
+        };
         self.suffix_max.get(i).map_or(at, |&(_, m)| m.max(at))
+    }
+
+    /// `P` at `s = sin(beta / 2)`, as [`FlakeTables::p`] evaluates it.
+    #[inline]
+    fn p_at(&self, s: f64) -> f64 {
+        match self.evaluation {
+            Evaluation::Table(n) if s < self.s_max => lerp(&self.p, s / self.s_max * n as f64),
+            Evaluation::Table(_) => 0.0,
+            Evaluation::Direct => self.raw(2.0 * s.min(1.0).asin()) / self.norm,
+        }
     }
 
     /// `<sigma>(theta_p)`, the mean projected area of a unit flake seen along a ray at polar angle
