@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use glam::DVec3;
 use sparklebake::paint;
-use sparklebake::sparkle::{CellGeometry, CellRng, FlakeGrid, Model, Settings};
+use sparklebake::sparkle::{CellGeometry, FlakeGrid, Model, Settings, stream_key};
 
 fn main() {
     let model = Model::new(&paint::preset("silver").unwrap(), Settings::default()).unwrap();
@@ -31,7 +31,7 @@ fn main() {
             let w = (i % 1024) as f64 * 1e-5;
             let g = CellGeometry { normal: DVec3::new(w, 1.0, -w).normalize(), area_m2: area, ..probe };
             if let Some(cell) = model.cell(&g) {
-                let s = model.sample(&cell, &mut CellRng::new(1, 0, i));
+                let s = model.sample(&cell, stream_key(1, 0, i));
                 acc += s.luminance[0] + cell.mean()[0];
             }
         }

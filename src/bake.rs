@@ -5,9 +5,9 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::output::{HALF_MAX, to_half};
+use crate::output::{HALF_MAX, Samples};
 use crate::raster::{Texel, TexelSet};
-use crate::sparkle::{AngularRadius, CellGeometry, CellRng, FlakeGrid, Model};
+use crate::sparkle::{AngularRadius, CellGeometry, FlakeGrid, Model, stream_key};
 
 /// The light of one layer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,10 +64,10 @@ impl Quantity {
 }
 
 /// The maps of one layer: one pixel plane per asked quantity, gutter pixels repeating their
-/// cell, values rounded to half floats when the output is half.
+/// cell, as half floats when the output is half.
 #[derive(Debug, Clone, Default)]
 pub struct LayerMaps {
-    pub planes: Vec<(Quantity, Vec<f32>)>,
+    pub planes: Vec<(Quantity, Samples)>,
     /// Sum of the counts.
     pub sparkles: f64,
     /// The largest `<N>` of any cell: sparkles per texel at the highlight.
@@ -79,8 +79,8 @@ pub struct LayerMaps {
 }
 
 impl LayerMaps {
-    pub fn get(&self, q: Quantity) -> Option<&[f32]> {
-        self.planes.iter().find(|(p, _)| *p == q).map(|(_, v)| v.as_slice())
+    pub fn get(&self, q: Quantity) -> Option<&Samples> {
+        self.planes.iter().find(|(p, _)| *p == q).map(|(_, v)| v)
     }
 }
 
@@ -107,8 +107,14 @@ pub struct Draw {
 /// Rows of the atlas per parallel work item.
 const BAND_ROWS: usize = 8;
 
+/// Single-float planes reused from layer to layer: only texel and gutter pixels are ever written,
+/// and all of them every layer, so nothing needs clearing between layers.
+#[derive(Debug, Default)]
+pub struct Scratch(Vec<Vec<f32>>);
+
 /// Bakes one layer into pixel planes of the quantities asked for; nothing is computed for the
-/// others. With `needed`, only the texels marked true are evaluated (the others stay zero).
+/// others. With `needed`, only the texels marked true are evaluated (the others are zero).
+#[allow(clippy::too_many_arguments)]
 pub fn bake_layer(
     model: &Model,
     set: &TexelSet,
@@ -117,17 +123,20 @@ pub fn bake_layer(
     quantities: &[Quantity],
     draw: &Draw,
     needed: Option<&[bool]>,
+    scratch: &mut Scratch,
 ) -> LayerMaps {
-    let half = draw.half;
     let (w, size) = (set.width as usize, (set.width * set.height) as usize);
     let want_sparkles = quantities.iter().any(|q| !q.is_mean());
     let want_mean = quantities.iter().any(|q| q.is_mean());
-    let mut planes: Vec<Vec<f32>> = quantities.iter().map(|_| vec![0.0f32; size]).collect();
+    if scratch.0.len() != quantities.len() || scratch.0.first().is_some_and(|p| p.len() != size) {
+        scratch.0 = quantities.iter().map(|_| vec![0.0f32; size]).collect();
+    }
+    let planes = &mut scratch.0;
     // Texels are sorted by pixel, so a band of rows owns a contiguous run of texels and a
     // disjoint slice of every plane: bands bake in parallel without sharing anything.
     let band = BAND_ROWS * w;
     let mut bands: Vec<Vec<&mut [f32]>> = (0..size.div_ceil(band)).map(|_| Vec::new()).collect();
-    for plane in &mut planes {
+    for plane in planes.iter_mut() {
         for (b, chunk) in plane.chunks_mut(band).enumerate() {
             bands[b].push(chunk);
         }
@@ -141,37 +150,34 @@ pub fn bake_layer(
             let last = set.texels.partition_point(|t| t.pixel < hi);
             let (mut sparkles, mut max_expected, mut clamped, mut central) = (0.0f64, 0.0f64, 0u64, 0u64);
             for (i, t) in set.texels[first..last].iter().enumerate() {
-                if needed.is_some_and(|n| !n[first + i]) {
-                    continue;
-                }
-                let Some((v, expected, clt)) = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean)
-                else {
+                let at = (t.pixel - lo) as usize;
+                let value = match needed {
+                    Some(n) if !n[first + i] => None,
+                    _ => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean),
+                };
+                let Some((v, expected, clt)) = value else {
+                    slices.iter_mut().for_each(|s| s[at] = 0.0);
                     continue;
                 };
                 central += u64::from(clt);
                 sparkles += v[3] as f64;
                 max_expected = max_expected.max(expected);
-                let at = (t.pixel - lo) as usize;
                 for (slice, q) in slices.iter_mut().zip(quantities) {
                     let x = v[*q as usize];
-                    slice[at] = if half {
-                        clamped += u64::from(x > HALF_MAX);
-                        to_half(x)
-                    } else {
-                        x
-                    };
+                    clamped += u64::from(draw.half && x > HALF_MAX);
+                    slice[at] = x;
                 }
             }
             (sparkles, max_expected, clamped, central)
         })
         .collect::<Vec<_>>();
-    for plane in &mut planes {
+    for plane in planes.iter_mut() {
         for &(pix, src) in &set.gutter {
             plane[pix as usize] = plane[set.texels[src as usize].pixel as usize];
         }
     }
     LayerMaps {
-        planes: quantities.iter().copied().zip(planes).collect(),
+        planes: quantities.iter().copied().zip(planes.iter().map(|p| Samples::from_f32(p, draw.half))).collect(),
         sparkles: stats.iter().map(|s| s.0).sum(),
         max_expected: stats.iter().map(|s| s.1).fold(0.0, f64::max),
         clamped: stats.iter().map(|s| s.2).sum(),
@@ -226,7 +232,7 @@ fn texel(
             }
             _ => {
                 clt = cell.expected_count > model.settings.normal_above;
-                model.sample(&cell, &mut CellRng::new(seed, layer_index, key))
+                model.sample(&cell, stream_key(seed, layer_index, key))
             }
         };
         for c in 0..3 {

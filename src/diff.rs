@@ -48,7 +48,7 @@ pub fn compare(a: &ExrImage, b: &ExrImage, atol: f64, rtol: f64) -> Report {
             continue;
         };
         let mut d = ChannelDiff { name: ca.name.clone(), max_abs: 0.0, beyond: 0 };
-        for (i, (&x, &y)) in ca.values.iter().zip(vb).enumerate() {
+        for (i, (&x, &y)) in ca.values.to_f32().iter().zip(&vb).enumerate() {
             let (x, y) = (x as f64, y as f64);
             let err = match (x.is_nan(), y.is_nan()) {
                 (true, true) => 0.0,
@@ -86,7 +86,7 @@ mod tests {
         ExrImage {
             width: values.len() as u32,
             height: 1,
-            channels: vec![Channel { name: "R".into(), values }],
+            channels: vec![Channel { name: "R".into(), values: crate::output::Samples::F32(values) }],
             half: false,
             metadata: None,
         }

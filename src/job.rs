@@ -9,7 +9,7 @@ use std::time::Instant;
 use crate::bake::{self, Draw, Flakes, Layer, Light, Quantity, View};
 use crate::config::ParamError;
 use crate::mesh::{self, MeshError};
-use crate::output::{self, Channel, HALF_MAX, WriteError};
+use crate::output::{self, Channel, HALF_MAX, Samples, WriteError};
 use crate::paint::Paint;
 use crate::raster::{self, TexelSet};
 use crate::scene::Options;
@@ -398,11 +398,21 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
     let needed = rows.map(|(a, b)| rows_needed(set, a, b));
     let quantities = job.channels.quantities();
     let draw = job.draw();
+    let mut scratch = bake::Scratch::default();
     let streaming = job.layout == Layout::Files && job.shard.is_none();
     let mut planes: Vec<Vec<Channel>> = Vec::new();
     for &i in &layer_ids {
         let layer = &job.layers[i].layer;
-        let maps = bake::bake_layer(&prepared.model, set, layer, i as u64, &quantities, &draw, needed.as_deref());
+        let maps = bake::bake_layer(
+            &prepared.model,
+            set,
+            layer,
+            i as u64,
+            &quantities,
+            &draw,
+            needed.as_deref(),
+            &mut scratch,
+        );
         summary.layers.push(LayerStats {
             sparkles: maps.sparkles,
             max_expected: maps.max_expected,
@@ -417,8 +427,7 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
         if streaming {
             // Each layer goes to its own file as soon as it is baked: memory stays one layer.
             let path = layer_file(&job.out, &job.layers[i].name);
-            let bytes =
-                encode(set, with_coverage(set, job.channels, p.clone()), job.half, &metadata(job, &summary, Some(i)))?;
+            let bytes = encode(set, with_coverage(set, job, p.clone()), &metadata(job, &summary, Some(i)))?;
             output::write_atomic(&path, &bytes)?;
             summary.files.push(path);
             if planes.is_empty() {
@@ -459,41 +468,32 @@ fn rows_needed(set: &TexelSet, a: u32, b: u32) -> Vec<bool> {
 }
 
 fn keep_rows(planes: &mut [Channel], width: u32, a: u32, b: u32) {
-    let (lo, hi) = ((a * width) as usize, (b * width) as usize);
     for p in planes {
-        p.values[..lo].fill(0.0);
-        p.values[hi..].fill(0.0);
+        p.values.zero_outside((a * width) as usize..(b * width) as usize);
     }
 }
 
-fn coverage_plane(set: &TexelSet) -> Channel {
+fn coverage_plane(set: &TexelSet, half: bool) -> Channel {
     let mut values = vec![0.0f32; (set.width * set.height) as usize];
     for t in &set.texels {
         values[t.pixel as usize] = t.coverage;
     }
-    Channel { name: "A".into(), values }
+    Channel { name: "A".into(), values: Samples::from_f32(&values, half) }
 }
 
-fn with_coverage(set: &TexelSet, channels: ChannelSet, mut planes: Vec<Channel>) -> Vec<Channel> {
-    if channels.coverage {
-        planes.push(coverage_plane(set));
+fn with_coverage(set: &TexelSet, job: &BakeJob, mut planes: Vec<Channel>) -> Vec<Channel> {
+    if job.channels.coverage {
+        planes.push(coverage_plane(set, job.half));
     }
     planes
 }
 
-fn encode(set: &TexelSet, channels: Vec<Channel>, half: bool, metadata: &str) -> Result<Vec<u8>, WriteError> {
-    encode_sized(set.width, set.height, channels, half, metadata, Path::new("exr"))
+fn encode(set: &TexelSet, channels: Vec<Channel>, metadata: &str) -> Result<Vec<u8>, WriteError> {
+    encode_sized(set.width, set.height, channels, metadata, Path::new("exr"))
 }
 
-fn encode_sized(
-    w: u32,
-    h: u32,
-    channels: Vec<Channel>,
-    half: bool,
-    metadata: &str,
-    path: &Path,
-) -> Result<Vec<u8>, WriteError> {
-    output::encode_exr(w, h, channels, half, metadata).map_err(|reason| WriteError { path: path.to_path_buf(), reason })
+fn encode_sized(w: u32, h: u32, channels: Vec<Channel>, metadata: &str, path: &Path) -> Result<Vec<u8>, WriteError> {
+    output::encode_exr(w, h, channels, metadata).map_err(|reason| WriteError { path: path.to_path_buf(), reason })
 }
 
 /// `X.exr` → `X.<layer>.exr`.
@@ -535,16 +535,16 @@ fn write_outputs(
                     values: c.values,
                 }));
             }
-            files.push((job.out.clone(), encode(set, with_coverage(set, job.channels, channels), job.half, &meta)?));
+            files.push((job.out.clone(), encode(set, with_coverage(set, job, channels), &meta)?));
         }
         Layout::Grid => {
             let (cols, rows) = grid_shape(job.layers.len());
             let (w, h) = (set.width as usize, set.height as usize);
-            let coverage = coverage_plane(set);
+            let coverage = coverage_plane(set, job.half);
             let tile = |group: [&str; 3]| -> Option<Vec<Channel>> {
                 let mut out: Vec<Channel> = ["R", "G", "B", "A"]
                     .iter()
-                    .map(|n| Channel { name: n.to_string(), values: vec![0.0; cols * w * rows * h] })
+                    .map(|n| Channel { name: n.to_string(), values: Samples::zeros(cols * w * rows * h, job.half) })
                     .collect();
                 let mut any = false;
                 for (l, p) in planes.iter().enumerate() {
@@ -556,7 +556,10 @@ fn write_outputs(
                         any |= k < 3;
                         for y in 0..h {
                             let dst = (ty * h + y) * cols * w + tx * w;
-                            out[k].values[dst..dst + w].copy_from_slice(&src.values[y * w..(y + 1) * w]);
+                            out[k]
+                                .values
+                                .copy_from(dst, &src.values, y * w, w)
+                                .expect("planes of one bake share a type");
                         }
                     }
                 }
@@ -564,11 +567,11 @@ fn write_outputs(
             };
             let (gw, gh) = ((cols * w) as u32, (rows * h) as u32);
             if let Some(c) = tile(["R", "G", "B"]) {
-                files.push((job.out.clone(), encode_sized(gw, gh, c, job.half, &meta, &job.out)?));
+                files.push((job.out.clone(), encode_sized(gw, gh, c, &meta, &job.out)?));
             }
             if let Some(c) = tile(["mean.R", "mean.G", "mean.B"]) {
                 let path = sibling(&job.out, "mean.exr");
-                files.push((path.clone(), encode_sized(gw, gh, c, job.half, &meta, &path)?));
+                files.push((path.clone(), encode_sized(gw, gh, c, &meta, &path)?));
             }
         }
     }
@@ -581,12 +584,12 @@ fn write_outputs(
 
 /// The preview PNG of the first layer, when its colour and mean channels were baked.
 fn preview(set: &TexelSet, planes: &[Channel], out: &Path) -> Result<Option<Vec<u8>>, WriteError> {
-    let find = |n: &str| planes.iter().find(|c| c.name == n).map(|c| c.values.as_slice());
+    let find = |n: &str| planes.iter().find(|c| c.name == n).map(|c| c.values.to_f32());
     let (Some(r), Some(g), Some(b), Some(mean)) = (find("R"), find("G"), find("B"), find("mean.G")) else {
         return Ok(None);
     };
     let white = mean.iter().copied().fold(0.0f32, f32::max);
-    let png = output::encode_png(set.width, set.height, [r, g, b], if white > 0.0 { white } else { 1.0 })
+    let png = output::encode_png(set.width, set.height, [&r, &g, &b], if white > 0.0 { white } else { 1.0 })
         .map_err(|reason| WriteError { path: sibling(out, "png"), reason })?;
     Ok(Some(png))
 }
@@ -701,7 +704,7 @@ fn write_shard(
         "shard": {"index": shard.index, "count": shard.count, "layers": layer_ids, "rows": rows.map(|(a, b)| [a, b])},
         "layer_stats": stats,
     });
-    let bytes = encode(set, channels, job.half, &meta.to_string())?;
+    let bytes = encode(set, channels, &meta.to_string())?;
     output::write_atomic(&job.out, &bytes)?;
     summary.files.push(job.out.clone());
     Ok(())
@@ -754,7 +757,9 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
     let mut planes: Vec<Vec<Channel>> = job
         .layers
         .iter()
-        .map(|_| names.iter().map(|n| Channel { name: n.to_string(), values: vec![0.0; size] }).collect())
+        .map(|_| {
+            names.iter().map(|n| Channel { name: n.to_string(), values: Samples::zeros(size, job.half) }).collect()
+        })
         .collect();
     summary.layers = vec![LayerStats::default(); job.layers.len()];
     for (path, image, meta) in &parts {
@@ -773,12 +778,12 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
             let layer = job.layers.get(i).ok_or_else(|| merge_err(path, format!("layer {i} is not in the scene")))?;
             for plane in &mut planes[i] {
                 let src = image
-                    .channel(&format!("{}.{}", layer.name, plane.name))
+                    .samples(&format!("{}.{}", layer.name, plane.name))
                     .ok_or_else(|| merge_err(path, format!("channel {}.{} missing", layer.name, plane.name)))?;
                 if src.len() != size {
                     return Err(merge_err(path, "atlas size differs from the scene's".into()));
                 }
-                plane.values[lo..hi].copy_from_slice(&src[lo..hi]);
+                plane.values.copy_from(lo, src, lo, hi - lo).map_err(|e| merge_err(path, e))?;
             }
             let s = &meta["layer_stats"][k];
             let stats = &mut summary.layers[i];
@@ -791,8 +796,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
     if job.layout == Layout::Files {
         for (i, p) in planes.iter().enumerate() {
             let path = layer_file(&job.out, &job.layers[i].name);
-            let bytes =
-                encode(set, with_coverage(set, job.channels, p.clone()), job.half, &metadata_one(&job, &summary, i))?;
+            let bytes = encode(set, with_coverage(set, &job, p.clone()), &metadata_one(&job, &summary, i))?;
             output::write_atomic(&path, &bytes)?;
             summary.files.push(path);
         }

@@ -12,6 +12,7 @@ use exr::prelude::{
 };
 
 use glam::{Vec2, Vec3};
+use rayon::prelude::*;
 
 use crate::unwrap::UvMesh;
 
@@ -67,33 +68,102 @@ pub fn to_half(v: f32) -> f32 {
     f16::from_f32(v.min(HALF_MAX)).to_f32()
 }
 
-/// One channel to write: name and one value per pixel, row-major from the top.
+/// The values of one channel, one per pixel, row-major from the top: half floats as they go to
+/// the file, or single floats.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Samples {
+    F16(Vec<f16>),
+    F32(Vec<f32>),
+}
+
+impl Samples {
+    pub fn zeros(len: usize, half: bool) -> Self {
+        if half { Samples::F16(vec![f16::ZERO; len]) } else { Samples::F32(vec![0.0; len]) }
+    }
+
+    /// From single floats, rounded to half floats (clamped to [`HALF_MAX`]) when `half`.
+    pub fn from_f32(values: &[f32], half: bool) -> Self {
+        if !half {
+            return Samples::F32(values.to_vec());
+        }
+        let mut out = vec![f16::ZERO; values.len()];
+        out.par_chunks_mut(1 << 16)
+            .zip(values.par_chunks(1 << 16))
+            .for_each(|(o, v)| o.iter_mut().zip(v).for_each(|(o, &v)| *o = f16::from_f32(v.min(HALF_MAX))));
+        Samples::F16(out)
+    }
+
+    pub fn len(&self) -> usize {
+        match self {
+            Samples::F16(v) => v.len(),
+            Samples::F32(v) => v.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    #[inline]
+    pub fn get(&self, i: usize) -> f32 {
+        match self {
+            Samples::F16(v) => v[i].to_f32(),
+            Samples::F32(v) => v[i],
+        }
+    }
+
+    pub fn to_f32(&self) -> Vec<f32> {
+        match self {
+            Samples::F16(v) => v.iter().map(|x| x.to_f32()).collect(),
+            Samples::F32(v) => v.clone(),
+        }
+    }
+
+    /// Zeroes every value outside `keep`.
+    pub fn zero_outside(&mut self, keep: std::ops::Range<usize>) {
+        match self {
+            Samples::F16(v) => {
+                v[..keep.start].fill(f16::ZERO);
+                v[keep.end..].fill(f16::ZERO);
+            }
+            Samples::F32(v) => {
+                v[..keep.start].fill(0.0);
+                v[keep.end..].fill(0.0);
+            }
+        }
+    }
+
+    /// Copies `len` values from `src` at `from` to `self` at `to`; the two must have the same type.
+    pub fn copy_from(&mut self, to: usize, src: &Samples, from: usize, len: usize) -> Result<(), String> {
+        match (self, src) {
+            (Samples::F16(d), Samples::F16(s)) => d[to..to + len].copy_from_slice(&s[from..from + len]),
+            (Samples::F32(d), Samples::F32(s)) => d[to..to + len].copy_from_slice(&s[from..from + len]),
+            _ => return Err("half and single floats mixed; bake every part with the same --float".into()),
+        }
+        Ok(())
+    }
+}
+
+/// One channel to write or read: name and values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Channel {
     pub name: String,
-    pub values: Vec<f32>,
+    pub values: Samples,
 }
 
 /// Name of the header attribute that holds how the image was made (JSON text).
 pub const METADATA: &str = "sparklebake";
 
-/// Encodes an EXR with ZIP compression, channels as half or single floats, and `metadata`
+/// Encodes an EXR with ZIP compression, each channel in its own sample type, and `metadata`
 /// (JSON saying how the image was made) as a text attribute of the header.
-pub fn encode_exr(
-    width: u32,
-    height: u32,
-    channels: Vec<Channel>,
-    half: bool,
-    metadata: &str,
-) -> Result<Vec<u8>, String> {
+pub fn encode_exr(width: u32, height: u32, channels: Vec<Channel>, metadata: &str) -> Result<Vec<u8>, String> {
     let size = (width as usize, height as usize);
     let list: Vec<AnyChannel<FlatSamples>> = channels
         .into_iter()
         .map(|c| {
-            let samples = if half {
-                FlatSamples::F16(c.values.iter().map(|&v| f16::from_f32(v.min(HALF_MAX))).collect())
-            } else {
-                FlatSamples::F32(c.values)
+            let samples = match c.values {
+                Samples::F16(v) => FlatSamples::F16(v),
+                Samples::F32(v) => FlatSamples::F32(v),
             };
             AnyChannel::new(c.name.as_str(), samples)
         })
@@ -123,12 +193,18 @@ pub struct ExrImage {
 }
 
 impl ExrImage {
-    pub fn channel(&self, name: &str) -> Option<&[f32]> {
-        self.channels.iter().find(|c| c.name == name).map(|c| c.values.as_slice())
+    /// The values of a channel as single floats.
+    pub fn channel(&self, name: &str) -> Option<Vec<f32>> {
+        self.samples(name).map(Samples::to_f32)
+    }
+
+    pub fn samples(&self, name: &str) -> Option<&Samples> {
+        self.channels.iter().find(|c| c.name == name).map(|c| &c.values)
     }
 }
 
-/// Reads the first layer of an EXR file with all its channels as 32-bit floats.
+/// Reads the first layer of an EXR file with all its channels in their sample types
+/// (unsigned-integer channels, which sparklebake never writes, as single floats).
 pub fn read_exr(path: &Path) -> Result<ExrImage, String> {
     let image = exr::prelude::read_first_flat_layer_from_file(path).map_err(|e| {
         format!(
@@ -143,7 +219,13 @@ pub fn read_exr(path: &Path) -> Result<ExrImage, String> {
         .channel_data
         .list
         .iter()
-        .map(|c| Channel { name: c.name.to_string(), values: c.sample_data.values_as_f32().collect() })
+        .map(|c| Channel {
+            name: c.name.to_string(),
+            values: match &c.sample_data {
+                FlatSamples::F16(v) => Samples::F16(v.clone()),
+                other => Samples::F32(other.values_as_f32().collect()),
+            },
+        })
         .collect();
     let metadata = match layer.attributes.other.get(&Text::from(METADATA)) {
         Some(AttributeValue::Text(t)) => Some(t.to_string()),
@@ -252,7 +334,12 @@ pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Resu
         }
     }
     let mut out = Vec::new();
-    let encoder = image::codecs::png::PngEncoder::new(&mut out);
+    // A preview: fast compression, since a 4096² deflate at the default level costs more than the bake.
+    let encoder = image::codecs::png::PngEncoder::new_with_quality(
+        &mut out,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    );
     image::ImageEncoder::write_image(encoder, &pixels, width, height, image::ExtendedColorType::Rgb8)
         .map_err(|e| e.to_string())?;
     Ok(out)

@@ -3,6 +3,7 @@
 //! at the nearest cell so that bilinear filtering and mip-maps do not pull in black.
 
 use glam::{Vec2, Vec3};
+use rayon::prelude::*;
 
 use crate::unwrap::UvMesh;
 
@@ -43,103 +44,163 @@ impl TexelSet {
 
 const EMPTY: u32 = u32::MAX;
 const SUB: usize = 4;
+/// Atlas rows per parallel band of the rasteriser.
+const BAND: usize = 32;
+
+/// A triangle set up for rasterising: pixel-space UVs (counter-clockwise), edges, and what its
+/// texels inherit.
+struct Prepared {
+    edges: [Edge; 3],
+    area2: f32,
+    lo: Vec2,
+    hi: Vec2,
+    idx: [usize; 3],
+    /// World area of one texel of this triangle, m².
+    texel_area: f32,
+}
 
 /// Rasterises `mesh` into a `resolution` x `resolution` atlas with `gutter` rings of dilation.
 pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
     let (w, h) = (resolution as usize, resolution as usize);
-    let mut owner = vec![EMPTY; w * h];
-    let mut subsamples = vec![0u8; w * h];
-    let mut texels: Vec<Texel> = Vec::new();
-    let mut overlapping = 0;
-    for tri in &mesh.triangles {
-        let [ia, ib, ic] = tri.map(|i| i as usize);
-        let scale = resolution as f32;
-        let mut p = [mesh.uvs[ia] * scale, mesh.uvs[ib] * scale, mesh.uvs[ic] * scale];
-        let mut idx = [ia, ib, ic];
-        let mut area2 = cross(p[1] - p[0], p[2] - p[0]);
-        if area2 < 0.0 {
-            p.swap(1, 2);
-            idx.swap(1, 2);
-            area2 = -area2;
+    let scale = resolution as f32;
+    let tris: Vec<Prepared> = mesh
+        .triangles
+        .iter()
+        .filter_map(|tri| {
+            let mut idx = tri.map(|i| i as usize);
+            let mut p = idx.map(|i| mesh.uvs[i] * scale);
+            let mut area2 = cross(p[1] - p[0], p[2] - p[0]);
+            if area2 < 0.0 {
+                p.swap(1, 2);
+                idx.swap(1, 2);
+                area2 = -area2;
+            }
+            if !(area2 > 1e-12) {
+                return None; // zero UV area: no texel can be attributed to it
+            }
+            let [wa, wb, wc] = idx.map(|i| mesh.positions[i]);
+            let world_area = 0.5 * (wb - wa).cross(wc - wa).length();
+            Some(Prepared {
+                edges: [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])],
+                area2,
+                lo: p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO),
+                hi: p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale)),
+                idx,
+                // The triangle's world/UV area ratio times one texel.
+                texel_area: world_area / (0.5 * area2),
+            })
+        })
+        .collect();
+    // Bin triangles by band, in triangle order: within a band the first triangle wins.
+    let bands = h.div_ceil(BAND);
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); bands];
+    for (i, t) in tris.iter().enumerate() {
+        if t.hi.y <= t.lo.y || t.hi.x <= t.lo.x {
+            continue;
         }
-        if !(area2 > 1e-12) {
-            continue; // zero UV area: no texel can be attributed to it
+        for b in (t.lo.y as usize / BAND)..=((t.hi.y as usize - 1) / BAND).min(bands - 1) {
+            bins[b].push(i as u32);
         }
-        let [wa, wb, wc] = idx.map(|i| mesh.positions[i]);
-        let world_area = 0.5 * (wb - wa).cross(wc - wa).length();
-        // World area of one texel: the triangle's world/UV area ratio times one texel.
-        let texel_area = world_area / (0.5 * area2);
-        let lo = p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO);
-        let hi = p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale));
-        let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
-        for y in lo.y as usize..hi.y as usize {
-            for x in lo.x as usize..hi.x as usize {
-                let pix = y * w + x;
-                let corner = Vec2::new(x as f32, y as f32);
-                let count = coverage(&edges, corner);
-                if count == 0 {
+    }
+    let per_band: Vec<(Vec<Texel>, usize)> = bins
+        .par_iter()
+        .enumerate()
+        .map(|(b, bin)| {
+            let (y0, y1) = (b * BAND, ((b + 1) * BAND).min(h));
+            let mut owner = vec![EMPTY; (y1 - y0) * w];
+            let mut weights = vec![[0.0f32; 3]; (y1 - y0) * w];
+            let mut subsamples = vec![0u8; (y1 - y0) * w];
+            let mut overlapping = 0;
+            for &ti in bin {
+                let t = &tris[ti as usize];
+                for y in (t.lo.y as usize).max(y0)..(t.hi.y as usize).min(y1) {
+                    for x in t.lo.x as usize..t.hi.x as usize {
+                        let pix = (y - y0) * w + x;
+                        let corner = Vec2::new(x as f32, y as f32);
+                        let count = coverage(&t.edges, corner);
+                        if count == 0 {
+                            continue;
+                        }
+                        subsamples[pix] = subsamples[pix].saturating_add(count);
+                        let Some(bary) = barycentric(&t.edges, corner + Vec2::splat(0.5), t.area2) else { continue };
+                        if owner[pix] != EMPTY {
+                            overlapping += 1;
+                            continue;
+                        }
+                        owner[pix] = ti;
+                        weights[pix] = bary;
+                    }
+                }
+            }
+            let mut texels = Vec::new();
+            for (pix, &ti) in owner.iter().enumerate() {
+                if ti == EMPTY {
                     continue;
                 }
-                subsamples[pix] = subsamples[pix].saturating_add(count);
-                let centre = corner + Vec2::splat(0.5);
-                let Some(b) = barycentric(&edges, centre, area2) else {
-                    continue;
-                };
-                if owner[pix] != EMPTY {
-                    overlapping += 1;
-                    continue;
-                }
+                let t = &tris[ti as usize];
+                let b = weights[pix];
+                let [wa, wb, wc] = t.idx.map(|i| mesh.positions[i]);
+                let [na, nb, nc] = t.idx.map(|i| mesh.normals[i]);
                 let position = wa * b[0] + wb * b[1] + wc * b[2];
-                let [na, nb, nc] = idx.map(|i| mesh.normals[i]);
                 let normal = (na * b[0] + nb * b[1] + nc * b[2]).normalize_or_zero();
                 let normal = if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal };
-                owner[pix] = texels.len() as u32;
-                texels.push(Texel { pixel: pix as u32, position, normal, area_m2: texel_area, coverage: 0.0 });
+                texels.push(Texel {
+                    pixel: (y0 * w + pix) as u32,
+                    position,
+                    normal,
+                    area_m2: t.texel_area,
+                    coverage: (subsamples[pix] as f32 / (SUB * SUB) as f32).min(1.0),
+                });
             }
-        }
-    }
-    // Pixel order makes the list independent of triangle order and friendly to the cache.
-    texels.sort_unstable_by_key(|t| t.pixel);
-    for (i, t) in texels.iter_mut().enumerate() {
+            (texels, overlapping)
+        })
+        .collect();
+    let overlapping = per_band.iter().map(|b| b.1).sum();
+    let texels: Vec<Texel> = per_band.into_iter().flat_map(|b| b.0).collect();
+    let mut owner = vec![EMPTY; w * h];
+    for (i, t) in texels.iter().enumerate() {
         owner[t.pixel as usize] = i as u32;
-        t.coverage = (subsamples[t.pixel as usize] as f32 / (SUB * SUB) as f32).min(1.0);
     }
-    let gutter = dilate(&mut owner, w, h, gutter);
+    let gutter = dilate(&mut owner, &texels, w, h, gutter);
     TexelSet { width: resolution, height: resolution, texels, gutter, overlapping }
 }
 
+const NEIGHBOURS: [(i32, i32); 8] = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1)];
+
 /// Grows the owned region by `rings` 8-connected rings; returns the new pixels and their owners.
-fn dilate(owner: &mut [u32], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> {
+/// Each ring fills the empty pixels next to the region as it stood before the ring, each from
+/// its first owned neighbour in a fixed order: nearest-first and independent of visiting order.
+/// Only the neighbours of the previous ring are examined.
+fn dilate(owner: &mut [u32], texels: &[Texel], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> {
+    let mut frontier: Vec<u32> = texels.iter().map(|t| t.pixel).collect();
     let mut gutter = Vec::new();
+    let at = |pix: u32, (dx, dy): (i32, i32)| -> Option<usize> {
+        let (x, y) = ((pix as usize % w) as i32 + dx, (pix as usize / w) as i32 + dy);
+        (x >= 0 && y >= 0 && x < w as i32 && y < h as i32).then(|| y as usize * w + x as usize)
+    };
     for _ in 0..rings {
-        let mut ring = Vec::new();
-        for y in 0..h {
-            for x in 0..w {
-                if owner[y * w + x] != EMPTY {
-                    continue;
-                }
-                // The first owned neighbour in a fixed order: deterministic, nearest-first.
-                let found = [(-1i32, 0i32), (1, 0), (0, -1), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1)]
-                    .iter()
-                    .find_map(|(dx, dy)| {
-                        let (nx, ny) = (x as i32 + dx, y as i32 + dy);
-                        if nx < 0 || ny < 0 || nx >= w as i32 || ny >= h as i32 {
-                            return None;
-                        }
-                        let o = owner[ny as usize * w + nx as usize];
-                        (o != EMPTY).then_some(o)
-                    });
-                if let Some(o) = found {
-                    ring.push(((y * w + x) as u32, o));
-                }
-            }
-        }
+        let mut candidates: Vec<u32> = frontier
+            .iter()
+            .flat_map(|&p| NEIGHBOURS.iter().filter_map(move |&d| at(p, d)))
+            .filter(|&q| owner[q] == EMPTY)
+            .map(|q| q as u32)
+            .collect();
+        candidates.sort_unstable();
+        candidates.dedup();
+        let ring: Vec<(u32, u32)> = candidates
+            .iter()
+            .map(|&pix| {
+                let o = NEIGHBOURS.iter().find_map(|&d| at(pix, d).map(|q| owner[q]).filter(|&o| o != EMPTY));
+                (pix, o.expect("a candidate has an owned neighbour"))
+            })
+            .collect();
         if ring.is_empty() {
             break;
         }
         for &(pix, o) in &ring {
             owner[pix as usize] = o;
         }
+        frontier = candidates;
         gutter.extend(ring);
     }
     gutter.sort_unstable();

@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 use sparklebake::paint;
-use sparklebake::sparkle::{CellGeometry, CellRng, DepthModel, FlakeGrid, Model, Settings};
+use sparklebake::sparkle::{CellGeometry, DepthModel, FlakeGrid, Model, Settings, stream_key};
 
 mod common;
 use common::dir;
@@ -109,7 +109,7 @@ fn nearby_layers_share_sparkles_and_far_ones_do_not() {
     let independent = |light: DVec3, layer: u64| -> Vec<f64> {
         let g = CellGeometry { to_light: light, area_m2: area, ..base };
         let cell = model.cell(&g).unwrap();
-        (0..m).map(|t| model.sample(&cell, &mut CellRng::new(3, layer, t)).count).collect()
+        (0..m).map(|t| model.sample(&cell, stream_key(3, layer, t)).count).collect()
     };
     let c_ind = correlation(&independent(dir(30.0, 0.0), 0), &independent(dir(30.1, 0.0), 1));
     assert!(c_ind.abs() < noise, "independent mode: correlation {c_ind}");

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 mod cli;
 use cli::{bin, run_ok, scratch};
 use sparklebake::diff::compare;
-use sparklebake::output::{encode_png, read_exr, write_atomic};
+use sparklebake::output::{Samples, encode_png, read_exr, write_atomic};
 
 /// Half floats hold 11 significant bits: values written by the same code on another machine
 /// may round differently in the last bit when libm differs in the last ulp.
@@ -35,13 +35,14 @@ fn check(case: &str, args: &[&str]) {
     if !report.passed() {
         // expected | mask | actual, side by side, of the first colour channel present.
         let name = want.channels.iter().find(|c| c.name.ends_with('R')).map(|c| c.name.clone()).unwrap();
+        let (expected, actual) = (want.channel(&name).unwrap(), got.channel(&name).unwrap_or_default());
         let (w, h) = (want.width as usize, want.height as usize);
         let mut rgb = vec![vec![0.0f32; 3 * w * h]; 3];
         for y in 0..h {
             for x in 0..w {
                 let i = y * w + x;
-                let e = want.channel(&name).unwrap()[i];
-                let a = got.channel(&name).map_or(0.0, |c| c[i]);
+                let e = expected[i];
+                let a = actual.get(i).copied().unwrap_or(0.0);
                 let bad = if report.excess.get(i).is_some_and(|&x| x > 1.0) { 1.0 } else { 0.0 };
                 for c in 0..3 {
                     rgb[c][y * 3 * w + x] = e;
@@ -81,15 +82,17 @@ fn golden_check_catches_one_perturbed_texel() {
     let want = read_exr(&reference("plane")).unwrap();
     let mut got = want.clone();
     let r = got.channels.iter_mut().find(|c| c.name == "R").unwrap();
-    let i = r.values.iter().position(|&v| v > 0.0).expect("the plane reference has sparkles");
-    r.values[i] *= 1.01;
+    let mut values = r.values.to_f32();
+    let i = values.iter().position(|&v| v > 0.0).expect("the plane reference has sparkles");
+    values[i] *= 1.01;
+    r.values = Samples::from_f32(&values, true);
     let report = compare(&got, &want, ATOL, RTOL);
     assert!(!report.passed());
     assert_eq!(report.channels.iter().map(|c| c.beyond).sum::<usize>(), 1);
     // And the binary's diff exits non-zero on the same pair.
     let dir = scratch("golden-perturbed");
     let channels = got.channels.clone();
-    let bytes = sparklebake::output::encode_exr(got.width, got.height, channels, true, "{}").unwrap();
+    let bytes = sparklebake::output::encode_exr(got.width, got.height, channels, "{}").unwrap();
     write_atomic(&dir.join("p.exr"), &bytes).unwrap();
     let out =
         bin().arg("diff").arg(dir.join("p.exr")).arg(reference("plane")).args(["--rtol", "2e-3"]).output().unwrap();

@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 use sparklebake::paint::{self, Orientation, Paint};
-use sparklebake::sparkle::{AngularRadius, CellGeometry, CellRng, DepthModel, Model, Settings};
+use sparklebake::sparkle::{AngularRadius, CellGeometry, DepthModel, Model, Settings, stream_key};
 
 mod common;
 use common::{SUN, dir, f_reference};
@@ -23,7 +23,7 @@ fn monte_carlo(model: &Model, g: &CellGeometry, m: u64, seed: u64) -> Mc {
     let (mut s1, mut s2, mut n) = ([0.0; 3], [0.0; 3], 0.0);
     let mut counts = vec![0u64; 64];
     for i in 0..m {
-        let s = model.sample(&cell, &mut CellRng::new(seed, 0, i));
+        let s = model.sample(&cell, stream_key(seed, 0, i));
         for c in 0..3 {
             assert!(s.luminance[c].is_finite() && s.luminance[c] >= 0.0);
             s1[c] += s.luminance[c];
@@ -243,7 +243,7 @@ fn cells_give_identical_bits_in_any_order() {
     let mut g = geometry((30.0, 0.0), (30.0, 180.0));
     g.area_m2 = area_for(&model, &g, 3.0);
     let cell = model.cell(&g).unwrap();
-    let eval = |i: u64| model.sample(&cell, &mut CellRng::new(99, 4, i)).luminance.map(f64::to_bits);
+    let eval = |i: u64| model.sample(&cell, stream_key(99, 4, i)).luminance.map(f64::to_bits);
     let forward: Vec<_> = (0..5000).map(eval).collect();
     // A fixed permutation (multiplication by a unit modulo 5000) instead of the identity order.
     let mut shuffled = vec![[0u64; 3]; 5000];

@@ -21,8 +21,8 @@ struct PerTexel {
 
 fn bake_all(model: &Model, set: &TexelSet, layer: &Layer, seed: u64) -> PerTexel {
     let draw = Draw { seed, flakes: Flakes::Independent, double_sided: false, half: false };
-    let maps: LayerMaps = bake_layer(model, set, layer, 0, &Quantity::ALL, &draw, None);
-    let at = |q: Quantity, i: usize| maps.get(q).unwrap()[set.texels[i].pixel as usize];
+    let maps: LayerMaps = bake_layer(model, set, layer, 0, &Quantity::ALL, &draw, None, &mut Default::default());
+    let at = |q: Quantity, i: usize| maps.get(q).unwrap().get(set.texels[i].pixel as usize);
     let n = set.texels.len();
     PerTexel {
         luminance: (0..n).map(|i| [at(Quantity::R, i), at(Quantity::G, i), at(Quantity::B, i)]).collect(),

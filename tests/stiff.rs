@@ -3,7 +3,7 @@
 
 use glam::DVec3;
 use sparklebake::paint::{self, Orientation, Paint};
-use sparklebake::sparkle::{CellGeometry, CellRng, DepthModel, Model, Settings};
+use sparklebake::sparkle::{CellGeometry, DepthModel, Model, Settings, stream_key};
 
 mod common;
 use common::{SUN, dir, f_reference};
@@ -119,7 +119,7 @@ fn extreme_cases_are_finite_and_keep_the_identity() {
             let cos_l = l.0.to_radians().cos();
             let mut sum = [0.0; 3];
             for i in 0..m {
-                let s = model.sample(&cell, &mut CellRng::new(1, gi as u64, i));
+                let s = model.sample(&cell, stream_key(1, gi as u64, i));
                 assert!(s.count.is_finite() && s.count >= 0.0, "{what}: count {}", s.count);
                 for c in 0..3 {
                     let x = s.luminance[c];

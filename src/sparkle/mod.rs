@@ -20,8 +20,8 @@ use glam::DVec3;
 use crate::config::{Bounds, ParamError};
 use crate::paint::Paint;
 pub use coherent::{Cone, FlakeGrid};
-pub use random::CellRng;
 use random::normal_cdf;
+pub use random::{CellRng, stream_key};
 pub use tables::{Evaluation, FlakeTables};
 
 /// How deeper flakes contribute (`MODEL.md` section 4).
@@ -354,18 +354,28 @@ impl Model {
         Some((cell, r))
     }
 
-    /// Draws the sparkles of `cell` (`MODEL.md` section 5).
+    /// Draws the sparkles of `cell` (`MODEL.md` section 5) from the stream `key`, made by
+    /// [`stream_key`] from (seed, layer, cell).
     #[inline]
-    pub fn sample(&self, cell: &Cell, rng: &mut CellRng) -> Sample {
+    pub fn sample(&self, cell: &Cell, key: u64) -> Sample {
         let mean_n = cell.expected_count;
         if mean_n > self.settings.normal_above {
-            return self.sample_normal(cell, rng);
+            return self.sample_normal(cell, &mut CellRng::from_key(key));
         }
+        // The count comes from one uniform hashed from the key; most cells draw none and never
+        // pay for seeding a generator.
+        let u = random::key_uniform(key);
         let n = if mean_n < self.settings.bernoulli_below {
-            u64::from(rng.uniform() < mean_n)
+            u64::from(u < mean_n)
+        } else if mean_n < random::POISSON_INVERSION_BELOW {
+            random::poisson_inversion(mean_n, u)
         } else {
-            rng.poisson(mean_n)
+            CellRng::from_key(!key).poisson(mean_n)
         };
+        if n == 0 {
+            return Sample::default();
+        }
+        let mut rng = CellRng::from_key(key);
         let mut l = [0.0; 3];
         for _ in 0..n {
             let s = rng.positive_normal(self.area.0, self.area.1);
@@ -465,9 +475,11 @@ fn refract(d: DVec3, n: DVec3, cos_theta: f64, inv_eta: f64) -> Option<(DVec3, f
 /// refraction `cos_t` inside, relative index `eta`.
 #[inline]
 pub fn fresnel(cos_i: f64, cos_t: f64, eta: f64) -> f64 {
-    let rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
-    let rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
-    0.5 * (rs * rs + rp * rp)
+    // rs = (a - b) / (a + b), rp = (c - d) / (c + d), over one common denominator.
+    let (a, b, c, d) = (cos_i, eta * cos_t, eta * cos_i, cos_t);
+    let (s, p) = ((a + b) * (c + d), (a - b) * (c + d));
+    let q = (c - d) * (a + b);
+    0.5 * (p * p + q * q) / (s * s)
 }
 
 /// `r_p(alpha)` by Schlick's approximation, per channel.
@@ -483,7 +495,15 @@ pub(crate) fn schlick(f0: [f64; 3], cos_alpha: f64) -> [f64; 3] {
 #[inline]
 pub fn depth_integral(t: f64, h: f64) -> f64 {
     let x = t * h;
-    if x.abs() < 1e-12 { h } else { h * (-(-x).exp_m1() / x) }
+    if x > 0.03 {
+        // No cancellation here: the relative error stays below 4e-15.
+        h * (1.0 - (-x).exp()) / x
+    } else if x >= 0.0 {
+        // Taylor series of (1 - exp(-x)) / x; the first term left out is below 2e-13.
+        h * (1.0 - x * (1.0 / 2.0 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x * (1.0 / 120.0 - x / 720.0)))))
+    } else {
+        h * (-(-x).exp_m1() / x)
+    }
 }
 
 /// `E[S]` and `E[S²]` of a normal of mean `mean > 0` and deviation `sd`, truncated to `S > 0`.

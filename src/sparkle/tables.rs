@@ -35,6 +35,8 @@ pub struct FlakeTables {
     beta_max: f64,
     /// `sin(beta_max / 2)`.
     s_max: f64,
+    /// Table intervals per unit of `s`.
+    p_scale: f64,
     evaluation: Evaluation,
     /// `P` at `s = s_max * i / (len - 1)`.
     p: Vec<f64>,
@@ -59,6 +61,10 @@ impl FlakeTables {
             norm: 1.0,
             beta_max,
             s_max: (beta_max / 2.0).sin(),
+            p_scale: match evaluation {
+                Evaluation::Table(n) => n as f64 / (beta_max / 2.0).sin(),
+                Evaluation::Direct => 0.0,
+            },
             evaluation,
             p: Vec::new(),
             sigma: Vec::new(),
@@ -137,7 +143,7 @@ impl FlakeTables {
     #[inline]
     fn p_at(&self, s: f64) -> f64 {
         match self.evaluation {
-            Evaluation::Table(n) if s < self.s_max => lerp(&self.p, s / self.s_max * n as f64),
+            Evaluation::Table(_) if s < self.s_max => lerp(&self.p, s * self.p_scale),
             Evaluation::Table(_) => 0.0,
             Evaluation::Direct => self.raw(2.0 * s.min(1.0).asin()) / self.norm,
         }
