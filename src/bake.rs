@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::output::{HALF_MAX, Samples};
 use crate::raster::{Texel, TexelSet};
-use crate::sparkle::{AngularRadius, CellGeometry, FlakeGrid, Model, stream_key};
+use crate::sparkle::{AngularRadius, Cell, CellGeometry, Cone, FlakeGrid, Model, stream_key};
 
 /// The light of one layer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -149,11 +149,12 @@ pub fn bake_layer(
             let first = set.texels.partition_point(|t| t.pixel < lo);
             let last = set.texels.partition_point(|t| t.pixel < hi);
             let (mut sparkles, mut max_expected, mut clamped, mut central) = (0.0f64, 0.0f64, 0u64, 0u64);
+            let mut memo = None;
             for (i, t) in set.texels[first..last].iter().enumerate() {
                 let at = (t.pixel - lo) as usize;
                 let value = match needed {
                     Some(n) if !n[first + i] => None,
-                    _ => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean),
+                    _ => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut memo),
                 };
                 let Some((v, expected, clt)) = value else {
                     slices.iter_mut().for_each(|s| s[at] = 0.0);
@@ -185,9 +186,18 @@ pub fn bake_layer(
     }
 }
 
+/// The last evaluated cell of a band, for reuse by the next texel with the same geometry.
+#[derive(Clone, Copy)]
+struct Memo {
+    normal: glam::Vec3,
+    area: f32,
+    evaluated: Option<(Cell, Option<Cone>)>,
+}
+
 /// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
 /// central limit; `None` when it cannot sparkle.
 #[inline]
+#[allow(clippy::too_many_arguments)]
 fn texel(
     model: &Model,
     t: &Texel,
@@ -196,6 +206,7 @@ fn texel(
     draw: &Draw,
     want_sparkles: bool,
     want_mean: bool,
+    memo: &mut Option<Memo>,
 ) -> Option<([f32; 7], f64, bool)> {
     let p = t.position.as_dvec3();
     let (to_light, light_radius, scale) = match layer.light {
@@ -214,13 +225,26 @@ fn texel(
         View::Camera(c) => (c - p).normalize_or_zero(),
     };
     let area_m2 = t.area_m2 as f64;
-    let normal = t.normal.as_dvec3();
-    let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
     let (seed, key) = (draw.seed, t.pixel as u64);
-    let (cell, cone) = match draw.flakes {
-        Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone)))?,
-        _ => (model.cell(&g)?, None),
+    // Under a distant light and viewer a cell's expectation is a pure function of its normal
+    // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
+    let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
+    let evaluated = match memo {
+        Some(m) if position_free && m.normal == t.normal && m.area == t.area_m2 => m.evaluated,
+        _ => {
+            let normal = t.normal.as_dvec3();
+            let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
+            let evaluated = match draw.flakes {
+                Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
+                _ => model.cell(&g).map(|c| (c, None)),
+            };
+            if position_free {
+                *memo = Some(Memo { normal: t.normal, area: t.area_m2, evaluated });
+            }
+            evaluated
+        }
     };
+    let (cell, cone) = evaluated?;
     let mut v = [0.0f32; 7];
     let mut clt = false;
     if want_sparkles {

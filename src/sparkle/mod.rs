@@ -212,6 +212,7 @@ pub struct Model {
     pub tables: FlakeTables,
     f0: [f64; 3],
     eta: f64,
+    inv_eta: f64,
     /// `H`, m.
     thickness_m: f64,
     /// `DS`, 1/m.
@@ -240,6 +241,7 @@ impl Model {
             tables,
             f0: paint.f0,
             eta: paint.ior,
+            inv_eta: 1.0 / paint.ior,
             thickness_m: paint.thickness_m,
             ds_per_m: paint.ds_per_m,
             nu_per_m3: paint.ds_per_m / mean_area,
@@ -277,14 +279,18 @@ impl Model {
         if !(cl > 0.0 && cv > 0.0) {
             return None;
         }
-        let inv_eta = 1.0 / self.eta;
+        let inv_eta = self.inv_eta;
         let (vl, clp) = refract(to_light, n, cl, inv_eta)?;
         let (vv, cvp) = refract(to_view, n, cv, inv_eta)?;
         let h = vl + vv;
         let inv_len = 1.0 / h.length();
         let cos_beta = h.dot(n) * inv_len;
         let cos_alpha = (vv.dot(h) * inv_len).clamp(0.0, 1.0);
-        let transmission = (1.0 - fresnel(cl, clp, self.eta)) * (1.0 - fresnel(cv, cvp, self.eta));
+        // (1 - r_eta(theta')) (1 - r_eta(theta)), both reflectances over one division.
+        let ((pl, sl), (pv, sv)) = (fresnel_terms(cl, clp, self.eta), fresnel_terms(cv, cvp, self.eta));
+        let (sl2, sv2) = (sl * sl, sv * sv);
+        let inv = 1.0 / (sl2 * sv2);
+        let transmission = (1.0 - pl * sv2 * inv) * (1.0 - pv * sl2 * inv);
         Some(Refracted {
             cos_theta_l: cl,
             cos_theta_v: cv,
@@ -302,8 +308,13 @@ impl Model {
     /// `T` per channel: the attenuation exponent per unit depth, down and back, 1/m.
     #[inline]
     pub fn attenuation(&self, r: &Refracted) -> [f64; 3] {
+        self.attenuation_with(r, 1.0 / r.cos_theta_lp, 1.0 / r.cos_theta_vp)
+    }
+
+    /// `T` given `1 / cos theta'_p` and `1 / cos theta_p`.
+    #[inline]
+    fn attenuation_with(&self, r: &Refracted, il: f64, iv: f64) -> [f64; 3] {
         let (sl, sv) = (self.tables.sigma(r.cos_theta_lp), self.tables.sigma(r.cos_theta_vp));
-        let (il, iv) = (1.0 / r.cos_theta_lp, 1.0 / r.cos_theta_vp);
         std::array::from_fn(|c| {
             (self.tau_fixed[c] + self.tau_flakes[c] * sl) * il + (self.tau_fixed[c] + self.tau_flakes[c] * sv) * iv
         })
@@ -320,27 +331,33 @@ impl Model {
     fn evaluate(&self, g: &CellGeometry) -> Option<(Cell, Refracted)> {
         let r = self.refract(g.normal, g.to_light, g.to_view, g.double_sided)?;
         let p = self.tables.p(r.cos_beta);
-        if !(p > 0.0) || r.transmission <= 0.0 {
+        if !(p > 0.0 && r.transmission > 0.0 && r.cos_alpha > 0.0) {
             return None;
         }
-        let t = self.attenuation(&r);
+        let (clp, cvp, ca) = (r.cos_theta_lp, r.cos_theta_vp, r.cos_alpha);
+        // One division for every reciprocal below: the per-cell cost is dominated by divisions.
+        let q = 1.0 / (clp * cvp * ca * g.light_radius * g.light_radius * g.area_m2);
+        let delta2_area = g.light_radius * g.light_radius * g.area_m2;
+        let inv_clp_cvp = ca * delta2_area * q; // 1 / (cos theta'_p cos theta_p)
+        let (il, iv) = (cvp * inv_clp_cvp, clp * inv_clp_cvp);
+        let t = self.attenuation_with(&r, il, iv);
         let t_min = t[0].min(t[1]).min(t[2]);
         let h = self.thickness_m;
         let eta2 = self.eta * self.eta;
         let delta2 = g.light_radius * g.light_radius;
-        // Eq. (4), with the light's size inside the binder from eq. (7).
-        let pr = p * delta2 * r.cos_theta_l / (8.0 * eta2 * r.cos_theta_lp * r.cos_alpha);
-        let depth_m = if t_min > 0.0 { h.min(self.cutoff_depth_t / t_min) } else { h };
+        // Eq. (4) times A, with the light's size inside the binder from eq. (7):
+        // A Pr = A P Delta² cos theta' / (8 eta² cos theta'_p cos alpha).
+        let area_pr = p * delta2 * g.area_m2 * r.cos_theta_l * (cvp * delta2_area * q) / (8.0 * eta2);
+        let depth_m = if t_min * h > self.cutoff_depth_t { self.cutoff_depth_t / t_min } else { h };
         let (depth_rate, expected_count) = match self.settings.depth_model {
-            DepthModel::Masking => (0.0, g.area_m2 * self.nu_per_m3 * depth_m * pr), // eq. (5)
-            DepthModel::NoMasking => (t_min, g.area_m2 * self.nu_per_m3 * pr * depth_integral(t_min, depth_m)), // eq. (6)
+            DepthModel::Masking => (0.0, area_pr * self.nu_per_m3 * depth_m), // eq. (5)
+            DepthModel::NoMasking => (t_min, area_pr * self.nu_per_m3 * depth_integral(t_min, depth_m)), // eq. (6)
         };
-        let fresnel_flake = schlick(self.f0, r.cos_alpha);
+        let fresnel_flake = schlick(self.f0, ca);
         // Section 6: L = sum_k r_p T_eta S_k cos(alpha) exp(-T z_k) / (pi Delta² A cos theta_p).
-        let k = r.transmission * r.cos_alpha / (PI * delta2 * g.area_m2 * r.cos_theta_vp);
+        let k = r.transmission * ca * (clp * ca * q) / PI;
         // Section 7: f cos theta' = DS P r_p T_eta cos theta' (1 - exp(-T H)) / T / (8 pi eta² cos theta_p cos theta'_p).
-        let m =
-            self.ds_per_m * p * r.transmission * r.cos_theta_l / (8.0 * PI * eta2 * r.cos_theta_vp * r.cos_theta_lp);
+        let m = self.ds_per_m * p * r.transmission * r.cos_theta_l * inv_clp_cvp / (8.0 * PI * eta2);
         let cell = Cell {
             expected_count,
             sparkle_scale: fresnel_flake.map(|f| f * k),
@@ -475,11 +492,18 @@ fn refract(d: DVec3, n: DVec3, cos_theta: f64, inv_eta: f64) -> Option<(DVec3, f
 /// refraction `cos_t` inside, relative index `eta`.
 #[inline]
 pub fn fresnel(cos_i: f64, cos_t: f64, eta: f64) -> f64 {
-    // rs = (a - b) / (a + b), rp = (c - d) / (c + d), over one common denominator.
+    let (num, den) = fresnel_terms(cos_i, cos_t, eta);
+    num / (den * den)
+}
+
+/// The reflectance as `num / den²`: rs = (a - b) / (a + b), rp = (c - d) / (c + d) over one
+/// common denominator, so callers can share one division.
+#[inline]
+fn fresnel_terms(cos_i: f64, cos_t: f64, eta: f64) -> (f64, f64) {
     let (a, b, c, d) = (cos_i, eta * cos_t, eta * cos_i, cos_t);
     let (s, p) = ((a + b) * (c + d), (a - b) * (c + d));
     let q = (c - d) * (a + b);
-    0.5 * (p * p + q * q) / (s * s)
+    (0.5 * (p * p + q * q), s)
 }
 
 /// `r_p(alpha)` by Schlick's approximation, per channel.
