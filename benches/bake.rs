@@ -47,6 +47,30 @@ fn coherence() {
     }
 }
 
+/// A 4096² single-layer bake of the sample panel end to end, against the exr crate alone
+/// writing an EXR of the same size, channels and content: the floor of this job.
+fn floor() {
+    let dir = std::env::temp_dir().join(format!("sparklebake-floor-{}", std::process::id()));
+    let out = dir.join("panel.exr");
+    let o = Options { resolution: Some(4096), out: Some(out.clone()), ..Options::default() };
+    let job = o.build().expect("valid bench options");
+    let t0 = Instant::now();
+    let s = job::run(&job).expect("bench bake");
+    let bake = t0.elapsed().as_secs_f64();
+    let image = sparklebake::output::read_exr(&out).expect("read back");
+    let t1 = Instant::now();
+    let bytes = sparklebake::output::encode_exr(image.width, image.height, image.channels, "{}").expect("encode");
+    std::fs::write(dir.join("floor.exr"), &bytes).expect("write");
+    let floor = t1.elapsed().as_secs_f64();
+    let stages: Vec<String> = s.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
+    println!(
+        "bake: panel 4096x4096, 1 layer, 8 half channels: end to end {bake:.3} s; exr crate alone writing the same EXR {floor:.3} s; ratio {:.2} ({})",
+        bake / floor,
+        stages.join(", ")
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 fn main() {
     let threads = rayon::current_num_threads();
     println!("bake: plane 512x512, all channels, half floats, layout layers, {threads} threads");
@@ -63,4 +87,5 @@ fn main() {
         );
     }
     coherence();
+    floor();
 }

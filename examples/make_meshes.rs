@@ -7,7 +7,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let meshes: [(&str, Shape); 3] = [
         ("plane", shapes::plane(1.0)),
         ("sphere", shapes::sphere(0.5, 48)),
-        ("panel", shapes::panel(1.1, 0.7, 2.2, 3.5, 40)),
+        ("panel", shapes::panel(1.1, 0.7, 2.2, 3.5, 20)),
     ];
     for (name, s) in meshes {
         let path = format!("meshes/{name}.glb");

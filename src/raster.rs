@@ -102,7 +102,7 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
             bins[b].push(i as u32);
         }
     }
-    let per_band: Vec<(Vec<Texel>, usize)> = bins
+    let per_band: Vec<(Vec<Texel>, usize, Vec<u32>)> = bins
         .par_iter()
         .enumerate()
         .map(|(b, bin)| {
@@ -133,11 +133,13 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
                 }
             }
             let mut texels = Vec::new();
-            for (pix, &ti) in owner.iter().enumerate() {
-                if ti == EMPTY {
+            for (pix, ti) in owner.iter_mut().enumerate() {
+                if *ti == EMPTY {
                     continue;
                 }
-                let t = &tris[ti as usize];
+                let t = &tris[*ti as usize];
+                // From here on the band's owner array holds texel indices within the band.
+                *ti = texels.len() as u32;
                 let b = weights[pix];
                 let [wa, wb, wc] = t.idx.map(|i| mesh.positions[i]);
                 let [na, nb, nc] = t.idx.map(|i| mesh.normals[i]);
@@ -152,16 +154,28 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
                     coverage: (subsamples[pix] as f32 / (SUB * SUB) as f32).min(1.0),
                 });
             }
-            (texels, overlapping)
+            (texels, overlapping, owner)
         })
         .collect();
     let overlapping = per_band.iter().map(|b| b.1).sum();
-    let texels: Vec<Texel> = per_band.into_iter().flat_map(|b| b.0).collect();
+    // Bands in order give the texels in pixel order; the owners shift by the texels before.
+    let mut offset = 0u32;
+    let offsets: Vec<u32> = per_band
+        .iter()
+        .map(|b| {
+            let o = offset;
+            offset += b.0.len() as u32;
+            o
+        })
+        .collect();
     let mut owner = vec![EMPTY; w * h];
-    for (i, t) in texels.iter().enumerate() {
-        owner[t.pixel as usize] = i as u32;
-    }
-    let gutter = dilate(&mut owner, &texels, w, h, gutter);
+    owner.par_chunks_mut(BAND * w).zip(per_band.par_iter()).zip(offsets.par_iter()).for_each(|((dst, band), &o)| {
+        for (d, &local) in dst.iter_mut().zip(&band.2) {
+            *d = if local == EMPTY { EMPTY } else { local + o };
+        }
+    });
+    let texels: Vec<Texel> = per_band.into_par_iter().flat_map_iter(|b| b.0).collect();
+    let gutter = dilate(&mut owner, w, h, gutter);
     TexelSet { width: resolution, height: resolution, texels, gutter, overlapping }
 }
 
@@ -171,24 +185,41 @@ const NEIGHBOURS: [(i32, i32); 8] = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1),
 /// Each ring fills the empty pixels next to the region as it stood before the ring, each from
 /// its first owned neighbour in a fixed order: nearest-first and independent of visiting order.
 /// Only the neighbours of the previous ring are examined.
-fn dilate(owner: &mut [u32], texels: &[Texel], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> {
-    let mut frontier: Vec<u32> = texels.iter().map(|t| t.pixel).collect();
+fn dilate(owner: &mut [u32], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> {
+    let mut frontier: Vec<u32> = Vec::new();
     let mut gutter = Vec::new();
     let at = |pix: u32, (dx, dy): (i32, i32)| -> Option<usize> {
         let (x, y) = ((pix as usize % w) as i32 + dx, (pix as usize / w) as i32 + dy);
         (x >= 0 && y >= 0 && x < w as i32 && y < h as i32).then(|| y as usize * w + x as usize)
     };
-    for _ in 0..rings {
-        let mut candidates: Vec<u32> = frontier
-            .iter()
-            .flat_map(|&p| NEIGHBOURS.iter().filter_map(move |&d| at(p, d)))
-            .filter(|&q| owner[q] == EMPTY)
-            .map(|q| q as u32)
-            .collect();
-        candidates.sort_unstable();
-        candidates.dedup();
+    for ring_index in 0..rings {
+        let candidates: Vec<u32> = if ring_index == 0 {
+            // The first ring borders every chart: scan the rows in parallel, in pixel order.
+            let owner_ref = &*owner;
+            (0..h)
+                .into_par_iter()
+                .flat_map_iter(|y| {
+                    (0..w).filter_map(move |x| {
+                        let pix = (y * w + x) as u32;
+                        let next = owner_ref[pix as usize] == EMPTY
+                            && NEIGHBOURS.iter().any(|&d| at(pix, d).is_some_and(|q| owner_ref[q] != EMPTY));
+                        next.then_some(pix)
+                    })
+                })
+                .collect()
+        } else {
+            let mut c: Vec<u32> = frontier
+                .iter()
+                .flat_map(|&p| NEIGHBOURS.iter().filter_map(move |&d| at(p, d)))
+                .filter(|&q| owner[q] == EMPTY)
+                .map(|q| q as u32)
+                .collect();
+            c.sort_unstable();
+            c.dedup();
+            c
+        };
         let ring: Vec<(u32, u32)> = candidates
-            .iter()
+            .par_iter()
             .map(|&pix| {
                 let o = NEIGHBOURS.iter().find_map(|&d| at(pix, d).map(|q| owner[q]).filter(|&o| o != EMPTY));
                 (pix, o.expect("a candidate has an owned neighbour"))

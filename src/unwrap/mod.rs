@@ -96,6 +96,9 @@ fn used_vertices(mesh: &Mesh) -> Vec<bool> {
     used
 }
 
+/// Largest atlas side that xatlas packs at full resolution.
+const PACK_MAX: u32 = 1024;
+
 /// Unwraps with xatlas into one atlas of `resolution` texels square with `padding` texels
 /// between charts. The texel density is searched so that every chart fits, none is dropped.
 pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, UnwrapError> {
@@ -110,14 +113,20 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
             0.5 * (b - a).cross(c - a).length()
         })
         .sum();
-    let r = resolution as f64;
+    // xatlas packs on a raster of the atlas, so its time grows with the resolution squared.
+    // Large atlases are packed at PACK_MAX texels and scaled up: the layout is the same, and the
+    // padding, rounded up at the small scale, is at least the one asked for at the large.
+    let pack_res = resolution.min(PACK_MAX);
+    let up = resolution as f64 / pack_res as f64;
+    let padding = if padding == 0 { 0 } else { (padding as f64 / up).ceil() as u32 };
+    let r = pack_res as f64;
     // Packing fills about half the square on typical meshes: start there, then rescale by the
     // size xatlas reports until the atlas fits with little room to spare.
     let mut tpu = (0.5 * r * r / area).sqrt();
     let charts = xatlas::Charts::new(&positions, &normals, &indices).map_err(UnwrapError::Xatlas)?;
     let mut best: Option<(xatlas::Packed, f64)> = None;
     for _ in 0..8 {
-        let packed = charts.pack(tpu as f32, padding, resolution).map_err(UnwrapError::Xatlas)?;
+        let packed = charts.pack(tpu as f32, padding, pack_res).map_err(UnwrapError::Xatlas)?;
         let side = packed.width.max(packed.height) as f64;
         if side <= r {
             let fill = side / r;
@@ -150,13 +159,13 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
             dropped / area
         )));
     }
-    let scale = 1.0 / resolution as f32;
+    let scale = 1.0 / pack_res as f32;
     let triangles = packed.indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
     Ok(UvMesh {
         positions: packed.xref.iter().map(|&i| mesh.positions[i as usize]).collect(),
         normals: packed.xref.iter().map(|&i| mesh.normals[i as usize]).collect(),
         uvs: packed.uv.iter().map(|uv| Vec2::new(uv[0], uv[1]) * scale).collect(),
         triangles,
-        source: UvSource::Xatlas { charts: packed.charts, texels_per_m: tpu as f32 },
+        source: UvSource::Xatlas { charts: packed.charts, texels_per_m: (tpu * up) as f32 },
     })
 }
