@@ -80,6 +80,9 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
             }
             let [wa, wb, wc] = idx.map(|i| mesh.positions[i]);
             let world_area = 0.5 * (wb - wa).cross(wc - wa).length();
+            if !(world_area > 0.0) {
+                return None; // no surface behind these texels
+            }
             Some(Prepared {
                 edges: [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])],
                 area2,

@@ -155,3 +155,20 @@ fn extreme_cases_are_finite_and_keep_the_identity() {
     }
     assert!(checked > 300, "only {checked} identity checks ran");
 }
+
+/// Regression: a texel of zero world area (a triangle degenerate in space but not in UV) once
+/// gave `<N>` = 0 * inf = NaN, and the Poisson draw of NaN never returned.
+#[test]
+fn zero_area_cell_has_no_sparkle_and_no_nan() {
+    let model = Model::new(&paint::preset("silver").unwrap(), Settings::default()).unwrap();
+    let g = CellGeometry {
+        normal: DVec3::Y,
+        to_light: dir(20.0, 0.0),
+        to_view: dir(20.0, 180.0),
+        light_radius: SUN.to_radians(),
+        area_m2: 0.0,
+        double_sided: false,
+    };
+    assert!(model.cell(&g).is_none());
+    assert!(model.cell(&CellGeometry { area_m2: 1e-6, ..g }).is_some_and(|c| c.expected_count.is_finite()));
+}

@@ -331,7 +331,9 @@ impl Model {
     fn evaluate(&self, g: &CellGeometry) -> Option<(Cell, Refracted)> {
         let r = self.refract(g.normal, g.to_light, g.to_view, g.double_sided)?;
         let p = self.tables.p(r.cos_beta);
-        if !(p > 0.0 && r.transmission > 0.0 && r.cos_alpha > 0.0) {
+        // A cell of no area (a texel of a triangle degenerate in world space) or a light of no
+        // size has no sparkle; the reciprocals below would make 0 * inf = NaN of it.
+        if !(p > 0.0 && r.transmission > 0.0 && r.cos_alpha > 0.0 && g.area_m2 > 0.0 && g.light_radius > 0.0) {
             return None;
         }
         let (clp, cvp, ca) = (r.cos_theta_lp, r.cos_theta_vp, r.cos_alpha);

@@ -71,6 +71,11 @@ impl CellRng {
 
     /// Poisson deviate of mean `lambda >= 0`: inversion below 10, Hörmann's PTRS above.
     pub fn poisson(&mut self, lambda: f64) -> u64 {
+        // The rejection loop below never ends on NaN or infinity; callers never pass them.
+        if !(lambda.is_finite() && lambda > 0.0) {
+            debug_assert!(lambda == 0.0, "poisson mean {lambda}");
+            return 0;
+        }
         if lambda < POISSON_INVERSION_BELOW {
             return poisson_inversion(lambda, self.uniform());
         }
@@ -275,6 +280,17 @@ mod tests {
         }
         let k = (dof - 1) as f64;
         assert!(chi2 < k + 4.0 * (2.0 * k).sqrt(), "lambda {lambda}: chi2 {chi2} over {k} dof");
+    }
+
+    /// Regression: a NaN mean once spun the rejection loop forever.
+    #[test]
+    fn poisson_of_a_non_finite_mean_returns() {
+        let mut rng = CellRng::new(1, 2, 3);
+        if cfg!(not(debug_assertions)) {
+            assert_eq!(rng.poisson(f64::NAN), 0);
+            assert_eq!(rng.poisson(f64::INFINITY), 0);
+        }
+        assert_eq!(rng.poisson(0.0), 0);
     }
 
     #[test]
