@@ -13,6 +13,7 @@ pub mod mesh;
 pub mod output;
 pub mod paint;
 pub mod raster;
+pub mod report;
 pub mod scene;
 pub mod shapes;
 pub mod sparkle;

@@ -31,6 +31,18 @@ enum Command {
     Diff(DiffArgs),
     /// Join shards baked with --shard I/N into the outputs of the whole bake.
     Merge(MergeArgs),
+    /// Measure error against run time for every accuracy knob, and the stiff cases.
+    Report(ReportArgs),
+}
+
+#[derive(Args)]
+struct ReportArgs {
+    /// Smaller sweeps that finish in under a minute.
+    #[arg(long)]
+    quick: bool,
+    /// Folder for report.csv, report.md and report.png.
+    #[arg(long, default_value = "out/report")]
+    out: PathBuf,
 }
 
 /// Every flag has a scene-file key; flags given here override the scene file.
@@ -111,7 +123,7 @@ struct BakeArgs {
     /// Bake only part I of N (layers round-robin, or bands of rows of a single layer).
     #[arg(long)]
     shard: Option<String>,
-    /// Entries of the P(beta) table (accuracy knob) [default: 1024].
+    /// Intervals of the P(beta) table (accuracy knob; 0 evaluates P directly) [default: 1024].
     #[arg(long)]
     table_size: Option<u32>,
     /// Below this expected count per texel, draw Bernoulli instead of Poisson [default: 0.1].
@@ -282,6 +294,17 @@ fn report(summary: &job::Summary, perf: bool) {
     }
 }
 
+fn report_cmd(args: ReportArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let rows = sparklebake::report::run(args.quick, &args.out)?;
+    let non_finite: u64 = rows.iter().map(|r| r.non_finite).sum();
+    println!(
+        "wrote {} rows to {}/report.{{csv,md,png}}; non-finite values: {non_finite}",
+        rows.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
 fn merge(args: MergeArgs) -> Result<(), Box<dyn std::error::Error>> {
     let summary = job::merge(&args.out, &args.shards)?;
     report(&summary, false);
@@ -376,6 +399,7 @@ fn main() -> ExitCode {
         Command::Brdf(args) => brdf(args).map(|()| true),
         Command::Diff(args) => diff(args),
         Command::Merge(args) => merge(args).map(|()| true),
+        Command::Report(args) => report_cmd(args).map(|()| true),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,

@@ -266,7 +266,12 @@ impl Options {
         let defaults = Settings::default();
         let settings = Settings {
             depth_model,
-            p_evaluation: self.table_size.map_or(defaults.p_evaluation, |n| Evaluation::Table(n as usize)),
+            // Table size 0 asks for the defining formula (the reference the report measures against).
+            p_evaluation: match self.table_size {
+                None => defaults.p_evaluation,
+                Some(0) => Evaluation::Direct,
+                Some(n) => Evaluation::Table(n as usize),
+            },
             bernoulli_below: self.bernoulli_threshold.unwrap_or(defaults.bernoulli_below),
             normal_above: self.normal_threshold.unwrap_or(defaults.normal_above),
             depth_cutoff: self.depth_cutoff.unwrap_or(defaults.depth_cutoff),
