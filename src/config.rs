@@ -235,7 +235,7 @@ fn edit_distance(a: &str, b: &str) -> usize {
 pub fn parse_toml(origin: &str, text: &str) -> Result<toml::Table, ParamError> {
     text.parse::<toml::Table>().map_err(|e| {
         let line = e.span().map(|s| text[..s.start].lines().count().max(1));
-        let msg = e.message().to_lowercase();
+        let msg = e.message().to_lowercase().replace('\n', "; ");
         match line {
             Some(l) => ParamError::new(origin, "", format!("line {l}: {msg}; fix the toml syntax")),
             None => ParamError::new(origin, "", format!("{msg}; fix the toml syntax")),

@@ -158,7 +158,9 @@ pub struct BakeJob {
     pub channels: ChannelSet,
     pub shard: Option<Shard>,
     pub flakes: FlakeMode,
-    /// The options this job was built from, recorded in the outputs (without `out`, `shard`).
+    /// Refuse bakes estimated to need more memory than this, bytes.
+    pub max_memory: u64,
+    /// The options this job was built from, recorded in the outputs (without `out`, `shard`, `max_memory`).
     pub scene: toml::Table,
 }
 
@@ -388,8 +390,47 @@ fn shard_part(job: &BakeJob) -> (Vec<usize>, Option<(u32, u32)>) {
     }
 }
 
+/// Memory a bake needs at its peak, bytes: the texel set and owner map, the scratch planes, and
+/// the layers held until they are written (one with the `files` layout), twice over for the
+/// encoded file.
+pub fn estimate_memory(job: &BakeJob) -> u64 {
+    let pixels = job.resolution as u64 * job.resolution as u64;
+    let quantities = job.channels.quantities().len() as u64 + 1;
+    let sample = if job.half { 2 } else { 4 };
+    let held = match (job.layout, job.shard) {
+        (Layout::Files, None) => 1,
+        _ => shard_part(job).0.len() as u64,
+    };
+    let texel_set = pixels * (std::mem::size_of::<crate::raster::Texel>() as u64 + 4 + 17);
+    let layers = held * pixels * quantities * sample * 2;
+    let grid = if job.layout == Layout::Grid { held * pixels * 4 * sample * 2 } else { 0 };
+    texel_set + pixels * quantities * 4 + layers + grid
+}
+
+/// Half of the physical memory (from /proc/meminfo), or 8 GiB where that cannot be read.
+pub fn default_memory_limit() -> u64 {
+    let total_kib = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+        m.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+    });
+    total_kib.map_or(8 << 30, |k| k * 1024 / 2)
+}
+
 /// Runs the whole bake (or the part of it that `job.shard` names).
 pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
+    let need = estimate_memory(job);
+    if need > job.max_memory {
+        let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+        return Err(ParamError::new(
+            "--max-memory",
+            "",
+            format!(
+                "the bake needs about {:.1} GiB, more than the limit of {:.1} GiB; use --layout files (one layer in memory at a time), --shard I/N, a lower --resolution, or raise --max-memory",
+                gib(need),
+                gib(job.max_memory)
+            ),
+        )
+        .into());
+    }
     let mut summary = Summary::default();
     let mut clock = Clock(Instant::now());
     let prepared = prepare(job, &mut summary, &mut clock)?;
@@ -675,6 +716,7 @@ fn record(job: &BakeJob) -> serde_json::Value {
     let mut t = job.scene.clone();
     t.remove("out");
     t.remove("shard");
+    t.remove("max_memory");
     serde_json::to_value(&t).expect("toml converts to json")
 }
 

@@ -120,6 +120,9 @@ struct BakeArgs {
     /// per layer, as in the paper) [default: coherent for arrays, independent for one layer].
     #[arg(long)]
     flakes: Option<String>,
+    /// Refuse a bake estimated to need more memory than this (e.g. 12G, 800M) [default: half the RAM].
+    #[arg(long)]
+    max_memory: Option<String>,
     /// Bake only part I of N (layers round-robin, or bands of rows of a single layer).
     #[arg(long)]
     shard: Option<String>,
@@ -240,6 +243,7 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         pair: args.pair.then_some(true),
         shard: args.shard,
         flakes: args.flakes,
+        max_memory: args.max_memory,
         light_dir: some_vec(args.light_dir),
         light_set: args.light_set,
         light_radius_deg: args.light_radius_deg,
@@ -393,7 +397,27 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    use clap::error::ErrorKind;
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e)
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) =>
+        {
+            e.exit()
+        }
+        Err(e) => {
+            // One line, as for every other bad input: clap's first line, without its usage block.
+            let text = e.to_string();
+            let line = text.lines().next().unwrap_or("invalid arguments").trim_start_matches("error: ");
+            eprintln!("error: {line}; see sparklebake --help");
+            return ExitCode::from(2);
+        }
+    };
     let result = match cli.command {
         Command::Bake(args) => bake(args).map(|()| true),
         Command::Brdf(args) => brdf(args).map(|()| true),

@@ -59,12 +59,45 @@ impl std::error::Error for MeshError {}
 
 /// Loads every triangle of the default scene of a `.gltf` or `.glb` file.
 pub fn load(path: &Path) -> Result<Mesh, MeshError> {
-    let read = |reason: String| MeshError::Read { path: path.to_path_buf(), reason: reason.to_lowercase() };
+    let read = |reason: String| MeshError::Read {
+        path: path.to_path_buf(),
+        reason: reason.to_lowercase().replace('\n', "; ").trim_end_matches([';', ' ']).to_string(),
+    };
+    let invalid = |what: String, hint| MeshError::Invalid { path: path.to_path_buf(), what, hint };
     let bytes = std::fs::read(path).map_err(|e| read(e.to_string()))?;
-    let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| read(e.to_string()))?;
+    let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| {
+        let text = e.to_string();
+        match text.to_lowercase().split_once("unsupported extension") {
+            Some(_) => invalid(
+                format!(
+                    "the file requires a glTF extension sparklebake does not support ({})",
+                    text.trim_end_matches([';', ' '])
+                ),
+                "export without it (for compression: an uncompressed .glb)",
+            ),
+            None => read(text),
+        }
+    })?;
+    if let Some(ext) = gltf.document.extensions_required().next() {
+        return Err(invalid(
+            format!("the file requires the glTF extension {ext}, which sparklebake does not support"),
+            "export without it (for compression: an uncompressed .glb)",
+        ));
+    }
+    // Name a missing external buffer file, which the importer would not.
+    for buffer in gltf.document.buffers() {
+        if let gltf::buffer::Source::Uri(uri) = buffer.source() {
+            let file = path.parent().unwrap_or(Path::new("")).join(uri);
+            if !uri.starts_with("data:") && !file.is_file() {
+                return Err(invalid(
+                    format!("buffer {} file {uri} is not beside the .gltf", buffer.index()),
+                    "copy the .bin next to it, or export a .glb",
+                ));
+            }
+        }
+    }
     let buffers =
         gltf::import_buffers(&gltf.document, path.parent(), gltf.blob.clone()).map_err(|e| read(e.to_string()))?;
-    let invalid = |what: String, hint| MeshError::Invalid { path: path.to_path_buf(), what, hint };
 
     let Some(scene) = gltf.document.default_scene().or_else(|| gltf.document.scenes().next()) else {
         return Err(invalid("the file has no scene".into(), "export the mesh inside a scene"));
@@ -104,6 +137,31 @@ pub fn load(path: &Path) -> Result<Mesh, MeshError> {
 
 type Invalid = (String, &'static str);
 
+/// Checks that an accessor's data lies inside its buffer, before the reader slices into it.
+fn check_accessor(a: &gltf::Accessor, buffers: &[gltf::buffer::Data]) -> Result<(), String> {
+    if a.sparse().is_some() {
+        return Err("is sparse, which is not supported; export without sparse accessors".into());
+    }
+    let Some(view) = a.view() else {
+        return Err("has no bufferView".into());
+    };
+    let data = buffers.get(view.buffer().index()).ok_or("refers to a missing buffer")?;
+    let view_end = view.offset().checked_add(view.length()).ok_or("has an overflowing bufferView")?;
+    if view_end > data.0.len() {
+        return Err(format!("has a bufferView ending at byte {view_end} of a {}-byte buffer", data.0.len()));
+    }
+    let elem = a.size();
+    let stride = view.stride().unwrap_or(elem).max(elem);
+    if a.count() > 0 {
+        let end =
+            (a.count() - 1).checked_mul(stride).and_then(|x| x.checked_add(a.offset() + elem)).ok_or("is too large")?;
+        if end > view.length() {
+            return Err(format!("needs {end} bytes of a {}-byte bufferView", view.length()));
+        }
+    }
+    Ok(())
+}
+
 fn add_primitive(
     mesh: &mut Mesh,
     prim: &gltf::Primitive,
@@ -116,6 +174,12 @@ fn add_primitive(
     if matches!(mode, Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip) {
         mesh.stats.skipped_primitives += 1;
         return Ok(());
+    }
+    let named = prim.attributes().map(|(s, a)| (format!("{s:?}"), a));
+    for (name, accessor) in named.chain(prim.indices().map(|a| ("indices".to_string(), a))) {
+        check_accessor(&accessor, buffers).map_err(|why| {
+            (format!("{what}: accessor {} ({name}) {why}", accessor.index()), "fix or re-export the file")
+        })?;
     }
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
     let Some(positions) = reader.read_positions() else {

@@ -33,6 +33,8 @@ pub struct Options {
     pub pair: Option<bool>,
     pub shard: Option<String>,
     pub flakes: Option<String>,
+    /// Memory limit: bytes, or a number with K, M, G or T.
+    pub max_memory: Option<String>,
     pub light_dir: Option<Vec<DVec3>>,
     pub light_set: Option<String>,
     pub light_radius_deg: Option<f64>,
@@ -76,6 +78,7 @@ impl Options {
             pair,
             shard,
             flakes,
+            max_memory,
             light_dir,
             light_set,
             light_radius_deg,
@@ -154,6 +157,7 @@ impl Options {
             pair: s.bool("pair")?,
             shard: s.string("shard")?,
             flakes: s.string("flakes")?,
+            max_memory: s.string("max_memory")?,
             ..Options::default()
         };
         let mut light = s.section("light")?;
@@ -217,6 +221,7 @@ impl Options {
         put(&mut t, "pair", self.pair);
         put(&mut t, "shard", self.shard.clone());
         put(&mut t, "flakes", self.flakes.clone());
+        put(&mut t, "max_memory", self.max_memory.clone());
         put(&mut light, "dir", vecs(&self.light_dir));
         put(&mut light, "set", self.light_set.clone());
         put(&mut light, "radius_deg", self.light_radius_deg);
@@ -287,7 +292,7 @@ impl Options {
             dirs.extend(direction_set(set, "--light-set")?);
         }
         for &d in &dirs {
-            lights.push(Light::Directional { to_light: unit(d, "--light-dir")?, radius });
+            lights.push(Light::Directional { to_light: unit(d, "--light-dir (scene key light.dir)")?, radius });
         }
         if let Some(ps) = &self.light_pos {
             let r = self.light_radius_m.unwrap_or(0.05);
@@ -308,7 +313,12 @@ impl Options {
         if let Some(set) = &self.view_set {
             vdirs.extend(direction_set(set, "--view-set")?);
         }
-        views.extend(vdirs.iter().map(|&d| unit(d, "--view-dir").map(View::Distant)).collect::<Result<Vec<_>, _>>()?);
+        views.extend(
+            vdirs
+                .iter()
+                .map(|&d| unit(d, "--view-dir (scene key view.dir)").map(View::Distant))
+                .collect::<Result<Vec<_>, _>>()?,
+        );
         views.extend(self.camera.iter().flatten().map(|&c| View::Camera(c)));
         if views.is_empty() {
             views.push(View::Distant(DVec3::from(DEFAULT_VIEW).normalize()));
@@ -367,8 +377,38 @@ impl Options {
             channels,
             shard,
             flakes,
+            max_memory: match &self.max_memory {
+                None => crate::job::default_memory_limit(),
+                Some(m) => parse_bytes(m)?,
+            },
             scene: self.to_table(),
         })
+    }
+}
+
+/// `12G`, `800M`, `1.5T` or a plain number of bytes.
+fn parse_bytes(s: &str) -> Result<u64, ParamError> {
+    let t = s.trim();
+    let (num, mult) = match t.char_indices().last() {
+        Some((i, c)) if c.is_ascii_alphabetic() => {
+            let m = match c.to_ascii_uppercase() {
+                'K' => 1u64 << 10,
+                'M' => 1 << 20,
+                'G' => 1 << 30,
+                'T' => 1 << 40,
+                _ => 0,
+            };
+            (&t[..i], m)
+        }
+        _ => (t, 1),
+    };
+    match num.trim().parse::<f64>() {
+        Ok(x) if mult > 0 && x.is_finite() && x > 0.0 => Ok((x * mult as f64) as u64),
+        _ => Err(ParamError::new(
+            "--max-memory",
+            "",
+            format!("`{s}` is not a size; give e.g. 12G, 800M or a number of bytes"),
+        )),
     }
 }
 

@@ -455,9 +455,6 @@ fn write_files(dir: &Path, rows: &[Row], quick: bool) -> Result<(), WriteError> 
             None => series.push(plot::Series { name: r.knob.to_string(), points: vec![(r.seconds, r.error)] }),
         }
     }
-    for s in &mut series {
-        s.points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    }
     let (w, h, rgb) = plot::render("error against run time", "seconds", "error", &series);
     let mut png = Vec::new();
     image::ImageEncoder::write_image(

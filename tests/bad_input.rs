@@ -1,0 +1,128 @@
+//! Bad input ends with a non-zero exit, one line naming the problem, no panic, and the previous
+//! output untouched. The corpus lives in `tests/bad_inputs/`.
+
+use std::path::Path;
+
+#[path = "common/cli.rs"]
+mod cli;
+use cli::{bin, scratch};
+
+/// Runs `bake` with `args` and `--out OUT`, with an older bake already at OUT; checks the
+/// failure and that every old file is byte-identical afterwards. Returns stderr.
+fn fails_cleanly(args: &[&str], out_dir: &Path) -> String {
+    let out = out_dir.join("x.exr");
+    let old: Vec<(std::path::PathBuf, Vec<u8>)> = ["exr", "glb", "png", "json"]
+        .iter()
+        .map(|e| (out.with_extension(e), format!("old {e}").into_bytes()))
+        .collect();
+    for (p, b) in &old {
+        std::fs::write(p, b).unwrap();
+    }
+    let o = bin().arg("bake").args(args).arg("--out").arg(&out).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(!o.status.success(), "{args:?} succeeded");
+    assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: not one line: {stderr}");
+    assert!(stderr.starts_with("error: "), "{args:?}: {stderr}");
+    for (p, b) in &old {
+        assert_eq!(&std::fs::read(p).unwrap(), b, "{args:?} touched {}", p.display());
+    }
+    let left: Vec<_> = std::fs::read_dir(out_dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
+    stderr
+}
+
+#[test]
+fn broken_meshes_are_refused_with_their_reason() {
+    let dir = scratch("bad-mesh");
+    let cases = [
+        ("truncated.glb", "cannot load glTF"),
+        ("random_bytes.glb", "cannot load glTF"),
+        ("not_json.gltf", "cannot load glTF"),
+        ("missing_buffer.gltf", "nothere.bin is not beside the .gltf"),
+        ("nan_position.gltf", "non-finite position"),
+        ("index_out_of_range.gltf", "index 9 is out of range"),
+        ("lines_only.gltf", "no triangles to bake"),
+        ("degenerate_only.gltf", "2 degenerate triangles"),
+        ("draco_required.gltf", "extension"),
+        ("accessor_past_buffer.gltf", "needs 4800 bytes"),
+    ];
+    for (file, says) in cases {
+        let path = format!("tests/bad_inputs/{file}");
+        let err = fails_cleanly(&["--mesh", &path, "--resolution", "32"], &dir);
+        assert!(err.contains(&path) && err.contains(says), "{file}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_paint_and_scene_files_name_the_key() {
+    let dir = scratch("bad-params");
+    let cases: [(&[&str], &str); 7] = [
+        (&["--paint", "tests/bad_inputs/paint_negative_density.toml"], "flakes.area_per_volume_per_mm"),
+        (&["--paint", "tests/bad_inputs/paint_ior_zero.toml"], "binder.ior"),
+        (&["--paint", "tests/bad_inputs/paint_unknown_key.toml"], "did you mean `flakes.orientation_sigma_deg`"),
+        (&["--paint", "tests/bad_inputs/paint_nan.toml"], "NaN is out of range"),
+        (&["--paint", "tests/bad_inputs/paint_bad_syntax.toml"], "line 1"),
+        (&["--scene", "tests/bad_inputs/scene_unknown_key.toml"], "did you mean `light.radius_deg`"),
+        (&["--scene", "tests/bad_inputs/scene_zero_direction.toml"], "light.dir"),
+    ];
+    for (args, says) in cases {
+        let mut a = vec!["--mesh", "meshes/plane.glb", "--resolution", "32"];
+        a.extend_from_slice(args);
+        let err = fails_cleanly(&a, &dir);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_flags_are_refused() {
+    let dir = scratch("bad-flags");
+    let cases: [(&[&str], &str); 12] = [
+        (&["--resolution", "0"], "--resolution"),
+        (&["--resolution", "99999"], "--resolution"),
+        (&["--light-radius-deg", "0"], "radius 0 makes no sparkles"),
+        (&["--light-radius-deg", "nan"], "--light-radius-deg"),
+        (&["--light-dir", "0,0,0"], "zero vector"),
+        (&["--light-dir", "nan,1,0"], "finite"),
+        (&["--view-dir", "1,2"], "three"),
+        (&["--channels", "R,Q"], "`Q` is not a channel"),
+        (&["--shard", "3/2"], "--shard"),
+        (&["--layout", "mosaic"], "--layout"),
+        (&["--max-memory", "1K"], "more than the limit"),
+        (&["--paint", "no-such-paint"], "no such paint file and no such preset"),
+    ];
+    for (args, says) in cases {
+        let mut a = vec!["--mesh", "meshes/plane.glb"];
+        if !args.contains(&"--resolution") {
+            a.extend(["--resolution", "32"]);
+        }
+        a.extend_from_slice(args);
+        let err = fails_cleanly(&a, &dir);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn unwritable_output_is_a_clear_error_and_missing_folders_are_made() {
+    let o = bin()
+        .args(["bake", "--mesh", "meshes/plane.glb", "--resolution", "16", "--out", "/proc/sparklebake/x.exr"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.starts_with("error: /proc/sparklebake") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+    let dir = scratch("new-folders");
+    let out = dir.join("a/b/c/x.exr");
+    cli::run_ok(bin().args(["bake", "--mesh", "meshes/plane.glb", "--resolution", "16", "--out"]).arg(&out));
+    assert!(out.is_file());
+    std::fs::remove_dir_all(&dir).ok();
+}
