@@ -59,25 +59,34 @@ impl std::error::Error for MeshError {}
 
 /// Loads every triangle of the default scene of a `.gltf` or `.glb` file.
 pub fn load(path: &Path) -> Result<Mesh, MeshError> {
+    let bytes = std::fs::read(path)
+        .map_err(|e| MeshError::Read { path: path.to_path_buf(), reason: e.to_string().to_lowercase() })?;
+    load_slice(&bytes, path)
+}
+
+/// Loads a `.gltf` or `.glb` held in memory; `path` names it in errors and locates external
+/// buffers (relative to its folder).
+pub fn load_slice(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
     let read = |reason: String| MeshError::Read {
         path: path.to_path_buf(),
         reason: reason.to_lowercase().replace('\n', "; ").trim_end_matches([';', ' ']).to_string(),
     };
     let invalid = |what: String, hint| MeshError::Invalid { path: path.to_path_buf(), what, hint };
-    let bytes = std::fs::read(path).map_err(|e| read(e.to_string()))?;
-    let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| {
-        let text = e.to_string();
-        match text.to_lowercase().split_once("unsupported extension") {
-            Some(_) => invalid(
-                format!(
-                    "the file requires a glTF extension sparklebake does not support ({})",
-                    text.trim_end_matches([';', ' '])
+    let gltf = guarded(|| gltf::Gltf::from_slice(bytes))
+        .map_err(|why| read(format!("the glTF parser failed on malformed data ({why})")))?
+        .map_err(|e| {
+            let text = e.to_string();
+            match text.to_lowercase().split_once("unsupported extension") {
+                Some(_) => invalid(
+                    format!(
+                        "the file requires a glTF extension sparklebake does not support ({})",
+                        text.trim_end_matches([';', ' '])
+                    ),
+                    "export without it (for compression: an uncompressed .glb)",
                 ),
-                "export without it (for compression: an uncompressed .glb)",
-            ),
-            None => read(text),
-        }
-    })?;
+                None => read(text),
+            }
+        })?;
     if let Some(ext) = gltf.document.extensions_required().next() {
         return Err(invalid(
             format!("the file requires the glTF extension {ext}, which sparklebake does not support"),
@@ -136,6 +145,23 @@ pub fn load(path: &Path) -> Result<Mesh, MeshError> {
 }
 
 type Invalid = (String, &'static str);
+
+/// Runs `f`, turning a panic into an error with its message. The `gltf` crate panics on some
+/// malformed files (an attribute naming an accessor that does not exist, in its validation);
+/// bad input must end with a message, not a crash. The panic hook is silenced meanwhile so
+/// that nothing reaches stderr but the error.
+fn guarded<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    std::panic::set_hook(hook);
+    result.map_err(|p| {
+        p.downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown".into())
+    })
+}
 
 /// Checks that an accessor's data lies inside its buffer, before the reader slices into it.
 fn check_accessor(a: &gltf::Accessor, buffers: &[gltf::buffer::Data]) -> Result<(), String> {

@@ -50,6 +50,8 @@ fn broken_meshes_are_refused_with_their_reason() {
         ("degenerate_only.gltf", "2 degenerate triangles"),
         ("draco_required.gltf", "extension"),
         ("accessor_past_buffer.gltf", "needs 4800 bytes"),
+        // Regression: found by tests/mutations.rs; the gltf crate's validation panicked on it.
+        ("attribute_names_missing_accessor.gltf", "malformed"),
     ];
     for (file, says) in cases {
         let path = format!("tests/bad_inputs/{file}");
