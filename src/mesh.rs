@@ -201,8 +201,28 @@ fn add_primitive(
         mesh.stats.skipped_primitives += 1;
         return Ok(());
     }
-    let named = prim.attributes().map(|(s, a)| (format!("{s:?}"), a));
-    for (name, accessor) in named.chain(prim.indices().map(|a| ("indices".to_string(), a))) {
+    use gltf::Semantic;
+    use gltf::accessor::{DataType, Dimensions};
+    let named = prim.attributes().map(|(s, a)| (Some(s), a));
+    for (semantic, accessor) in named.chain(prim.indices().map(|a| (None, a))) {
+        // The reader assumes the types the glTF specification allows; others would panic in it.
+        let (t, d) = (accessor.data_type(), accessor.dimensions());
+        let typed = match &semantic {
+            None => matches!(t, DataType::U8 | DataType::U16 | DataType::U32) && d == Dimensions::Scalar,
+            Some(Semantic::Positions | Semantic::Normals) => t == DataType::F32 && d == Dimensions::Vec3,
+            Some(Semantic::TexCoords(_)) => {
+                matches!(t, DataType::F32 | DataType::U8 | DataType::U16) && d == Dimensions::Vec2
+            }
+            Some(_) => true, // attributes sparklebake does not read
+        };
+        let name = semantic.as_ref().map_or("indices".to_string(), |s| format!("{s:?}"));
+        if !typed {
+            let why = format!(
+                "{what}: accessor {} ({name}) has type {t:?} {d:?}, which glTF does not allow there",
+                accessor.index()
+            );
+            return Err((why, "fix or re-export the file"));
+        }
         check_accessor(&accessor, buffers).map_err(|why| {
             (format!("{what}: accessor {} ({name}) {why}", accessor.index()), "fix or re-export the file")
         })?;

@@ -52,6 +52,8 @@ fn broken_meshes_are_refused_with_their_reason() {
         ("accessor_past_buffer.gltf", "needs 4800 bytes"),
         // Regression: found by tests/mutations.rs; the gltf crate's validation panicked on it.
         ("attribute_names_missing_accessor.gltf", "malformed"),
+        // Regression: found by cargo fuzz (target gltf); float indices reached unreachable!().
+        ("fuzz_float_indices.glb", "which glTF does not allow there"),
     ];
     for (file, says) in cases {
         let path = format!("tests/bad_inputs/{file}");
