@@ -71,6 +71,22 @@ fn floor() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The throughput target: the 1 m plane at 2048x2048 with 16 layers, both flake modes.
+fn throughput() {
+    for flakes in ["independent", "coherent"] {
+        let (_, s) = bake(16, |o| {
+            o.resolution = Some(2048);
+            o.flakes = Some(flakes.into());
+        });
+        let b = stage(&s, "bake");
+        println!(
+            "bake: plane 2048x2048, 16 layers, {flakes} flakes: bake stage {b:.3} s = {:.1} M texel-layers/s on {} threads",
+            (s.texels * 16) as f64 / b / 1e6,
+            rayon::current_num_threads()
+        );
+    }
+}
+
 fn main() {
     let threads = rayon::current_num_threads();
     println!("bake: plane 512x512, all channels, half floats, layout layers, {threads} threads");
@@ -87,5 +103,6 @@ fn main() {
         );
     }
     coherence();
+    throughput();
     floor();
 }

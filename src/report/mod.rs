@@ -441,7 +441,8 @@ fn write_files(dir: &Path, rows: &[Row], quick: bool) -> Result<(), WriteError> 
         if quick { " (quick)" } else { "" }
     );
     for r in rows.iter().filter(|r| r.knob != "stiff") {
-        let _ = writeln!(md, "| {} | {} | {:.4} | {:.3e} | {} |", r.knob, r.setting, r.seconds, r.error, r.error_kind);
+        let kind = r.error_kind.replace('|', "\\|");
+        let _ = writeln!(md, "| {} | {} | {:.4} | {:.3e} | {kind} |", r.knob, r.setting, r.seconds, r.error);
     }
     md.push_str("\n## Stiff and extreme cases\n\n| case | max deviation (standard errors) | non-finite values |\n| --- | ---: | ---: |\n");
     for r in rows.iter().filter(|r| r.knob == "stiff") {
