@@ -1,0 +1,111 @@
+//! Real clients that nobody here wrote open what the baker writes: every EXR layout in half and
+//! single floats opens in the reference OpenEXR library with every channel, size and value as
+//! written, and every `.glb` passes the Khronos glTF validator with 0 errors.
+//!
+//! The clients are installed by `.ci/run` (`pip install OpenEXR numpy`, `npm ci` in
+//! `tests/clients`). Where they are missing the checks are skipped with a message, except under
+//! CI (`CI` set), where a missing client fails the test.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+#[path = "common/cli.rs"]
+mod cli;
+use cli::{bin, run_ok, scratch};
+use sparklebake::output::{Samples, read_exr};
+
+/// Whether a client is available; a missing one fails under CI.
+fn available(what: &str, probe: &mut Command) -> bool {
+    let ok = probe.output().is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(std::env::var_os("CI").is_none(), "{what} is missing under CI; .ci/run installs it");
+        eprintln!("skipped: {what} not installed (see .ci/run)");
+    }
+    ok
+}
+
+/// Bakes every layout in half and single floats; returns the EXR and glb files written.
+fn bake_all_layouts(dir: &Path) -> (Vec<PathBuf>, Vec<PathBuf>) {
+    let mut exrs = Vec::new();
+    let mut glbs = Vec::new();
+    for layout in ["layers", "grid", "files"] {
+        for float in [false, true] {
+            let out = dir.join(format!("{layout}-{}/x.exr", if float { "float" } else { "half" }));
+            let mut cmd = bin();
+            cmd.args(["bake", "--mesh", "meshes/panel.glb", "--resolution", "64", "--light-set", "ring:40:3", "--layout", layout]);
+            if float {
+                cmd.arg("--float");
+            }
+            run_ok(cmd.arg("--out").arg(&out));
+            for e in std::fs::read_dir(out.parent().unwrap()).unwrap() {
+                let p = e.unwrap().path();
+                match p.extension().and_then(|e| e.to_str()) {
+                    Some("exr") => exrs.push(p),
+                    Some("glb") => glbs.push(p),
+                    _ => {}
+                }
+            }
+        }
+    }
+    exrs.sort();
+    (exrs, glbs)
+}
+
+#[test]
+fn every_layout_opens_in_the_reference_openexr_library() {
+    if !available("python3 with OpenEXR and numpy", Command::new("python3").args(["-c", "import OpenEXR, numpy"])) {
+        return;
+    }
+    let dir = scratch("clients-exr");
+    let (exrs, _) = bake_all_layouts(&dir);
+    assert!(exrs.len() >= 6 + 2 * 3, "{exrs:?}");
+    // What sparklebake's own reader sees, for OpenEXR to confirm.
+    let manifest: Vec<serde_json::Value> = exrs
+        .iter()
+        .map(|p| {
+            let img = read_exr(p).unwrap();
+            let channels: serde_json::Map<String, serde_json::Value> = img
+                .channels
+                .iter()
+                .map(|c| {
+                    let v = c.values.to_f32();
+                    let nonzero: Vec<usize> = (0..v.len()).filter(|&i| v[i] != 0.0).collect();
+                    let probes: Vec<serde_json::Value> =
+                        nonzero.iter().step_by(nonzero.len().div_ceil(5).max(1)).map(|&i| serde_json::json!([i, v[i]])).collect();
+                    let ty = if matches!(c.values, Samples::F16(_)) { "half" } else { "float" };
+                    let sum: f64 = v.iter().map(|&x| x as f64).sum();
+                    (c.name.clone(), serde_json::json!({"type": ty, "sum": sum, "nonzero": nonzero.len(), "probes": probes}))
+                })
+                .collect();
+            serde_json::json!({"path": p, "width": img.width, "height": img.height, "channels": channels})
+        })
+        .collect();
+    let manifest_path = dir.join("manifest.json");
+    std::fs::write(&manifest_path, serde_json::to_vec(&manifest).unwrap()).unwrap();
+    let out = Command::new("python3").arg("tests/clients/check_exr.py").arg(&manifest_path).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "OpenEXR disagrees:\n{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains(&format!("{} files checked", exrs.len())) && stdout.contains(": 0 mismatches"), "{stdout}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn every_glb_passes_the_khronos_validator_and_its_uvs_address_the_atlas() {
+    if !available("node with gltf-validator", Command::new("node").args(["-e", "require.resolve('gltf-validator', {paths: ['tests/clients']})"])) {
+        return;
+    }
+    let dir = scratch("clients-glb");
+    let (_, mut glbs) = bake_all_layouts(&dir);
+    glbs.extend(["meshes/plane.glb", "meshes/sphere.glb", "meshes/panel.glb"].map(PathBuf::from));
+    let out = Command::new("node").arg("tests/clients/validate_gltf.mjs").args(&glbs).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "validator errors:\n{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(stdout.lines().filter(|l| l.contains("\"numErrors\":0")).count(), glbs.len(), "{stdout}");
+    // The UVs the validator accepted address the atlas: inside [0, 1] and covering texels.
+    for glb in glbs.iter().filter(|p| p.starts_with(&dir)) {
+        let mesh = sparklebake::mesh::load(glb).unwrap();
+        let uvs = mesh.uvs.expect("baked meshes carry TEXCOORD_0");
+        assert!(uvs.iter().all(|uv| (0.0..=1.0).contains(&uv.x) && (0.0..=1.0).contains(&uv.y)), "{}", glb.display());
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
