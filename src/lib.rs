@@ -18,3 +18,4 @@ pub mod scene;
 pub mod shapes;
 pub mod sparkle;
 pub mod unwrap;
+pub mod viewer;

@@ -33,6 +33,20 @@ enum Command {
     Merge(MergeArgs),
     /// Measure error against run time for every accuracy knob, and the stiff cases.
     Report(ReportArgs),
+    /// Write a self-contained three.js viewer of a bake (open DIR/index.html through a web server).
+    Viewer(ViewerArgs),
+}
+
+#[derive(Args)]
+struct ViewerArgs {
+    /// The EXR of a bake (any layout), with its .json and .glb beside it.
+    exr: PathBuf,
+    /// Folder for index.html and what it loads.
+    #[arg(long, default_value = "out/viewer")]
+    out: PathBuf,
+    /// The three.js package folder [default: viewer/node_modules/three of the source tree].
+    #[arg(long)]
+    three: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -424,6 +438,19 @@ fn main() -> ExitCode {
         Command::Diff(args) => diff(args),
         Command::Merge(args) => merge(args).map(|()| true),
         Command::Report(args) => report_cmd(args).map(|()| true),
+        Command::Viewer(args) => {
+            let three = args.three.unwrap_or_else(sparklebake::viewer::default_three_dir);
+            sparklebake::viewer::write(&args.exr, &args.out, &three)
+                .map(|()| {
+                    println!(
+                        "wrote {}/index.html; serve the folder (e.g. python3 -m http.server -d {}) and open it",
+                        args.out.display(),
+                        args.out.display()
+                    );
+                    true
+                })
+                .map_err(Into::into)
+        }
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,

@@ -68,6 +68,13 @@ pub fn to_half(v: f32) -> f32 {
     f16::from_f32(v.min(HALF_MAX)).to_f32()
 }
 
+/// The bits of `v` as a half float (clamped to the largest finite one), little-endian order
+/// left to the caller.
+#[inline]
+pub fn f16_bits(v: f32) -> u16 {
+    f16::from_f32(v.min(HALF_MAX)).to_bits()
+}
+
 /// The values of one channel, one per pixel, row-major from the top: half floats as they go to
 /// the file, or single floats.
 #[derive(Debug, Clone, PartialEq)]

@@ -32,7 +32,17 @@ fn bake_all_layouts(dir: &Path) -> (Vec<PathBuf>, Vec<PathBuf>) {
         for float in [false, true] {
             let out = dir.join(format!("{layout}-{}/x.exr", if float { "float" } else { "half" }));
             let mut cmd = bin();
-            cmd.args(["bake", "--mesh", "meshes/panel.glb", "--resolution", "64", "--light-set", "ring:40:3", "--layout", layout]);
+            cmd.args([
+                "bake",
+                "--mesh",
+                "meshes/panel.glb",
+                "--resolution",
+                "64",
+                "--light-set",
+                "ring:40:3",
+                "--layout",
+                layout,
+            ]);
             if float {
                 cmd.arg("--float");
             }
@@ -70,11 +80,17 @@ fn every_layout_opens_in_the_reference_openexr_library() {
                 .map(|c| {
                     let v = c.values.to_f32();
                     let nonzero: Vec<usize> = (0..v.len()).filter(|&i| v[i] != 0.0).collect();
-                    let probes: Vec<serde_json::Value> =
-                        nonzero.iter().step_by(nonzero.len().div_ceil(5).max(1)).map(|&i| serde_json::json!([i, v[i]])).collect();
+                    let probes: Vec<serde_json::Value> = nonzero
+                        .iter()
+                        .step_by(nonzero.len().div_ceil(5).max(1))
+                        .map(|&i| serde_json::json!([i, v[i]]))
+                        .collect();
                     let ty = if matches!(c.values, Samples::F16(_)) { "half" } else { "float" };
                     let sum: f64 = v.iter().map(|&x| x as f64).sum();
-                    (c.name.clone(), serde_json::json!({"type": ty, "sum": sum, "nonzero": nonzero.len(), "probes": probes}))
+                    (
+                        c.name.clone(),
+                        serde_json::json!({"type": ty, "sum": sum, "nonzero": nonzero.len(), "probes": probes}),
+                    )
                 })
                 .collect();
             serde_json::json!({"path": p, "width": img.width, "height": img.height, "channels": channels})
@@ -91,7 +107,10 @@ fn every_layout_opens_in_the_reference_openexr_library() {
 
 #[test]
 fn every_glb_passes_the_khronos_validator_and_its_uvs_address_the_atlas() {
-    if !available("node with gltf-validator", Command::new("node").args(["-e", "require.resolve('gltf-validator', {paths: ['tests/clients']})"])) {
+    if !available(
+        "node with gltf-validator",
+        Command::new("node").args(["-e", "require.resolve('gltf-validator', {paths: ['tests/clients']})"]),
+    ) {
         return;
     }
     let dir = scratch("clients-glb");

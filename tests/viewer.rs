@@ -1,0 +1,191 @@
+//! The viewer in a real browser: bake the sphere, write the three.js viewer, open it in headless
+//! Chromium (software WebGL) through a local server, take a screenshot, and check that sparkle
+//! pixels are present, clustered around the highlight the map predicts, and absent when the map
+//! is zeroed (the test for the test). Needs `chromium` (Debian) and `npm ci --prefix viewer`;
+//! skipped with a message where they are missing, except under CI.
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use glam::DVec3;
+
+#[path = "common/cli.rs"]
+mod cli;
+use cli::{bin, run_ok, scratch};
+
+/// Serves `root` on 127.0.0.1 (a free port) from a background thread; returns the port.
+fn serve(root: PathBuf) -> u16 {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    std::thread::spawn(move || {
+        for stream in listener.incoming().flatten() {
+            let mut reader = BufReader::new(stream.try_clone().unwrap());
+            let mut line = String::new();
+            if reader.read_line(&mut line).is_err() {
+                continue;
+            }
+            while let Ok(n) = reader.read_line(&mut String::new()) {
+                if n <= 2 {
+                    break;
+                }
+            }
+            let path = line
+                .split_whitespace()
+                .nth(1)
+                .unwrap_or("/")
+                .split('?')
+                .next()
+                .unwrap_or("/")
+                .trim_start_matches('/')
+                .to_string();
+            let file = root.join(if path.is_empty() { "index.html" } else { &path });
+            let mut s = stream;
+            match std::fs::read(&file) {
+                Ok(body) if !path.contains("..") => {
+                    let kind = match file.extension().and_then(|e| e.to_str()) {
+                        Some("html") => "text/html",
+                        Some("js") => "text/javascript",
+                        Some("json") => "application/json",
+                        _ => "application/octet-stream",
+                    };
+                    let _ = write!(
+                        s,
+                        "HTTP/1.1 200 OK\r\nContent-Type: {kind}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+                        body.len()
+                    );
+                    let _ = s.write_all(&body);
+                }
+                _ => {
+                    let _ = write!(s, "HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\nConnection: close\r\n\r\n");
+                }
+            }
+        }
+    });
+    port
+}
+
+fn screenshot(port: u16, out: &Path, profile: &Path) -> image::RgbImage {
+    let status = Command::new("chromium")
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+        ])
+        .args([
+            "--disable-component-update",
+            "--disable-sync",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+        ])
+        .args(["--window-size=800,600", "--virtual-time-budget=15000", "--hide-scrollbars"])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("--screenshot={}", out.display()))
+        .arg(format!("http://127.0.0.1:{port}/index.html"))
+        .output()
+        .unwrap();
+    assert!(out.is_file(), "no screenshot: {}", String::from_utf8_lossy(&status.stderr));
+    image::open(out).unwrap().to_rgb8()
+}
+
+/// Pixels much brighter than the median of their 9x9 neighbourhood: sparkles, not shading.
+fn sparkle_pixels(img: &image::RgbImage) -> Vec<(u32, u32)> {
+    let (w, h) = img.dimensions();
+    let lum = |x: u32, y: u32| {
+        let p = img.get_pixel(x, y);
+        (p[0] as f32 + p[1] as f32 + p[2] as f32) / 3.0
+    };
+    let mut out = Vec::new();
+    // The page's controls sit in the top-left corner.
+    for y in 4..h - 4 {
+        for x in 4..w - 4 {
+            if x < 320 && y < 100 {
+                continue;
+            }
+            let v = lum(x, y);
+            if v < 120.0 {
+                continue;
+            }
+            let mut n: Vec<f32> = (0..81).map(|k| lum(x + k % 9 - 4, y + k / 9 - 4)).collect();
+            n.sort_by(f32::total_cmp);
+            if v - n[40] > 60.0 {
+                out.push((x, y));
+            }
+        }
+    }
+    out
+}
+
+fn available() -> bool {
+    let three = Path::new("viewer/node_modules/three/build/three.module.min.js").is_file();
+    let chromium = Command::new("chromium").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !(three && chromium) {
+        assert!(std::env::var_os("CI").is_none(), "chromium or three.js missing under CI; .ci/run installs them");
+        eprintln!("skipped: needs chromium and `npm ci --prefix viewer`");
+    }
+    three && chromium
+}
+
+#[test]
+fn viewer_shows_sparkles_where_the_map_says_and_none_when_it_is_zeroed() {
+    if !available() {
+        return;
+    }
+    let dir = scratch("viewer");
+    let (light, view) = (DVec3::new(0.5, 0.8, 0.3), DVec3::new(0.0, 0.3, 1.0));
+    let exr = dir.join("bake/s.exr");
+    run_ok(
+        bin()
+            .args([
+                "bake",
+                "--mesh",
+                "meshes/sphere.glb",
+                "--resolution",
+                "512",
+                "--light-dir",
+                "0.5,0.8,0.3",
+                "--view-dir",
+                "0,0.3,1",
+                "--out",
+            ])
+            .arg(&exr),
+    );
+    let page = dir.join("page");
+    run_ok(bin().arg("viewer").arg(&exr).arg("--out").arg(&page));
+    let port = serve(page.clone());
+    let shot = screenshot(port, &dir.join("shot.png"), &dir.join("profile1"));
+    let sparkles = sparkle_pixels(&shot);
+    assert!(sparkles.len() > 100, "only {} sparkle pixels", sparkles.len());
+    // Where the map says: the texels whose normal is the half vector, seen through the page's
+    // orthographic camera (along the view, Y up, half-height = half the mesh's box diagonal).
+    let (l, v) = (light.normalize(), view.normalize());
+    let half = (l + v).normalize();
+    let x_axis = DVec3::Y.cross(v).normalize();
+    let y_axis = v.cross(x_axis);
+    let (w, h) = (shot.width() as f64, shot.height() as f64);
+    let box_radius = 3f64.sqrt() / 2.0; // the unit sphere of radius 0.5: box diagonal sqrt(3)
+    let px =
+        |p: DVec3| (w / 2.0 + p.dot(x_axis) * (h / 2.0) / box_radius, h / 2.0 - p.dot(y_axis) * (h / 2.0) / box_radius);
+    let (hx, hy) = px(half * 0.5);
+    let sphere_px = 0.5 * (h / 2.0) / box_radius;
+    let near = sparkles
+        .iter()
+        .filter(|&&(x, y)| ((x as f64 - hx).powi(2) + (y as f64 - hy).powi(2)).sqrt() < 0.6 * sphere_px)
+        .count();
+    assert!(
+        near * 2 > sparkles.len(),
+        "{near} of {} sparkle pixels near the highlight at ({hx:.0}, {hy:.0})",
+        sparkles.len()
+    );
+    // The same page with the map zeroed shows the shading and no sparkle.
+    let zeros = vec![0u8; std::fs::metadata(page.join("layers.bin")).unwrap().len() as usize];
+    std::fs::write(page.join("layers.bin"), zeros).unwrap();
+    let shot = screenshot(port, &dir.join("zeroed.png"), &dir.join("profile2"));
+    let left = sparkle_pixels(&shot).len();
+    assert!(left < 5, "{left} sparkle pixels with the map zeroed");
+    std::fs::remove_dir_all(&dir).ok();
+}
