@@ -35,6 +35,23 @@ enum Command {
     Report(ReportArgs),
     /// Write a self-contained three.js viewer of a bake (open DIR/index.html through a web server).
     Viewer(ViewerArgs),
+    /// Render the baked mesh from the bake's view with its sparkles to a PNG.
+    Preview(PreviewArgs),
+}
+
+#[derive(Args)]
+struct PreviewArgs {
+    /// The EXR of a bake (any layout), with its .json and .glb beside it.
+    exr: PathBuf,
+    /// Layer index in the sidecar's list.
+    #[arg(long, default_value_t = 0)]
+    layer: usize,
+    /// Image width and height, pixels.
+    #[arg(long, default_value_t = 800)]
+    size: u32,
+    /// Output PNG [default: X.render.png beside X.exr].
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -438,6 +455,19 @@ fn main() -> ExitCode {
         Command::Diff(args) => diff(args),
         Command::Merge(args) => merge(args).map(|()| true),
         Command::Report(args) => report_cmd(args).map(|()| true),
+        Command::Preview(args) => {
+            let out = args.out.unwrap_or_else(|| args.exr.with_extension("render.png"));
+            if !(16..=8192).contains(&args.size) {
+                eprintln!("error: --size: {} is not in [16, 8192]", args.size);
+                return ExitCode::from(2);
+            }
+            sparklebake::viewer::preview(&args.exr, args.layer, args.size, &out)
+                .map(|()| {
+                    println!("wrote {}", out.display());
+                    true
+                })
+                .map_err(Into::into)
+        }
         Command::Viewer(args) => {
             let three = args.three.unwrap_or_else(sparklebake::viewer::default_three_dir);
             sparklebake::viewer::write(&args.exr, &args.out, &three)

@@ -189,3 +189,45 @@ fn viewer_shows_sparkles_where_the_map_says_and_none_when_it_is_zeroed() {
     assert!(left < 5, "{left} sparkle pixels with the map zeroed");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `preview` renders the same view without a browser: sparkles present and near the highlight.
+#[test]
+fn preview_png_shows_the_sparkles_near_the_highlight() {
+    let dir = scratch("preview");
+    let exr = dir.join("s.exr");
+    run_ok(
+        bin()
+            .args([
+                "bake",
+                "--mesh",
+                "meshes/sphere.glb",
+                "--resolution",
+                "512",
+                "--light-dir",
+                "0.5,0.8,0.3",
+                "--view-dir",
+                "0,0.3,1",
+                "--out",
+            ])
+            .arg(&exr),
+    );
+    run_ok(bin().arg("preview").arg(&exr).args(["--size", "600"]));
+    let img = image::open(dir.join("s.render.png")).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (600, 600));
+    let sparkles = sparkle_pixels(&img);
+    assert!(sparkles.len() > 50, "only {} sparkle pixels", sparkles.len());
+    let (l, v) = (DVec3::new(0.5, 0.8, 0.3).normalize(), DVec3::new(0.0, 0.3, 1.0).normalize());
+    let half = (l + v).normalize();
+    let x_axis = DVec3::Y.cross(v).normalize();
+    let y_axis = v.cross(x_axis);
+    let box_radius = 3f64.sqrt() / 2.0;
+    let (hx, hy) =
+        (300.0 + half.dot(x_axis) * 0.5 / box_radius * 300.0, 300.0 - half.dot(y_axis) * 0.5 / box_radius * 300.0);
+    let sphere_px = 0.5 / box_radius * 300.0;
+    let near = sparkles
+        .iter()
+        .filter(|&&(x, y)| ((x as f64 - hx).powi(2) + (y as f64 - hy).powi(2)).sqrt() < 0.6 * sphere_px)
+        .count();
+    assert!(near * 2 > sparkles.len(), "{near} of {} sparkle pixels near the highlight", sparkles.len());
+    std::fs::remove_dir_all(&dir).ok();
+}

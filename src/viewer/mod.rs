@@ -50,8 +50,17 @@ fn read(path: &Path) -> Result<ExrImage, ViewerError> {
     output::read_exr(path).map_err(|e| input(path, e))
 }
 
-/// Writes the viewer of the bake whose EXR is `exr` (any layout) into `dir`.
-pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
+/// A bake read back for display: its sidecar, mesh bytes, and per layer the RGB sparkle map and
+/// coverage, pixel-indexed at the atlas resolution.
+struct Bake {
+    sidecar: serde_json::Value,
+    glb: Vec<u8>,
+    resolution: usize,
+    /// Per layer: R, G, B, A planes.
+    maps: Vec<[Vec<f32>; 4]>,
+}
+
+fn read_bake(exr: &Path) -> Result<Bake, ViewerError> {
     let sidecar_path = exr.with_extension("json");
     let sidecar: serde_json::Value =
         std::fs::read(&sidecar_path).ok().and_then(|b| serde_json::from_slice(&b).ok()).ok_or_else(|| {
@@ -69,7 +78,7 @@ pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
     let res = sidecar["resolution"].as_u64().unwrap_or(0) as usize;
     let layout = sidecar["layout"].as_str().unwrap_or("layers");
     let whole = if layout == "files" { None } else { Some(read(exr)?) };
-    let mut bits: Vec<u16> = Vec::with_capacity(layers.len() * res * res * 4);
+    let mut maps = Vec::with_capacity(layers.len());
     for l in layers {
         let name = l["name"].as_str().unwrap_or("");
         let own;
@@ -81,7 +90,7 @@ pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
             "grid" => {
                 let t: Vec<usize> =
                     l["tile"].as_array().into_iter().flatten().filter_map(|v| v.as_u64()).map(|v| v as usize).collect();
-                (whole.as_ref().expect("read above"), String::new(), Some((t[0], t[1])))
+                (whole.as_ref().expect("read above"), String::new(), t.get(..2).map(|t| (t[0], t[1])))
             }
             _ => (whole.as_ref().expect("read above"), l["channel_prefix"].as_str().unwrap_or("").to_string(), None),
         };
@@ -94,15 +103,35 @@ pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
         let a = img.channel("A");
         let w = img.width as usize;
         let (x0, y0) = tile.unwrap_or((0, 0));
+        let mut planes: [Vec<f32>; 4] = std::array::from_fn(|_| Vec::with_capacity(res * res));
         for y in 0..res {
             for x in 0..res {
                 let i = (y0 + y) * w + x0 + x;
-                let alpha = a.as_ref().map_or(1.0, |a| a[i]);
-                bits.extend([r[i], g[i], b[i], alpha].map(f16_bits));
+                planes[0].push(r[i]);
+                planes[1].push(g[i]);
+                planes[2].push(b[i]);
+                planes[3].push(a.as_ref().map_or(1.0, |a| a[i]));
             }
         }
+        maps.push(planes);
     }
-    let view = layers[0]["view_dir"].as_array().or_else(|| layers[0]["camera"].as_array()).cloned().unwrap_or_default();
+    Ok(Bake { sidecar, glb, resolution: res, maps })
+}
+
+fn layer_dir(l: &serde_json::Value, key: &str, fallback: &str) -> Vec<serde_json::Value> {
+    l[key].as_array().or_else(|| l[fallback].as_array()).cloned().unwrap_or_default()
+}
+
+/// Writes the viewer of the bake whose EXR is `exr` (any layout) into `dir`.
+pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
+    let Bake { sidecar, glb, resolution: res, maps } = read_bake(exr)?;
+    let layers = sidecar["layers"].as_array().expect("read_bake checked the layers");
+    let bits: Vec<u16> = maps
+        .iter()
+        .flat_map(|[r, g, b, a]| (0..r.len()).flat_map(move |i| [r[i], g[i], b[i], a[i]]))
+        .map(f16_bits)
+        .collect();
+    let view = layer_dir(&layers[0], "view_dir", "camera");
     let meta = serde_json::json!({
         "width": res,
         "height": res,
@@ -111,7 +140,7 @@ pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
         "exposure": 2.5,
         "layers": layers.iter().map(|l| serde_json::json!({
             "name": l["name"],
-            "light_dir": l["light_dir"].as_array().or_else(|| l["light_pos"].as_array()).cloned().unwrap_or_default(),
+            "light_dir": layer_dir(l, "light_dir", "light_pos"),
         })).collect::<Vec<_>>(),
     });
     let werr = ViewerError::Write;
@@ -131,4 +160,99 @@ pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
         output::write_atomic(&dir.join("three").join(f), &js).map_err(werr)?;
     }
     Ok(())
+}
+
+/// Renders the baked mesh from the bake's view, the way the viewer page does (orthographic along
+/// the view, a Lambert base lit by the layer's light plus `E_perp * map`), to a PNG of `size`
+/// pixels square: for people who would rather look than load an engine.
+pub fn preview(exr: &Path, layer: usize, size: u32, png: &Path) -> Result<(), ViewerError> {
+    use glam::{DVec2, DVec3};
+    let bake = read_bake(exr)?;
+    let layers = bake.sidecar["layers"].as_array().expect("read_bake checked the layers");
+    let l =
+        layers.get(layer).ok_or_else(|| input(exr, format!("has {} layers; give --layer below that", layers.len())))?;
+    let vec = |v: Vec<serde_json::Value>| {
+        let c: Vec<f64> = v.iter().filter_map(|x| x.as_f64()).collect();
+        if c.len() == 3 { DVec3::new(c[0], c[1], c[2]).normalize_or_zero() } else { DVec3::Y }
+    };
+    let (light, view) = (vec(layer_dir(l, "light_dir", "light_pos")), vec(layer_dir(l, "view_dir", "camera")));
+    let mesh = crate::mesh::load_slice(&bake.glb, &exr.with_extension("glb")).map_err(|e| input(exr, e.to_string()))?;
+    let uvs = mesh.uvs.clone().ok_or_else(|| input(exr, "the baked mesh has no UVs"))?;
+    // Camera frame as in the page: looking along -view, Y up, half-height = half the box diagonal.
+    let up = if view.y.abs() > 0.999 { DVec3::NEG_Z } else { DVec3::Y };
+    let x_axis = up.cross(view).normalize();
+    let y_axis = view.cross(x_axis);
+    let (lo, hi) = mesh
+        .positions
+        .iter()
+        .fold((DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)), |(a, b), p| (a.min(p.as_dvec3()), b.max(p.as_dvec3())));
+    let (centre, radius) = ((lo + hi) / 2.0, (hi - lo).length() / 2.0);
+    let n = size as usize;
+    let to_px = |p: DVec3| {
+        let q = p - centre;
+        DVec2::new((q.dot(x_axis) / radius + 1.0) * 0.5 * n as f64, (1.0 - q.dot(y_axis) / radius) * 0.5 * n as f64)
+    };
+    let mut depth = vec![f64::MAX; n * n];
+    let mut rgb = vec![[0.0f32; 3]; n * n];
+    let map = &bake.maps[layer];
+    let res = bake.resolution;
+    let sample = |uv: glam::Vec2, c: usize| -> f32 {
+        let (x, y) = (
+            (uv.x * res as f32 - 0.5).clamp(0.0, res as f32 - 1.0),
+            (uv.y * res as f32 - 0.5).clamp(0.0, res as f32 - 1.0),
+        );
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(res - 1), (y0 + 1).min(res - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let at = |x: usize, y: usize| map[c][y * res + x];
+        (at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx) * (1.0 - fy) + (at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx) * fy
+    };
+    let exposure = 2.5f32;
+    for t in &mesh.triangles {
+        let [a, b, c] = t.map(|i| i as usize);
+        let (pa, pb, pc) = (
+            to_px(mesh.positions[a].as_dvec3()),
+            to_px(mesh.positions[b].as_dvec3()),
+            to_px(mesh.positions[c].as_dvec3()),
+        );
+        let area = (pb - pa).perp_dot(pc - pa);
+        if area.abs() < 1e-12 {
+            continue;
+        }
+        let (min, max) =
+            (pa.min(pb).min(pc).floor().max(DVec2::ZERO), pa.max(pb).max(pc).ceil().min(DVec2::splat(n as f64)));
+        for y in min.y as usize..max.y as usize {
+            for x in min.x as usize..max.x as usize {
+                let p = DVec2::new(x as f64 + 0.5, y as f64 + 0.5);
+                let w = [
+                    (pc - pb).perp_dot(p - pb) / area,
+                    (pa - pc).perp_dot(p - pc) / area,
+                    (pb - pa).perp_dot(p - pa) / area,
+                ];
+                if w.iter().any(|&w| w < 0.0) {
+                    continue;
+                }
+                let pos = mesh.positions[a].as_dvec3() * w[0]
+                    + mesh.positions[b].as_dvec3() * w[1]
+                    + mesh.positions[c].as_dvec3() * w[2];
+                let z = -(pos - centre).dot(view);
+                let i = y * n + x;
+                if z >= depth[i] {
+                    continue;
+                }
+                depth[i] = z;
+                let normal = (mesh.normals[a].as_dvec3() * w[0]
+                    + mesh.normals[b].as_dvec3() * w[1]
+                    + mesh.normals[c].as_dvec3() * w[2])
+                    .normalize_or_zero();
+                let uv = uvs[a] * w[0] as f32 + uvs[b] * w[1] as f32 + uvs[c] * w[2] as f32;
+                let lambert = (0.43 * normal.dot(light).max(0.0) / std::f64::consts::PI) as f32 + 0.02;
+                rgb[i] = std::array::from_fn(|k| exposure * (lambert + sample(uv, k)));
+            }
+        }
+    }
+    let planes: [Vec<f32>; 3] = std::array::from_fn(|k| rgb.iter().map(|p| p[k]).collect());
+    let bytes = output::encode_png(size, size, [&planes[0], &planes[1], &planes[2]], 1.0)
+        .map_err(|reason| ViewerError::Write(WriteError { path: png.to_path_buf(), reason }))?;
+    output::write_atomic(png, &bytes).map_err(ViewerError::Write)
 }
