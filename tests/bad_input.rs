@@ -75,13 +75,22 @@ fn bad_paint_and_scene_files_name_the_key() {
         (&["--scene", "tests/bad_inputs/scene_unknown_key.toml"], "did you mean `light.radius_deg`"),
         (&["--scene", "tests/bad_inputs/scene_zero_direction.toml"], "light.dir"),
     ];
+    refused_with(&cases, &dir);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Each case's flags, on the plane at 32 texels unless the case gives a resolution, fail
+/// cleanly with a message containing the case's text.
+fn refused_with(cases: &[(&[&str], &str)], dir: &Path) {
     for (args, says) in cases {
-        let mut a = vec!["--mesh", "meshes/plane.glb", "--resolution", "32"];
+        let mut a = vec!["--mesh", "meshes/plane.glb"];
+        if !args.contains(&"--resolution") {
+            a.extend(["--resolution", "32"]);
+        }
         a.extend_from_slice(args);
-        let err = fails_cleanly(&a, &dir);
+        let err = fails_cleanly(&a, dir);
         assert!(err.contains(says), "{args:?}: {err}");
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -101,15 +110,7 @@ fn bad_flags_are_refused() {
         (&["--max-memory", "1K"], "more than the limit"),
         (&["--paint", "no-such-paint"], "no such paint file and no such preset"),
     ];
-    for (args, says) in cases {
-        let mut a = vec!["--mesh", "meshes/plane.glb"];
-        if !args.contains(&"--resolution") {
-            a.extend(["--resolution", "32"]);
-        }
-        a.extend_from_slice(args);
-        let err = fails_cleanly(&a, &dir);
-        assert!(err.contains(says), "{args:?}: {err}");
-    }
+    refused_with(&cases, &dir);
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -120,6 +120,47 @@ fn sparkle_pixels(img: &image::RgbImage) -> Vec<(u32, u32)> {
     out
 }
 
+const LIGHT: [f64; 3] = [0.5, 0.8, 0.3];
+const VIEW: [f64; 3] = [0.0, 0.3, 1.0];
+
+/// Bakes the sample sphere under LIGHT, seen along VIEW, into `exr`.
+fn bake_sphere(exr: &Path) {
+    let v = |d: [f64; 3]| format!("{},{},{}", d[0], d[1], d[2]);
+    run_ok(
+        bin()
+            .args([
+                "bake",
+                "--mesh",
+                "meshes/sphere.glb",
+                "--resolution",
+                "512",
+                "--light-dir",
+                &v(LIGHT),
+                "--view-dir",
+                &v(VIEW),
+            ])
+            .arg("--out")
+            .arg(exr),
+    );
+}
+
+/// How many of `sparkles` lie within 0.6 sphere radii of where the map puts the highlight: the
+/// texels whose normal is the half vector, seen through the page's orthographic camera (along the
+/// view, Y up, half-height = half the box diagonal of the sphere of radius 0.5).
+fn near_highlight(sparkles: &[(u32, u32)], w: f64, h: f64) -> usize {
+    let (l, v) = (DVec3::from(LIGHT).normalize(), DVec3::from(VIEW).normalize());
+    let half = (l + v).normalize();
+    let x_axis = DVec3::Y.cross(v).normalize();
+    let y_axis = v.cross(x_axis);
+    let scale = (h / 2.0) / (3f64.sqrt() / 2.0);
+    let (hx, hy) = (w / 2.0 + 0.5 * half.dot(x_axis) * scale, h / 2.0 - 0.5 * half.dot(y_axis) * scale);
+    let sphere_px = 0.5 * scale;
+    sparkles
+        .iter()
+        .filter(|&&(x, y)| ((x as f64 - hx).powi(2) + (y as f64 - hy).powi(2)).sqrt() < 0.6 * sphere_px)
+        .count()
+}
+
 fn available() -> bool {
     let three = Path::new("viewer/node_modules/three/build/three.module.min.js").is_file();
     let chromium = Command::new("chromium").arg("--version").output().is_ok_and(|o| o.status.success());
@@ -136,51 +177,16 @@ fn viewer_shows_sparkles_where_the_map_says_and_none_when_it_is_zeroed() {
         return;
     }
     let dir = scratch("viewer");
-    let (light, view) = (DVec3::new(0.5, 0.8, 0.3), DVec3::new(0.0, 0.3, 1.0));
     let exr = dir.join("bake/s.exr");
-    run_ok(
-        bin()
-            .args([
-                "bake",
-                "--mesh",
-                "meshes/sphere.glb",
-                "--resolution",
-                "512",
-                "--light-dir",
-                "0.5,0.8,0.3",
-                "--view-dir",
-                "0,0.3,1",
-                "--out",
-            ])
-            .arg(&exr),
-    );
+    bake_sphere(&exr);
     let page = dir.join("page");
     run_ok(bin().arg("viewer").arg(&exr).arg("--out").arg(&page));
     let port = serve(page.clone());
     let shot = screenshot(port, &dir.join("shot.png"), &dir.join("profile1"));
     let sparkles = sparkle_pixels(&shot);
     assert!(sparkles.len() > 100, "only {} sparkle pixels", sparkles.len());
-    // Where the map says: the texels whose normal is the half vector, seen through the page's
-    // orthographic camera (along the view, Y up, half-height = half the mesh's box diagonal).
-    let (l, v) = (light.normalize(), view.normalize());
-    let half = (l + v).normalize();
-    let x_axis = DVec3::Y.cross(v).normalize();
-    let y_axis = v.cross(x_axis);
-    let (w, h) = (shot.width() as f64, shot.height() as f64);
-    let box_radius = 3f64.sqrt() / 2.0; // the unit sphere of radius 0.5: box diagonal sqrt(3)
-    let px =
-        |p: DVec3| (w / 2.0 + p.dot(x_axis) * (h / 2.0) / box_radius, h / 2.0 - p.dot(y_axis) * (h / 2.0) / box_radius);
-    let (hx, hy) = px(half * 0.5);
-    let sphere_px = 0.5 * (h / 2.0) / box_radius;
-    let near = sparkles
-        .iter()
-        .filter(|&&(x, y)| ((x as f64 - hx).powi(2) + (y as f64 - hy).powi(2)).sqrt() < 0.6 * sphere_px)
-        .count();
-    assert!(
-        near * 2 > sparkles.len(),
-        "{near} of {} sparkle pixels near the highlight at ({hx:.0}, {hy:.0})",
-        sparkles.len()
-    );
+    let near = near_highlight(&sparkles, shot.width() as f64, shot.height() as f64);
+    assert!(near * 2 > sparkles.len(), "{near} of {} sparkle pixels near the highlight", sparkles.len());
     // The same page with the map zeroed shows the shading and no sparkle.
     let zeros = vec![0u8; std::fs::metadata(page.join("layers.bin")).unwrap().len() as usize];
     std::fs::write(page.join("layers.bin"), zeros).unwrap();
@@ -195,39 +201,13 @@ fn viewer_shows_sparkles_where_the_map_says_and_none_when_it_is_zeroed() {
 fn preview_png_shows_the_sparkles_near_the_highlight() {
     let dir = scratch("preview");
     let exr = dir.join("s.exr");
-    run_ok(
-        bin()
-            .args([
-                "bake",
-                "--mesh",
-                "meshes/sphere.glb",
-                "--resolution",
-                "512",
-                "--light-dir",
-                "0.5,0.8,0.3",
-                "--view-dir",
-                "0,0.3,1",
-                "--out",
-            ])
-            .arg(&exr),
-    );
+    bake_sphere(&exr);
     run_ok(bin().arg("preview").arg(&exr).args(["--size", "600"]));
     let img = image::open(dir.join("s.render.png")).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (600, 600));
     let sparkles = sparkle_pixels(&img);
     assert!(sparkles.len() > 50, "only {} sparkle pixels", sparkles.len());
-    let (l, v) = (DVec3::new(0.5, 0.8, 0.3).normalize(), DVec3::new(0.0, 0.3, 1.0).normalize());
-    let half = (l + v).normalize();
-    let x_axis = DVec3::Y.cross(v).normalize();
-    let y_axis = v.cross(x_axis);
-    let box_radius = 3f64.sqrt() / 2.0;
-    let (hx, hy) =
-        (300.0 + half.dot(x_axis) * 0.5 / box_radius * 300.0, 300.0 - half.dot(y_axis) * 0.5 / box_radius * 300.0);
-    let sphere_px = 0.5 / box_radius * 300.0;
-    let near = sparkles
-        .iter()
-        .filter(|&&(x, y)| ((x as f64 - hx).powi(2) + (y as f64 - hy).powi(2)).sqrt() < 0.6 * sphere_px)
-        .count();
+    let near = near_highlight(&sparkles, 600.0, 600.0);
     assert!(near * 2 > sparkles.len(), "{near} of {} sparkle pixels near the highlight", sparkles.len());
     std::fs::remove_dir_all(&dir).ok();
 }
