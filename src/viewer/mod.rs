@@ -104,7 +104,10 @@ fn read_bake(exr: &Path) -> Result<Bake, ViewerError> {
         let w = img.width as usize;
         let (x0, y0) = tile.unwrap_or((0, 0));
         if x0 + res > w || y0 + res > img.height as usize || r.len() < w * img.height as usize {
-            return Err(input(exr, format!("layer {name} does not fit the image; the sidecar does not belong to this EXR")));
+            return Err(input(
+                exr,
+                format!("layer {name} does not fit the image; the sidecar does not belong to this EXR"),
+            ));
         }
         let mut planes: [Vec<f32>; 4] = std::array::from_fn(|_| Vec::with_capacity(res * res));
         for y in 0..res {
