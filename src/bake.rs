@@ -192,6 +192,8 @@ struct Memo {
     normal: glam::Vec3,
     area: f32,
     evaluated: Option<(Cell, Option<Cone>)>,
+    /// The analytic mean of the cell, when the bake writes it.
+    mean: [f64; 3],
 }
 
 /// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
@@ -229,8 +231,8 @@ fn texel(
     // Under a distant light and viewer a cell's expectation is a pure function of its normal
     // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
     let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
-    let evaluated = match memo {
-        Some(m) if position_free && m.normal == t.normal && m.area == t.area_m2 => m.evaluated,
+    let (evaluated, mean) = match memo {
+        Some(m) if position_free && m.normal == t.normal && m.area == t.area_m2 => (m.evaluated, m.mean),
         _ => {
             let normal = t.normal.as_dvec3();
             let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
@@ -238,10 +240,14 @@ fn texel(
                 Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
                 _ => model.cell(&g).map(|c| (c, None)),
             };
+            let mean = match evaluated {
+                Some((c, _)) if want_mean => c.mean(),
+                _ => [0.0; 3],
+            };
             if position_free {
-                *memo = Some(Memo { normal: t.normal, area: t.area_m2, evaluated });
+                *memo = Some(Memo { normal: t.normal, area: t.area_m2, evaluated, mean });
             }
-            evaluated
+            (evaluated, mean)
         }
     };
     let (cell, cone) = evaluated?;
@@ -265,9 +271,8 @@ fn texel(
         v[3] = s.count as f32;
     }
     if want_mean {
-        let m = cell.mean();
         for c in 0..3 {
-            v[4 + c] = (m[c] * scale) as f32;
+            v[4 + c] = (mean[c] * scale) as f32;
         }
     }
     Some((v, cell.expected_count, clt))

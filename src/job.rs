@@ -468,12 +468,11 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
         if streaming {
             // Each layer goes to its own file as soon as it is baked: memory stays one layer.
             let path = layer_file(&job.out, &job.layers[i].name);
-            let bytes = encode(set, with_coverage(set, job, p.clone()), &metadata(job, &summary, Some(i)))?;
+            let keep = planes.is_empty().then(|| p.clone()); // the first layer, for the preview
+            let bytes = encode(set, with_coverage(set, job, p), &metadata(job, &summary, Some(i)))?;
             output::write_atomic(&path, &bytes)?;
             summary.files.push(path);
-            if planes.is_empty() {
-                planes.push(p); // kept for the preview
-            }
+            planes.extend(keep);
         } else {
             planes.push(p);
         }

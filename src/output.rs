@@ -62,12 +62,6 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
 /// The largest finite half float; larger values are clamped to it (and counted by the caller).
 pub const HALF_MAX: f32 = 65504.0;
 
-/// `v` rounded to the nearest half float, clamped to the largest finite one.
-#[inline]
-pub fn to_half(v: f32) -> f32 {
-    f16::from_f32(v.min(HALF_MAX)).to_f32()
-}
-
 /// The bits of `v` as a half float (clamped to the largest finite one), little-endian order
 /// left to the caller.
 #[inline]
