@@ -61,7 +61,7 @@ struct ViewerArgs {
     /// Folder for index.html and what it loads.
     #[arg(long, default_value = "out/viewer")]
     out: PathBuf,
-    /// The three.js package folder [default: viewer/node_modules/three of the source tree].
+    /// The three.js package folder [default: src/viewer/node_modules/three of the source tree].
     #[arg(long)]
     three: Option<PathBuf>,
 }

@@ -1,4 +1,5 @@
-//! Procedural meshes for the samples in `meshes/` and for tests: a plane, a UV sphere and a
+//! Procedural meshes for the samples in `meshes/` (written by `UPDATE_MESHES=1 cargo test
+//! --release --test meshes`) and for tests: a plane, a UV sphere and a
 //! doubly curved panel like a car door. Y is up, units are metres.
 
 use std::f32::consts::PI;

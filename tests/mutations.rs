@@ -1,5 +1,5 @@
 //! A bounded, seeded mutation fuzz of every parser that input reaches (glTF loader, paint and
-//! scene files), run on stable Rust in every test run; `fuzz/` holds the cargo-fuzz targets for
+//! scene files), run on stable Rust in every test run; `tests/fuzz/` holds the cargo-fuzz targets for
 //! longer runs. Any panic fails the test and names the mutated input's seed.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};

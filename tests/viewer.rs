@@ -1,7 +1,7 @@
 //! The viewer in a real browser: bake the sphere, write the three.js viewer, open it in headless
 //! Chromium (software WebGL) through a local server, take a screenshot, and check that sparkle
 //! pixels are present, clustered around the highlight the map predicts, and absent when the map
-//! is zeroed (the test for the test). Needs `chromium` (Debian) and `npm ci --prefix viewer`;
+//! is zeroed (the test for the test). Needs `chromium` (Debian) and `npm ci` in src/viewer;
 //! skipped with a message where they are missing, except under CI.
 
 use std::io::{BufRead, BufReader, Write};
@@ -162,11 +162,11 @@ fn near_highlight(sparkles: &[(u32, u32)], w: f64, h: f64) -> usize {
 }
 
 fn available() -> bool {
-    let three = Path::new("viewer/node_modules/three/build/three.module.min.js").is_file();
+    let three = Path::new("src/viewer/node_modules/three/build/three.module.min.js").is_file();
     let chromium = Command::new("chromium").arg("--version").output().is_ok_and(|o| o.status.success());
     if !(three && chromium) {
         assert!(std::env::var_os("CI").is_none(), "chromium or three.js missing under CI; .ci/run installs them");
-        eprintln!("skipped: needs chromium and `npm ci --prefix viewer`");
+        eprintln!("skipped: needs chromium and `npm ci` in src/viewer");
     }
     three && chromium
 }

@@ -1,6 +1,6 @@
 //! `sparklebake viewer`: a self-contained folder that renders a bake with three.js, the sparkle
 //! map added to a standard PBR material as `E_perp * map`. three.js is installed from the npm
-//! registry into `viewer/node_modules` (`npm ci --prefix viewer`) and copied into every folder;
+//! registry into `src/viewer/node_modules` (`npm ci` in `src/viewer`) and copied into every folder;
 //! nothing is fetched at run time.
 
 use std::fmt;
@@ -15,9 +15,9 @@ const INDEX_HTML: &str = include_str!("index.html");
 const THREE_FILES: [&str; 3] =
     ["build/three.module.min.js", "examples/jsm/loaders/GLTFLoader.js", "examples/jsm/utils/BufferGeometryUtils.js"];
 
-/// Where `npm ci --prefix viewer` puts three.js in this source tree.
+/// Where `npm ci` in `src/viewer` puts three.js in this source tree.
 pub fn default_three_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("viewer/node_modules/three")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("src/viewer/node_modules/three")
 }
 
 /// Why a viewer could not be written.
@@ -158,10 +158,7 @@ pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
     for f in THREE_FILES {
         let src = three.join(f);
         let js = std::fs::read(&src).map_err(|_| {
-            input(
-                &src,
-                "three.js is not installed; run `npm ci --prefix viewer` in the source tree, or give --three DIR",
-            )
+            input(&src, "three.js is not installed; run `npm ci` in src/viewer of the source tree, or give --three DIR")
         })?;
         output::write_atomic(&dir.join("three").join(f), &js).map_err(werr)?;
     }
