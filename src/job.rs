@@ -417,6 +417,20 @@ pub fn default_memory_limit() -> u64 {
 
 /// Runs the whole bake (or the part of it that `job.shard` names).
 pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
+    run_observed(job, &mut |_| {})
+}
+
+/// Where a bake is, for a progress display.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// The per-mesh stages (load, unwrap, raster) are done.
+    Prepared,
+    /// Layer `done` of `of` is baked.
+    Layer { done: usize, of: usize },
+}
+
+/// [`run`], telling `observe` as each stage ends.
+pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<Summary, BakeError> {
     let need = estimate_memory(job);
     if need > job.max_memory {
         let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
@@ -442,7 +456,8 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
     let mut scratch = bake::Scratch::default();
     let streaming = job.layout == Layout::Files && job.shard.is_none();
     let mut planes: Vec<Vec<Channel>> = Vec::new();
-    for &i in &layer_ids {
+    observe(Progress::Prepared);
+    for (done, &i) in layer_ids.iter().enumerate() {
         let layer = &job.layers[i].layer;
         let maps = bake::bake_layer(
             &prepared.model,
@@ -476,6 +491,7 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
         } else {
             planes.push(p);
         }
+        observe(Progress::Layer { done: done + 1, of: layer_ids.len() });
     }
     clock.lap(&mut summary, "bake");
     for (l, stats) in summary.layers.iter().enumerate() {

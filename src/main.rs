@@ -294,10 +294,29 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
     };
     let job = options.build()?;
     set_threads(args.threads)?;
-    let summary = job::run(&job)?;
+    // A progress line on stderr for long bakes, only when a person watches the terminal.
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let started = std::time::Instant::now();
+    let mut progress = |p: job::Progress| {
+        if tty && started.elapsed().as_secs_f64() > 0.5 {
+            match p {
+                job::Progress::Prepared => eprint!("\rprepared the atlas ({:.1} s)", started.elapsed().as_secs_f64()),
+                job::Progress::Layer { done, of } => {
+                    let bar = "#".repeat(done * 30 / of) + &"-".repeat(30 - done * 30 / of);
+                    eprint!("\r[{bar}] layer {done}/{of}, {:.1} s", started.elapsed().as_secs_f64());
+                }
+            }
+        }
+    };
+    let result = job::run_observed(&job, &mut progress);
+    if tty && started.elapsed().as_secs_f64() > 0.5 {
+        eprintln!();
+    }
+    let summary = result?;
     report(&summary, args.perf);
+    let stages: Vec<String> = summary.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
     println!(
-        "baked {} layer(s) of {} texels ({:.3} mm each, {} gutter) of {}: up to {:.3e} sparkles per texel, {} drawn; wrote {}",
+        "baked {} layer(s) of {} texels ({:.3} mm each, {} gutter) of {}: up to {:.3e} sparkles per texel, {} drawn; {}; wrote {}",
         summary.layers.len(),
         summary.texels,
         summary.texel_mm,
@@ -305,6 +324,7 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         job.mesh.display(),
         summary.max_expected(),
         summary.sparkles(),
+        stages.join(", "),
         job.out.display()
     );
     Ok(())
