@@ -160,7 +160,8 @@ pub struct BakeJob {
     pub flakes: FlakeMode,
     /// Refuse bakes estimated to need more memory than this, bytes.
     pub max_memory: u64,
-    /// The options this job was built from, recorded in the outputs (without `out`, `shard`, `max_memory`).
+    /// The options this job was built from, recorded in the outputs (without the keys that do not
+    /// change the maps: `out`, `shard`, `max_memory`, `threads`, `perf`).
     pub scene: toml::Table,
 }
 
@@ -732,6 +733,8 @@ fn record(job: &BakeJob) -> serde_json::Value {
     t.remove("out");
     t.remove("shard");
     t.remove("max_memory");
+    t.remove("threads");
+    t.remove("perf");
     serde_json::to_value(&t).expect("toml converts to json")
 }
 

@@ -275,6 +275,8 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         shard: args.shard,
         flakes: args.flakes,
         max_memory: args.max_memory,
+        threads: args.threads.map(|t| t.min(u32::MAX as usize) as u32),
+        perf: args.perf.then_some(true),
         light_dir: some_vec(args.light_dir),
         light_set: args.light_set,
         light_radius_deg: args.light_radius_deg,
@@ -293,7 +295,8 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         None => flags,
     };
     let job = options.build()?;
-    set_threads(args.threads)?;
+    set_threads(options.threads.map(|t| t as usize))?;
+    let perf = options.perf.unwrap_or(false);
     // A progress line on stderr for long bakes, only when a person watches the terminal.
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let started = std::time::Instant::now();
@@ -313,7 +316,7 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         eprintln!();
     }
     let summary = result?;
-    report(&summary, args.perf);
+    report(&summary, perf);
     let stages: Vec<String> = summary.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
     println!(
         "baked {} layer(s) of {} texels ({:.3} mm each, {} gutter) of {}: up to {:.3e} sparkles per texel, {} drawn; {}; wrote {}",

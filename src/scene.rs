@@ -35,6 +35,10 @@ pub struct Options {
     pub flakes: Option<String>,
     /// Memory limit: bytes, or a number with K, M, G or T.
     pub max_memory: Option<String>,
+    /// Worker threads (the output does not depend on it).
+    pub threads: Option<u32>,
+    /// Print the time of each stage.
+    pub perf: Option<bool>,
     pub light_dir: Option<Vec<DVec3>>,
     pub light_set: Option<String>,
     pub light_radius_deg: Option<f64>,
@@ -79,6 +83,8 @@ impl Options {
             shard,
             flakes,
             max_memory,
+            threads,
+            perf,
             light_dir,
             light_set,
             light_radius_deg,
@@ -158,6 +164,8 @@ impl Options {
             shard: s.string("shard")?,
             flakes: s.string("flakes")?,
             max_memory: s.string("max_memory")?,
+            threads: int(&mut s, "threads", 1024.0)?.map(|x| x as u32),
+            perf: s.bool("perf")?,
             ..Options::default()
         };
         let mut light = s.section("light")?;
@@ -222,6 +230,8 @@ impl Options {
         put(&mut t, "shard", self.shard.clone());
         put(&mut t, "flakes", self.flakes.clone());
         put(&mut t, "max_memory", self.max_memory.clone());
+        put(&mut t, "threads", self.threads.map(i64::from));
+        put(&mut t, "perf", self.perf);
         put(&mut light, "dir", vecs(&self.light_dir));
         put(&mut light, "set", self.light_set.clone());
         put(&mut light, "radius_deg", self.light_radius_deg);
