@@ -640,16 +640,33 @@ fn write_outputs(
 }
 
 /// The preview PNG of the first layer, when its colour and mean channels were baked.
+/// The preview PNG of the first layer, when its colour and mean channels were baked; at most
+/// [`PREVIEW_MAX`] pixels wide, box-filtered (the mean of a luminance map is exact under it).
 fn preview(set: &TexelSet, planes: &[Channel], out: &Path) -> Result<Option<Vec<u8>>, WriteError> {
-    let find = |n: &str| planes.iter().find(|c| c.name == n).map(|c| c.values.to_f32());
+    let k = (set.width as usize).div_ceil(PREVIEW_MAX).max(1);
+    let (w, h) = (set.width as usize / k, set.height as usize / k);
+    let find = |n: &str| {
+        planes.iter().find(|c| c.name == n).map(|c| {
+            let mut small = vec![0.0f32; w * h];
+            for (i, v) in small.iter_mut().enumerate() {
+                let (x, y) = (i % w * k, i / w * k);
+                let sum: f32 = (0..k * k).map(|j| c.values.get((y + j / k) * set.width as usize + x + j % k)).sum();
+                *v = sum / (k * k) as f32;
+            }
+            small
+        })
+    };
     let (Some(r), Some(g), Some(b), Some(mean)) = (find("R"), find("G"), find("B"), find("mean.G")) else {
         return Ok(None);
     };
     let white = mean.iter().copied().fold(0.0f32, f32::max);
-    let png = output::encode_png(set.width, set.height, [&r, &g, &b], if white > 0.0 { white } else { 1.0 })
+    let png = output::encode_png(w as u32, h as u32, [&r, &g, &b], if white > 0.0 { white } else { 1.0 })
         .map_err(|reason| WriteError { path: sibling(out, "png"), reason })?;
     Ok(Some(png))
 }
+
+/// Largest side of the preview PNG, pixels.
+const PREVIEW_MAX: usize = 1024;
 
 fn vec_json(v: glam::DVec3) -> serde_json::Value {
     serde_json::json!(v.to_array())
