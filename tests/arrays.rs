@@ -139,7 +139,7 @@ fn scene_file_says_what_the_flags_say() {
     );
     let (a, b) = (read_exr(&dir.join("a/x.exr")).unwrap(), read_exr(&dir.join("b/x.exr")).unwrap());
     assert_eq!(a.channels, b.channels);
-    assert!(a.channel("l01v0.R").is_some() || a.channel("l01v00.R").is_some());
+    assert!(a.channel("l01v00.R").is_some(), "two lights and one view make layers l00v00 and l01v00");
     // A flag overrides the file.
     run_ok(
         bin()
