@@ -89,9 +89,10 @@ fn throughput() {
 
 fn main() {
     let threads = rayon::current_num_threads();
-    println!("bake: plane 512x512, all channels, half floats, layout layers, {threads} threads");
+    println!("bake: plane 512x512, all channels, half floats, layout layers, independent flakes, {threads} threads");
     for layers in [1usize, 16, 64] {
-        let (secs, s) = bake(layers, |_| {});
+        // One flake mode for all three, so that only the number of layers changes.
+        let (secs, s) = bake(layers, |o| o.flakes = Some("independent".into()));
         let per_mesh = stage(&s, "load") + stage(&s, "unwrap") + stage(&s, "raster");
         let (bake, write) = (stage(&s, "bake"), stage(&s, "write"));
         println!(
