@@ -8,6 +8,20 @@ use glam::DVec3;
 use sparklebake::paint;
 use sparklebake::sparkle::{CellGeometry, FlakeGrid, Model, Settings, stream_key};
 
+/// Millions of cells per second for `cells` evaluations of `f`. Normals wobble a little per cell,
+/// as on a curved mesh, so that nothing is hoisted out of the loop.
+fn time_cells(cells: u64, area: f64, probe: &CellGeometry, f: impl Fn(&CellGeometry, u64) -> Option<f64>) -> f64 {
+    let t0 = Instant::now();
+    let mut acc = 0.0;
+    for i in 0..cells {
+        let w = (i % 1024) as f64 * 1e-5;
+        let g = CellGeometry { normal: DVec3::new(w, 1.0, -w).normalize(), area_m2: area, ..*probe };
+        acc += f(&g, i).unwrap_or(0.0);
+    }
+    black_box(acc);
+    cells as f64 / t0.elapsed().as_secs_f64() / 1e6
+}
+
 fn main() {
     let model = Model::new(&paint::preset("silver").unwrap(), Settings::default()).unwrap();
     let light = DVec3::new(-0.4, 1.0, 0.1).normalize();
@@ -24,41 +38,18 @@ fn main() {
     for target in [0.01, 10.0] {
         let area = target / per_m2;
         let cells = if target < 1.0 { 20_000_000u64 } else { 2_000_000 };
-        // Normals wobble a little per cell, as on a curved mesh, so nothing is hoisted.
-        let t0 = Instant::now();
-        let mut acc = 0.0;
-        for i in 0..cells {
-            let w = (i % 1024) as f64 * 1e-5;
-            let g = CellGeometry { normal: DVec3::new(w, 1.0, -w).normalize(), area_m2: area, ..probe };
-            if let Some(cell) = model.cell(&g) {
-                let s = model.sample(&cell, stream_key(1, 0, i));
-                acc += s.luminance[0] + cell.mean()[0];
-            }
-        }
-        black_box(acc);
-        let secs = t0.elapsed().as_secs_f64();
-        println!(
-            "model: <N> ~ {target:>5}: {:>6.2} M cells/s on one core ({cells} cells in {secs:.3} s)",
-            cells as f64 / secs / 1e6
-        );
+        let rate = time_cells(cells, area, &probe, |g, i| {
+            let cell = model.cell(g)?;
+            Some(model.sample(&cell, stream_key(1, 0, i)).luminance[0] + cell.mean()[0])
+        });
+        println!("model: <N> ~ {target:>5}: {rate:>6.2} M cells/s on one core ({cells} cells)");
         // The same cells drawn from their coherent flake populations.
         let grid = FlakeGrid::for_light(probe.light_radius, 1.5);
-        let t0 = Instant::now();
-        let mut acc = 0.0;
         let cells = cells / 4;
-        for i in 0..cells {
-            let w = (i % 1024) as f64 * 1e-5;
-            let g = CellGeometry { normal: DVec3::new(w, 1.0, -w).normalize(), area_m2: area, ..probe };
-            if let Some((cell, cone)) = model.coherent_cell(&g) {
-                let (s, _) = model.sample_coherent(&cell, &cone, grid, area, 1, 0, i);
-                acc += s.luminance[0] + cell.mean()[0];
-            }
-        }
-        black_box(acc);
-        let secs = t0.elapsed().as_secs_f64();
-        println!(
-            "model: <N> ~ {target:>5}: {:>6.2} M cells/s on one core, coherent flakes ({cells} cells in {secs:.3} s)",
-            cells as f64 / secs / 1e6
-        );
+        let rate = time_cells(cells, area, &probe, |g, i| {
+            let (cell, cone) = model.coherent_cell(g)?;
+            Some(model.sample_coherent(&cell, &cone, grid, area, 1, 0, i).0.luminance[0] + cell.mean()[0])
+        });
+        println!("model: <N> ~ {target:>5}: {rate:>6.2} M cells/s on one core, coherent flakes ({cells} cells)");
     }
 }

@@ -14,7 +14,7 @@ use crate::paint::Paint;
 use crate::raster::{self, TexelSet};
 use crate::scene::Options;
 use crate::sparkle::{FlakeGrid, Model, Settings};
-use crate::unwrap::{self, UnwrapError, UvMesh, UvMode, UvSource};
+use crate::unwrap::{self, UnwrapError, UvMesh, UvMode};
 
 /// How the layers of an array are laid out in files.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -227,7 +227,6 @@ pub struct Summary {
     /// Mean texel side on the surface, mm.
     pub texel_mm: f64,
     pub layers: Vec<LayerStats>,
-    pub uv_source: Option<UvSource>,
     pub stages: Vec<(&'static str, f64)>,
     pub warnings: Vec<String>,
     pub files: Vec<PathBuf>,
@@ -320,6 +319,12 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
     if mesh.stats.degenerate_triangles > 0 {
         summary.warnings.push(format!("skipped {} degenerate triangles", mesh.stats.degenerate_triangles));
     }
+    if mesh.stats.computed_normals > 0 {
+        summary.warnings.push(format!(
+            "computed area-weighted normals for {} primitives without NORMAL",
+            mesh.stats.computed_normals
+        ));
+    }
     if mesh.stats.skipped_primitives > 0 {
         summary.warnings.push(format!("skipped {} point/line primitives", mesh.stats.skipped_primitives));
     }
@@ -359,7 +364,6 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
     if texels.texels.is_empty() {
         return Err(unwrap_err(UnwrapError::Xatlas("no texel centre is covered; raise --resolution".into())));
     }
-    summary.uv_source = Some(uv_mesh.source);
     summary.texels = texels.texels.len();
     summary.gutter_texels = texels.gutter.len();
     summary.texel_mm = (texels.area_m2() / texels.texels.len() as f64).sqrt() * 1e3;

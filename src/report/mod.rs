@@ -203,6 +203,17 @@ pub fn run(quick: bool, dir: &Path) -> Result<Vec<Row>, ReportError> {
     Ok(rows)
 }
 
+/// Where [`scene`] writes its EXR.
+fn scene_path(scratch: &Path) -> PathBuf {
+    scratch.join("scene.exr")
+}
+
+/// The EXR the last [`scene`] wrote.
+fn read_scene(scratch: &Path) -> Result<output::ExrImage, ReportError> {
+    let path = scene_path(scratch);
+    output::read_exr(&path).map_err(|reason| ReportError::Write(WriteError { path, reason }))
+}
+
 /// The standard scene: the sample sphere under a sun, seen from the front, one layer.
 fn scene(scratch: &Path, resolution: u32, tweak: impl FnOnce(&mut Options)) -> Result<job::Summary, ReportError> {
     let mut o = Options {
@@ -210,7 +221,7 @@ fn scene(scratch: &Path, resolution: u32, tweak: impl FnOnce(&mut Options)) -> R
         resolution: Some(resolution),
         light_dir: Some(vec![DVec3::new(0.5, 0.8, 0.3)]),
         view_dir: Some(vec![DVec3::new(-0.2, 0.6, 0.8)]),
-        out: Some(scratch.join("scene.exr")),
+        out: Some(scene_path(scratch)),
         ..Options::default()
     };
     tweak(&mut o);
@@ -359,17 +370,14 @@ fn resolution_sweep(quick: bool, scratch: &Path, rows: &mut Vec<Row>) -> Result<
     let sizes: &[u32] = if quick { &[32, 64, 128, 256] } else { &[64, 128, 256, 512, 1024, 2048] };
     for &r in sizes {
         let t0 = Instant::now();
-        let mut opts_out = PathBuf::new();
-        let _ = scene(scratch, r, |o| {
+        scene(scratch, r, |o| {
             o.mesh = Some("meshes/plane.glb".into());
             o.light_dir = Some(vec![DVec3::new(-0.4, 1.0, 0.1)]);
             o.view_dir = Some(vec![DVec3::new(0.45, 1.0, -0.05)]);
             o.float = Some(true);
-            opts_out = o.out.clone().unwrap_or_default();
         })?;
         let seconds = t0.elapsed().as_secs_f64();
-        let img = output::read_exr(&opts_out)
-            .map_err(|reason| ReportError::Write(WriteError { path: opts_out.clone(), reason }))?;
+        let img = read_scene(scratch)?;
         let (l, mean, a) = (
             img.channel("G").unwrap_or_default(),
             img.channel("mean.G").unwrap_or_default(),
@@ -399,10 +407,8 @@ fn float_sweep(quick: bool, scratch: &Path, rows: &mut Vec<Row>) -> Result<(), R
     let mut values: Vec<Vec<f32>> = Vec::new();
     for float in [true, false] {
         let s = scene(scratch, res, |o| o.float = Some(float))?;
-        let path = scratch.join("scene.exr");
-        let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-        let img =
-            output::read_exr(&path).map_err(|reason| ReportError::Write(WriteError { path: path.clone(), reason }))?;
+        let size = std::fs::metadata(scene_path(scratch)).map(|m| m.len()).unwrap_or(0);
+        let img = read_scene(scratch)?;
         let g = img.channel("G").unwrap_or_default();
         let error = match values.first() {
             None => 0.0,

@@ -254,16 +254,6 @@ impl Model {
         })
     }
 
-    /// Flakes per unit volume `nu`, 1/m³.
-    pub fn flakes_per_m3(&self) -> f64 {
-        self.nu_per_m3
-    }
-
-    /// `E[S]`: mean flake area after truncation, m².
-    pub fn mean_flake_area_m2(&self) -> f64 {
-        self.mean_area_m2
-    }
-
     /// Refraction and the specular flake normal; `None` when no flake can mirror the light into
     /// the viewer (opposite sides, grazing, or total internal reflection).
     #[inline]
@@ -305,13 +295,8 @@ impl Model {
         })
     }
 
-    /// `T` per channel: the attenuation exponent per unit depth, down and back, 1/m.
-    #[inline]
-    pub fn attenuation(&self, r: &Refracted) -> [f64; 3] {
-        self.attenuation_with(r, 1.0 / r.cos_theta_lp, 1.0 / r.cos_theta_vp)
-    }
-
-    /// `T` given `1 / cos theta'_p` and `1 / cos theta_p`.
+    /// `T` per channel, the attenuation exponent per unit depth down and back (1/m), given
+    /// `1 / cos theta'_p` and `1 / cos theta_p`.
     #[inline]
     fn attenuation_with(&self, r: &Refracted, il: f64, iv: f64) -> [f64; 3] {
         let (sl, sv) = (self.tables.sigma(r.cos_theta_lp), self.tables.sigma(r.cos_theta_vp));
@@ -338,18 +323,18 @@ impl Model {
         }
         let (clp, cvp, ca) = (r.cos_theta_lp, r.cos_theta_vp, r.cos_alpha);
         // One division for every reciprocal below: the per-cell cost is dominated by divisions.
-        let q = 1.0 / (clp * cvp * ca * g.light_radius * g.light_radius * g.area_m2);
-        let delta2_area = g.light_radius * g.light_radius * g.area_m2;
+        let delta2 = g.light_radius * g.light_radius;
+        let delta2_area = delta2 * g.area_m2;
+        let q = 1.0 / (clp * cvp * ca * delta2_area);
         let inv_clp_cvp = ca * delta2_area * q; // 1 / (cos theta'_p cos theta_p)
         let (il, iv) = (cvp * inv_clp_cvp, clp * inv_clp_cvp);
         let t = self.attenuation_with(&r, il, iv);
         let t_min = t[0].min(t[1]).min(t[2]);
         let h = self.thickness_m;
         let eta2 = self.eta * self.eta;
-        let delta2 = g.light_radius * g.light_radius;
         // Eq. (4) times A, with the light's size inside the binder from eq. (7):
         // A Pr = A P Delta² cos theta' / (8 eta² cos theta'_p cos alpha).
-        let area_pr = p * delta2 * g.area_m2 * r.cos_theta_l * (cvp * delta2_area * q) / (8.0 * eta2);
+        let area_pr = p * delta2_area * r.cos_theta_l * (cvp * delta2_area * q) / (8.0 * eta2);
         let depth_m = if t_min * h > self.cutoff_depth_t { self.cutoff_depth_t / t_min } else { h };
         let (depth_rate, expected_count) = match self.settings.depth_model {
             DepthModel::Masking => (0.0, area_pr * self.nu_per_m3 * depth_m), // eq. (5)
