@@ -176,14 +176,22 @@ fn check_accessor(a: &gltf::Accessor, buffers: &[gltf::buffer::Data]) -> Result<
     if view_end > data.0.len() {
         return Err(format!("has a bufferView ending at byte {view_end} of a {}-byte buffer", data.0.len()));
     }
+    // The reader computes `count - 1` and steps by the stride unchecked: both must be sane first.
+    if a.count() == 0 {
+        return Err("has count 0, and glTF requires at least 1".into());
+    }
     let elem = a.size();
-    let stride = view.stride().unwrap_or(elem).max(elem);
-    if a.count() > 0 {
-        let end =
-            (a.count() - 1).checked_mul(stride).and_then(|x| x.checked_add(a.offset() + elem)).ok_or("is too large")?;
-        if end > view.length() {
-            return Err(format!("needs {end} bytes of a {}-byte bufferView", view.length()));
-        }
+    let stride = view.stride().unwrap_or(elem);
+    if stride < elem {
+        return Err(format!("has a byteStride of {stride} bytes, less than its {elem}-byte element"));
+    }
+    let end = (a.count() - 1)
+        .checked_mul(stride)
+        .and_then(|x| x.checked_add(a.offset()))
+        .and_then(|x| x.checked_add(elem))
+        .ok_or("is too large")?;
+    if end > view.length() {
+        return Err(format!("needs {end} bytes of a {}-byte bufferView", view.length()));
     }
     Ok(())
 }

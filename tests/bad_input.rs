@@ -54,6 +54,9 @@ fn broken_meshes_are_refused_with_their_reason() {
         ("attribute_names_missing_accessor.gltf", "malformed"),
         // Regression: found by cargo fuzz (target gltf); float indices reached unreachable!().
         ("fuzz_float_indices.glb", "which glTF does not allow there"),
+        // Regression: found by cargo fuzz in CI; a count of 0 overflowed `count - 1` in the reader.
+        ("fuzz_zero_count.gltf", "has count 0"),
+        ("stride_below_element.gltf", "less than its 12-byte element"),
     ];
     for (file, says) in cases {
         let path = format!("tests/bad_inputs/{file}");
