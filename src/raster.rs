@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use crate::unwrap::UvMesh;
 
 /// One cell: a texel covered by the mesh.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Texel {
     /// Pixel index `y * width + x`; also the texel's key in the random streams.
     pub pixel: u32,
@@ -105,14 +105,17 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
             bins[b].push(i as u32);
         }
     }
-    let per_band: Vec<(Vec<Texel>, usize, Vec<u32>)> = bins
-        .par_iter()
+    // Pass 1, bands in parallel: which triangle owns each texel centre, and the covered
+    // subsamples of every texel.
+    let mut owner = vec![EMPTY; w * h];
+    let mut subsamples = vec![0u8; w * h];
+    let per_band: Vec<(usize, usize)> = owner
+        .par_chunks_mut(BAND * w)
+        .zip(subsamples.par_chunks_mut(BAND * w))
+        .zip(bins.par_iter())
         .enumerate()
-        .map(|(b, bin)| {
+        .map(|(b, ((owner, subsamples), bin))| {
             let (y0, y1) = (b * BAND, ((b + 1) * BAND).min(h));
-            let mut owner = vec![EMPTY; (y1 - y0) * w];
-            let mut weights = vec![[0.0f32; 3]; (y1 - y0) * w];
-            let mut subsamples = vec![0u8; (y1 - y0) * w];
             let mut overlapping = 0;
             for &ti in bin {
                 let t = &tris[ti as usize];
@@ -125,59 +128,57 @@ pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
                             continue;
                         }
                         subsamples[pix] = subsamples[pix].saturating_add(count);
-                        let Some(bary) = barycentric(&t.edges, corner + Vec2::splat(0.5), t.area2) else { continue };
+                        if !t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))) {
+                            continue;
+                        }
                         if owner[pix] != EMPTY {
                             overlapping += 1;
                             continue;
                         }
                         owner[pix] = ti;
-                        weights[pix] = bary;
                     }
                 }
             }
-            let mut texels = Vec::new();
+            (owner.iter().filter(|&&o| o != EMPTY).count(), overlapping)
+        })
+        .collect();
+    let overlapping = per_band.iter().map(|b| b.1).sum();
+    // Pass 2: the cells, written in place into their final slots (bands in order give the
+    // texels in pixel order); the owner map then holds texel indices for the gutter.
+    let mut texels = vec![Texel::default(); per_band.iter().map(|b| b.0).sum()];
+    let mut slots: Vec<(u32, &mut [Texel])> = Vec::with_capacity(per_band.len());
+    let (mut rest, mut offset) = (&mut texels[..], 0u32);
+    for &(count, _) in &per_band {
+        let (band, tail) = rest.split_at_mut(count);
+        slots.push((offset, band));
+        (rest, offset) = (tail, offset + count as u32);
+    }
+    owner.par_chunks_mut(BAND * w).zip(subsamples.par_chunks(BAND * w)).zip(slots).enumerate().for_each(
+        |(b, ((owner, subsamples), (offset, slots)))| {
+            let mut slots = slots.iter_mut().zip(offset..);
             for (pix, ti) in owner.iter_mut().enumerate() {
                 if *ti == EMPTY {
                     continue;
                 }
                 let t = &tris[*ti as usize];
-                // From here on the band's owner array holds texel indices within the band.
-                *ti = texels.len() as u32;
-                let b = weights[pix];
+                let (slot, index) = slots.next().expect("pass 1 counted this texel");
+                *ti = index;
+                let (x, y) = (pix % w, pix / w);
+                let centre = Vec2::new(x as f32 + 0.5, (b * BAND + y) as f32 + 0.5);
+                let bary = [0, 1, 2].map(|k| t.edges[k].eval(centre) / t.area2);
                 let [wa, wb, wc] = t.idx.map(|i| mesh.positions[i]);
                 let [na, nb, nc] = t.idx.map(|i| mesh.normals[i]);
-                let position = wa * b[0] + wb * b[1] + wc * b[2];
-                let normal = (na * b[0] + nb * b[1] + nc * b[2]).normalize_or_zero();
-                let normal = if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal };
-                texels.push(Texel {
-                    pixel: (y0 * w + pix) as u32,
-                    position,
-                    normal,
+                let normal = (na * bary[0] + nb * bary[1] + nc * bary[2]).normalize_or_zero();
+                *slot = Texel {
+                    pixel: (b * BAND * w + pix) as u32,
+                    position: wa * bary[0] + wb * bary[1] + wc * bary[2],
+                    normal: if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal },
                     area_m2: t.texel_area,
                     coverage: (subsamples[pix] as f32 / (SUB * SUB) as f32).min(1.0),
-                });
+                };
             }
-            (texels, overlapping, owner)
-        })
-        .collect();
-    let overlapping = per_band.iter().map(|b| b.1).sum();
-    // Bands in order give the texels in pixel order; the owners shift by the texels before.
-    let mut offset = 0u32;
-    let offsets: Vec<u32> = per_band
-        .iter()
-        .map(|b| {
-            let o = offset;
-            offset += b.0.len() as u32;
-            o
-        })
-        .collect();
-    let mut owner = vec![EMPTY; w * h];
-    owner.par_chunks_mut(BAND * w).zip(per_band.par_iter()).zip(offsets.par_iter()).for_each(|((dst, band), &o)| {
-        for (d, &local) in dst.iter_mut().zip(&band.2) {
-            *d = if local == EMPTY { EMPTY } else { local + o };
-        }
-    });
-    let texels: Vec<Texel> = per_band.into_par_iter().flat_map_iter(|b| b.0).collect();
+        },
+    );
     let gutter = dilate(&mut owner, w, h, gutter);
     TexelSet { width: resolution, height: resolution, texels, gutter, overlapping }
 }
@@ -275,7 +276,12 @@ impl Edge {
 
 /// Covered subsamples (of 16) of the texel with top-left corner `corner`.
 fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
+    // An edge function is linear: its extremes over the texel are at the corners, and every
+    // subsample lies strictly inside the texel, so the corners decide most texels exactly.
     let corners = [Vec2::ZERO, Vec2::X, Vec2::Y, Vec2::ONE].map(|o| corner + o);
+    if edges.iter().any(|e| corners.iter().all(|&c| e.eval(c) < 0.0)) {
+        return 0;
+    }
     if corners.iter().all(|&c| edges.iter().all(|e| e.eval(c) >= 0.0)) {
         return (SUB * SUB) as u8;
     }
@@ -287,14 +293,6 @@ fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
         }
     }
     n
-}
-
-/// Barycentric weights of `p` (for vertices a, b, c) when inside, by the top-left rule.
-fn barycentric(edges: &[Edge; 3], p: Vec2, area2: f32) -> Option<[f32; 3]> {
-    if !edges.iter().all(|e| e.inside(p)) {
-        return None;
-    }
-    Some([edges[0].eval(p) / area2, edges[1].eval(p) / area2, edges[2].eval(p) / area2])
 }
 
 #[cfg(test)]
