@@ -7,7 +7,8 @@ use rayon::prelude::*;
 
 use crate::output::{HALF_MAX, Samples};
 use crate::raster::{Texel, TexelSet};
-use crate::sparkle::{AngularRadius, Cell, CellGeometry, Cone, FlakeGrid, Model, stream_key};
+use crate::sparkle::random::key_uniform;
+use crate::sparkle::{AngularRadius, Cell, CellGeometry, Cone, FlakeGrid, Model, NormalTable, stream_key};
 
 /// The light of one layer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -132,6 +133,15 @@ pub fn bake_layer(
         scratch.0 = quantities.iter().map(|_| vec![0.0f32; size]).collect();
     }
     let planes = &mut scratch.0;
+    let table = match (layer.light, layer.view) {
+        (Light::Directional { to_light, radius }, View::Distant(to_view))
+            if draw.flakes == Flakes::Independent || !want_sparkles =>
+        {
+            NormalTable::new(model, to_light, to_view, radius.rad(), draw.double_sided)
+        }
+        _ => None,
+    };
+    let table = table.as_ref();
     // Texels are sorted by pixel, so a band of rows owns a contiguous run of texels and a
     // disjoint slice of every plane: bands bake in parallel without sharing anything.
     let band = BAND_ROWS * w;
@@ -150,11 +160,17 @@ pub fn bake_layer(
             let last = set.texels.partition_point(|t| t.pixel < hi);
             let (mut sparkles, mut max_expected, mut clamped, mut central) = (0.0f64, 0.0f64, 0u64, 0u64);
             let mut memo = None;
-            for (i, t) in set.texels[first..last].iter().enumerate() {
+            let band = &set.texels[first..last];
+            for (i, t) in band.iter().enumerate() {
                 let at = (t.pixel - lo) as usize;
+                // A texel sharing its neighbour's normal lies on a flat triangle: one exact
+                // evaluation serves the whole run (the memo), so the table is not needed there.
+                let flat =
+                    (i > 0 && band[i - 1].normal == t.normal) || band.get(i + 1).is_some_and(|n| n.normal == t.normal);
+                let table = table.filter(|_| !flat);
                 let value = match needed {
                     Some(n) if !n[first + i] => None,
-                    _ => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut memo),
+                    _ => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut memo),
                 };
                 let Some((v, expected, clt)) = value else {
                     slices.iter_mut().for_each(|s| s[at] = 0.0);
@@ -208,6 +224,7 @@ fn texel(
     draw: &Draw,
     want_sparkles: bool,
     want_mean: bool,
+    table: Option<&NormalTable>,
     memo: &mut Option<Memo>,
 ) -> Option<([f32; 7], f64, bool)> {
     let p = t.position.as_dvec3();
@@ -235,6 +252,23 @@ fn texel(
         Some(m) if position_free && m.normal == t.normal && m.area == t.area_m2 => (m.evaluated, m.mean),
         _ => {
             let normal = t.normal.as_dvec3();
+            // A texel that certainly draws nothing needs only the interpolated mean (exact
+            // otherwise: see `sparkle::NormalTable`).
+            if let Some(look) = table.and_then(|table| table.lookup(model, normal)) {
+                let expected = look.count_per_m2 * area_m2;
+                let none = !want_sparkles
+                    || (2.0 * expected < model.settings.bernoulli_below
+                        && key_uniform(stream_key(seed, layer_index, key)) >= 2.0 * expected);
+                if none {
+                    let mut v = [0.0f32; 7];
+                    if want_mean {
+                        for c in 0..3 {
+                            v[4 + c] = (look.mean[c] * scale) as f32;
+                        }
+                    }
+                    return Some((v, expected, false));
+                }
+            }
             let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
             let evaluated = match draw.flakes {
                 Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),

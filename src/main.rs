@@ -169,6 +169,10 @@ struct BakeArgs {
     /// Skip depths whose attenuation exp(-T z) is below this [default: 1e-6].
     #[arg(long, allow_hyphen_values = true)]
     depth_cutoff: Option<f64>,
+    /// Node spacing of the per-layer table over normals, in units of the flake-orientation
+    /// width (accuracy knob; 0 evaluates every texel exactly) [default: 0.0625].
+    #[arg(long, allow_hyphen_values = true)]
+    normal_table_step: Option<f64>,
     /// Output EXR; X.glb, X.png and X.json are written beside it [default: out/panel.exr].
     #[arg(long)]
     out: Option<PathBuf>,
@@ -289,6 +293,7 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         bernoulli_threshold: args.bernoulli_threshold,
         normal_threshold: args.normal_threshold,
         depth_cutoff: args.depth_cutoff,
+        normal_table_step: args.normal_table_step,
     };
     let options = match &args.scene {
         Some(path) => Options::load(path)?.overlay(flags),

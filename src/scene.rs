@@ -51,6 +51,7 @@ pub struct Options {
     pub bernoulli_threshold: Option<f64>,
     pub normal_threshold: Option<f64>,
     pub depth_cutoff: Option<f64>,
+    pub normal_table_step: Option<f64>,
 }
 
 /// The default scene: the sample door panel under the sun, seen from the front.
@@ -96,7 +97,8 @@ impl Options {
             table_size,
             bernoulli_threshold,
             normal_threshold,
-            depth_cutoff
+            depth_cutoff,
+            normal_table_step
         )
     }
 
@@ -185,6 +187,7 @@ impl Options {
         o.bernoulli_threshold = num(&mut acc, "bernoulli_threshold", Bounds::closed(f64::MIN, f64::MAX))?;
         o.normal_threshold = num(&mut acc, "normal_threshold", Bounds::closed(f64::MIN, f64::MAX))?;
         o.depth_cutoff = num(&mut acc, "depth_cutoff", Bounds::closed(f64::MIN, f64::MAX))?;
+        o.normal_table_step = num(&mut acc, "normal_table_step", Bounds::closed(f64::MIN, f64::MAX))?;
         acc.finish()?;
         s.finish()?;
         Ok(o)
@@ -244,6 +247,7 @@ impl Options {
         put(&mut acc, "bernoulli_threshold", self.bernoulli_threshold);
         put(&mut acc, "normal_threshold", self.normal_threshold);
         put(&mut acc, "depth_cutoff", self.depth_cutoff);
+        put(&mut acc, "normal_table_step", self.normal_table_step);
         for (k, sub) in [("light", light), ("view", view), ("accuracy", acc)] {
             if !sub.is_empty() {
                 t.insert(k.into(), toml::Value::Table(sub));
@@ -290,6 +294,7 @@ impl Options {
             bernoulli_below: self.bernoulli_threshold.unwrap_or(defaults.bernoulli_below),
             normal_above: self.normal_threshold.unwrap_or(defaults.normal_above),
             depth_cutoff: self.depth_cutoff.unwrap_or(defaults.depth_cutoff),
+            normal_table_step: self.normal_table_step.unwrap_or(defaults.normal_table_step),
             ..defaults
         };
         settings.validate("--accuracy")?;

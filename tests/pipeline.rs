@@ -115,6 +115,43 @@ fn tilted_plane_map_mean_is_the_analytic_mean() {
     plane_identity(r, light, view);
 }
 
+/// The table over normals changes no sparkle (it only skips texels that certainly draw none)
+/// and moves the mean by at most its interpolation bound, `(step / sigma)^2 / 8` in the log.
+#[test]
+fn normal_table_keeps_the_exact_sparkles_and_bounds_the_mean_error() {
+    let paint = paint::preset("silver").unwrap();
+    let set = rasterize(&uv_mesh(shapes::sphere(0.5, 64), Quat::IDENTITY), 256, 0);
+    let (light, view) = (DVec3::new(0.6, 0.8, 0.2).normalize(), DVec3::new(-0.3, 0.5, 0.8).normalize());
+    let layer = Layer {
+        light: Light::Directional { to_light: light, radius: AngularRadius::from_deg(0.267, "test").unwrap() },
+        view: View::Distant(view),
+    };
+    let step = Settings::default().normal_table_step;
+    let tabled = bake_all(&Model::new(&paint, Settings::default()).unwrap(), &set, &layer, 7);
+    let exact = bake_all(
+        &Model::new(&paint, Settings { normal_table_step: 0.0, ..Settings::default() }).unwrap(),
+        &set,
+        &layer,
+        7,
+    );
+    assert!(exact.sparkles > 100.0, "too few sparkles to compare: {}", exact.sparkles);
+    assert_eq!(tabled.sparkles, exact.sparkles);
+    assert!(tabled.luminance == exact.luminance, "the table changed a sparkle");
+    // Relative, wherever the mean is at least 1e-3 of the layer's peak: in the far tail the
+    // log of the piecewise-linear P table is not smooth, but there the mean is negligible.
+    let peak = exact.mean.iter().flatten().fold(0.0f32, |a, &b| a.max(b)) as f64;
+    let bound = step * step / 8.0;
+    let worst = tabled
+        .mean
+        .iter()
+        .flatten()
+        .zip(exact.mean.iter().flatten())
+        .filter(|&(_, &e)| e as f64 >= 1e-3 * peak)
+        .map(|(&t, &e)| (t as f64 / e as f64 - 1.0).abs())
+        .fold(0.0, f64::max);
+    assert!(worst > 0.0 && worst < bound, "mean error {worst:e} against the bound {bound:e}");
+}
+
 #[test]
 fn sphere_mean_peaks_where_the_normal_is_the_half_vector() {
     let paint = paint::preset("silver").unwrap();

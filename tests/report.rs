@@ -17,6 +17,7 @@ fn quick_report_has_every_knob_and_finite_stiff_cases() {
     for knob in [
         "table size",
         "bernoulli threshold",
+        "normal table step",
         "central-limit threshold",
         "depth cut-off",
         "atlas resolution",

@@ -181,6 +181,7 @@ pub fn run(quick: bool, dir: &Path) -> Result<Vec<Row>, ReportError> {
     let mut rows = Vec::new();
     table_sweep(quick, &scratch, &mut rows)?;
     bernoulli_sweep(quick, &scratch, &mut rows)?;
+    normal_table_sweep(quick, &scratch, &mut rows)?;
     normal_sweep(quick, &mut rows);
     cutoff_sweep(quick, &mut rows);
     resolution_sweep(quick, &scratch, &mut rows)?;
@@ -275,6 +276,57 @@ fn bernoulli_sweep(quick: bool, scratch: &Path, rows: &mut Vec<Row>) -> Result<(
             non_finite: 0,
         });
     }
+    Ok(())
+}
+
+/// The table over normals against exact evaluation per texel, on the curved standard scene in
+/// single floats: the sparkles must be identical, the mean within the interpolation error.
+fn normal_table_sweep(quick: bool, scratch: &Path, rows: &mut Vec<Row>) -> Result<(), ReportError> {
+    let res = if quick { 256 } else { 1024 };
+    let bake = |step: f64| -> Result<(f64, output::ExrImage), ReportError> {
+        let s = scene(scratch, res, |o| {
+            o.normal_table_step = Some(step);
+            o.float = Some(true);
+        })?;
+        Ok((stage(&s, "bake"), read_scene(scratch)?))
+    };
+    let (exact_seconds, exact) = bake(0.0)?;
+    let peak =
+        ["mean.R", "mean.G", "mean.B"].iter().filter_map(|c| exact.channel(c)).flatten().fold(0.0f32, f32::max) as f64;
+    for step in [0.25, 0.125, 0.0625, 0.03125] {
+        let (seconds, got) = bake(step)?;
+        let mut error = 0.0f64;
+        for c in &exact.channels {
+            let (want, have) = (c.values.to_f32(), got.channel(&c.name).unwrap_or_default());
+            for (&w, &h) in want.iter().zip(&have) {
+                let (w, h) = (w as f64, h as f64);
+                // Anything but the mean differing means the table changed a sparkle.
+                let e = match c.name.starts_with("mean.") {
+                    true if w >= 1e-3 * peak => (h / w - 1.0).abs(),
+                    true => 0.0,
+                    false if h != w => f64::INFINITY,
+                    false => 0.0,
+                };
+                error = error.max(e);
+            }
+        }
+        rows.push(Row {
+            knob: "normal table step",
+            setting: format!("{step}"),
+            seconds,
+            error,
+            error_kind: "max |mean_table / mean - 1| where mean > 1e-3 peak, sphere (sparkles identical)",
+            non_finite: 0,
+        });
+    }
+    rows.push(Row {
+        knob: "normal table step",
+        setting: "exact".into(),
+        seconds: exact_seconds,
+        error: 0.0,
+        error_kind: "max |mean_table / mean - 1| where mean > 1e-3 peak, sphere (sparkles identical)",
+        non_finite: 0,
+    });
     Ok(())
 }
 

@@ -10,6 +10,7 @@
 //! Lengths are metres, areas m², angles radians; directions are unit vectors in any one frame.
 
 mod coherent;
+mod normals;
 pub mod random;
 pub mod tables;
 
@@ -20,6 +21,7 @@ use glam::DVec3;
 use crate::config::{Bounds, ParamError};
 use crate::paint::Paint;
 pub use coherent::{Cone, FlakeGrid};
+pub use normals::{Interpolated, NormalTable};
 use random::normal_cdf;
 pub use random::{CellRng, stream_key};
 pub use tables::{Evaluation, FlakeTables};
@@ -58,6 +60,9 @@ pub struct Settings {
     /// Depths where the attenuation `exp(-T z)` falls below this are not sampled (0: all depths);
     /// the relative bias of the mean is at most this value.
     pub depth_cutoff: f64,
+    /// Node spacing of the per-layer table over normals (distant light and viewer), in units of
+    /// the width of the flake-normal density; 0 evaluates every texel exactly.
+    pub normal_table_step: f64,
 }
 
 impl Default for Settings {
@@ -69,6 +74,7 @@ impl Default for Settings {
             bernoulli_below: 0.1,
             normal_above: 1000.0,
             depth_cutoff: 1e-6,
+            normal_table_step: 0.0625,
         }
     }
 }
@@ -84,6 +90,7 @@ impl Settings {
         Bounds::closed(0.0, 1.0).check(origin, "bernoulli-threshold", self.bernoulli_below)?;
         Bounds::closed(1.0, f64::MAX).check(origin, "normal-threshold", self.normal_above)?;
         Bounds::closed(0.0, 0.5).check(origin, "depth-cutoff", self.depth_cutoff)?;
+        Bounds::closed(0.0, 1.0).check(origin, "normal-table-step", self.normal_table_step)?;
         Ok(())
     }
 }

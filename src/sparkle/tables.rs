@@ -169,6 +169,18 @@ impl FlakeTables {
     pub fn beta_max(&self) -> f64 {
         self.beta_max
     }
+
+    /// Width of the density of flake normals, rad: `sigma` for a Gaussian, the root mean square
+    /// of `beta` for a table. Interpolation steps over normals are set in units of it.
+    pub fn width(&self) -> f64 {
+        match self.orientation {
+            Orientation::Gaussian { sigma_rad } => sigma_rad,
+            Orientation::Table { .. } => {
+                let moment = |k: i32| simpson(0.0, self.beta_max, QUAD, |b| b.powi(k) * self.raw(b) * b.sin());
+                (moment(2) / moment(0)).sqrt()
+            }
+        }
+    }
 }
 
 /// Linear interpolation in `table` at fractional index `x >= 0`.

@@ -1,0 +1,260 @@
+//! A layer's cell expectation tabulated over shading normals, for a distant light and viewer.
+//!
+//! Under a distant light and viewer a cell's `<N>` is its area `A` times a function of its
+//! normal alone, and its analytic mean is a function of its normal alone. A curved mesh gives
+//! every texel its own normal, so evaluating refraction, Fresnel and the tables per texel is the
+//! whole cost of a bake, while almost every texel draws no sparkle. This table evaluates the
+//! model at nodes of a grid over normals and interpolates. The grid is the Lambert azimuthal
+//! equal-area projection around the half vector of light and view, where the density of flake
+//! normals peaks: smooth, without seams, and with nearly even spacing out to the horizon.
+//! The table interpolates:
+//! - `<N> / A` linearly. It only decides that a texel draws nothing: the count is Bernoulli
+//!   with `u < <N>` on the texel's hashed uniform `u`, and a texel is skipped only when
+//!   `u >= 2 <N>_table`, which is exact unless the interpolation is off by a factor of two. Every
+//!   other texel is evaluated exactly, so the sparkles drawn are those of the exact model.
+//! - `ln` of the analytic mean per channel, bilinearly: the density of flake normals is close to
+//!   a Gaussian in the angle, whose logarithm is smooth to second order, so the relative error is
+//!   about `(step / sigma)^2 / 8` everywhere, tails included. The report measures it.
+//!
+//! Near the horizon (light or view more grazing than `cos theta = 2 width`) the logarithm of
+//! the mean bends fast, and nodes there are left out: such texels are evaluated exactly.
+//!
+//! Nodes are built on first use, a tile at a time, so a mesh whose normals span a small cone
+//! pays only for that cone. Values depend on nothing but the node, so the result does not
+//! depend on which thread built a tile.
+
+use std::sync::OnceLock;
+
+use glam::DVec3;
+
+use super::{CellGeometry, Model};
+
+/// Cells per side of a tile; a tile stores `TILE + 1` nodes per side so that every cell's four
+/// corners are in one tile.
+const TILE: usize = 16;
+
+/// Largest angle from the half vector covered by the table, rad; past it texels are exact.
+const MAX_ANGLE: f64 = 80.0 * std::f64::consts::PI / 180.0;
+
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    /// `<N> / A`, 1/m²; negative where the model gives no cell (beyond the horizon, TIR).
+    count_per_m2: f32,
+    /// `ln` of the analytic mean per channel (`-inf` for a channel whose mean is zero).
+    ln_mean: [f32; 3],
+}
+
+/// What the table says of one normal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Interpolated {
+    /// `<N> / A`, 1/m².
+    pub count_per_m2: f64,
+    /// Analytic mean of `L / E_perp` per channel, 1/sr.
+    pub mean: [f64; 3],
+}
+
+/// The table of one layer's distant light and viewer.
+#[derive(Debug)]
+pub struct NormalTable {
+    to_light: DVec3,
+    to_view: DVec3,
+    light_radius: f64,
+    double_sided: bool,
+    /// Unit half vector of light and view, and two unit tangents: the projection's frame.
+    centre: DVec3,
+    t1: DVec3,
+    t2: DVec3,
+    /// Projected coordinates `sqrt(2 / (1 + n.centre)) (n.t1, n.t2)` span `[-extent, extent]`.
+    extent: f64,
+    /// `cos` of the largest angle from the centre covered.
+    cos_max: f64,
+    /// Nodes whose light or view is more grazing than this cosine are not interpolated.
+    cos_grazing: f64,
+    /// Cells per unit of gnomonic coordinate.
+    inv_step: f64,
+    /// Cells per side.
+    cells: usize,
+    tiles_per_side: usize,
+    tiles: Vec<OnceLock<Box<[Node]>>>,
+}
+
+impl NormalTable {
+    /// A table with node spacing `step` (a fraction of the width of the flake-normal density),
+    /// or `None` when `step` is 0 (exact evaluation asked for) or light and view are opposite.
+    pub fn new(model: &Model, to_light: DVec3, to_view: DVec3, light_radius: f64, double_sided: bool) -> Option<Self> {
+        let step = model.settings.normal_table_step * model.tables.width();
+        let centre = (to_light + to_view).try_normalize()?;
+        if !(step > 0.0) {
+            return None;
+        }
+        // Refraction narrows the cone of normals that can sparkle by about the index; past
+        // `beta_max` (inside) the density is zero, so no node is needed there.
+        let angle = (model.tables.beta_max() * model.eta.max(1.0) * 1.25).min(MAX_ANGLE);
+        let extent = 2.0 * (angle / 2.0).sin();
+        let cells = ((2.0 * extent / step).ceil() as usize).clamp(TILE, 1 << 14).next_multiple_of(TILE);
+        let tiles_per_side = cells / TILE;
+        let t1 = centre.any_orthonormal_vector();
+        Some(NormalTable {
+            to_light,
+            to_view,
+            light_radius,
+            double_sided,
+            centre,
+            t1,
+            t2: centre.cross(t1),
+            extent,
+            cos_max: angle.cos(),
+            // `d² ln(cos theta) / d theta² = -1 / cos² theta`: past `cos theta = 2 width` it bends
+            // more than a quarter of the density's `1 / width²`.
+            cos_grazing: (2.0 * model.tables.width()).clamp(0.1, 0.5),
+            inv_step: cells as f64 / (2.0 * extent),
+            cells,
+            tiles_per_side,
+            tiles: (0..tiles_per_side * tiles_per_side).map(|_| OnceLock::new()).collect(),
+        })
+    }
+
+    /// The interpolated expectation at a unit normal, or `None` where the texel must be evaluated
+    /// exactly (outside the table, or next to a node where the model gives no cell).
+    #[inline]
+    pub fn lookup(&self, model: &Model, normal: DVec3) -> Option<Interpolated> {
+        let c = normal.dot(self.centre);
+        if !(c > self.cos_max) {
+            return None;
+        }
+        let k = (2.0 / (1.0 + c)).sqrt() * self.inv_step;
+        let x = normal.dot(self.t1) * k + self.extent * self.inv_step;
+        let y = normal.dot(self.t2) * k + self.extent * self.inv_step;
+        if !(x >= 0.0 && y >= 0.0 && x < self.cells as f64 && y < self.cells as f64) {
+            return None;
+        }
+        let (cx, cy) = (x as usize, y as usize);
+        let (fx, fy) = (x - cx as f64, y - cy as f64);
+        let (tx, ty) = (cx / TILE, cy / TILE);
+        let tile = self.tiles[ty * self.tiles_per_side + tx].get_or_init(|| self.build(model, tx, ty));
+        let side = TILE + 1;
+        let at = (cy % TILE) * side + cx % TILE;
+        let q = [tile[at], tile[at + 1], tile[at + side], tile[at + side + 1]];
+        if q.iter().any(|n| !(n.count_per_m2 >= 0.0)) {
+            return None;
+        }
+        let w = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+        let count_per_m2 = (0..4).map(|k| w[k] * q[k].count_per_m2 as f64).sum();
+        let mut mean = [0.0; 3];
+        for (ch, m) in mean.iter_mut().enumerate() {
+            let zeros = q.iter().filter(|n| n.ln_mean[ch] == f32::NEG_INFINITY).count();
+            match zeros {
+                4 => {}
+                0 => *m = (0..4).map(|k| w[k] * q[k].ln_mean[ch] as f64).sum::<f64>().exp(),
+                _ => return None, // the edge of the region with a mean: not smooth
+            }
+        }
+        Some(Interpolated { count_per_m2, mean })
+    }
+
+    fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[Node]> {
+        let side = TILE + 1;
+        (0..side * side)
+            .map(|i| {
+                let (gx, gy) = (tx * TILE + i % side, ty * TILE + i / side);
+                let a = gx as f64 / self.inv_step - self.extent;
+                let b = gy as f64 / self.inv_step - self.extent;
+                // The inverse projection; corners of the square past the sphere's antipode are
+                // clamped to it (never looked up: texels there fail `cos_max`).
+                let r2 = (a * a + b * b).min(4.0);
+                let normal = ((1.0 - 0.5 * r2) * self.centre + (1.0 - 0.25 * r2).sqrt() * (a * self.t1 + b * self.t2))
+                    .normalize();
+                let g = CellGeometry {
+                    normal,
+                    to_light: self.to_light,
+                    to_view: self.to_view,
+                    light_radius: self.light_radius,
+                    area_m2: 1.0,
+                    double_sided: self.double_sided,
+                };
+                // Towards the horizon the cosines and the transmission go to zero and their
+                // logarithms bend faster than the density's: those texels are evaluated exactly.
+                let grazing = normal.dot(self.to_light).abs().min(normal.dot(self.to_view).abs()) < self.cos_grazing;
+                match model.cell(&g).filter(|_| !grazing) {
+                    Some(cell) => Node {
+                        count_per_m2: cell.expected_count as f32,
+                        ln_mean: cell.mean().map(|m| if m > 0.0 { m.ln() as f32 } else { f32::NEG_INFINITY }),
+                    },
+                    None => Node { count_per_m2: -1.0, ln_mean: [f32::NEG_INFINITY; 3] },
+                }
+            })
+            .collect()
+    }
+
+    /// Nodes evaluated so far.
+    pub fn nodes_built(&self) -> usize {
+        self.tiles.iter().filter(|t| t.get().is_some()).count() * (TILE + 1) * (TILE + 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sparkle::Settings;
+
+    fn model(step: f64) -> Model {
+        Model::new(
+            &crate::paint::preset("silver").unwrap(),
+            Settings { normal_table_step: step, ..Settings::default() },
+        )
+        .unwrap()
+    }
+
+    /// Normals scattered over the cone where sparkles happen, from a fixed sequence.
+    fn normals(n: usize) -> impl Iterator<Item = DVec3> {
+        (0..n).map(move |i| {
+            let (u, v) = ((i as f64 + 0.5) / n as f64, (i as f64 * 0.618_033_988_75).fract());
+            let theta = 0.6 * u.sqrt();
+            let phi = 2.0 * std::f64::consts::PI * v;
+            DVec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin())
+        })
+    }
+
+    #[test]
+    fn interpolation_error_falls_with_the_square_of_the_step() {
+        let (l, v) = (DVec3::new(0.3, 1.0, 0.1).normalize(), DVec3::new(-0.2, 1.0, 0.0).normalize());
+        let err = |step: f64| {
+            let m = model(step);
+            let t = NormalTable::new(&m, l, v, 0.0047, false).unwrap();
+            let mut worst = 0.0f64;
+            for n in normals(4000) {
+                let g = CellGeometry {
+                    normal: n,
+                    to_light: l,
+                    to_view: v,
+                    light_radius: 0.0047,
+                    area_m2: 1.0,
+                    double_sided: false,
+                };
+                let (Some(exact), Some(got)) = (m.cell(&g), t.lookup(&m, n)) else { continue };
+                for (e, g) in exact.mean().iter().zip(got.mean) {
+                    worst = worst.max((g / e - 1.0).abs());
+                }
+                // The count only decides "certainly none": it must be within a factor of two.
+                let ratio = got.count_per_m2 / exact.expected_count;
+                assert!(ratio > 0.5 && ratio < 2.0, "count off by {ratio} at {n}");
+            }
+            worst
+        };
+        let (coarse, fine) = (err(1.0 / 8.0), err(1.0 / 16.0));
+        // (step / sigma)^2 / 8 bounds the error of the logarithm: 2e-3 at 1/8, 5e-4 at 1/16.
+        assert!(coarse < 2e-3, "{coarse}");
+        assert!(fine < coarse / 3.0, "halving the step must cut the error about 4x: {coarse} -> {fine}");
+    }
+
+    #[test]
+    fn no_table_when_asked_for_exact_or_light_opposite_view() {
+        let m = model(0.0);
+        assert!(NormalTable::new(&m, DVec3::Y, DVec3::Y, 0.0047, false).is_none());
+        let m = model(1.0 / 16.0);
+        assert!(NormalTable::new(&m, DVec3::Y, -DVec3::Y, 0.0047, false).is_none());
+        let t = NormalTable::new(&m, DVec3::Y, DVec3::Y, 0.0047, false).unwrap();
+        assert!(t.lookup(&m, -DVec3::Y).is_none(), "a normal facing away is evaluated exactly");
+        assert_eq!(t.nodes_built(), 0);
+    }
+}
