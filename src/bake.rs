@@ -113,9 +113,32 @@ const BAND_ROWS: usize = 8;
 #[derive(Debug, Default)]
 pub struct Scratch(Vec<Vec<f32>>);
 
-/// Bakes one layer into pixel planes of the quantities asked for; nothing is computed for the
-/// others. With `needed`, only the texels marked true are evaluated (the others are zero).
-#[allow(clippy::too_many_arguments)]
+/// One layer set up to bake band by band: what does not depend on the texels is made once.
+#[derive(Debug)]
+pub struct LayerSetup {
+    pub layer: Layer,
+    /// The layer's number in the bake: its random streams are keyed by it.
+    pub index: u64,
+    /// For a distant light and viewer, the expectation over normals (`sparkle::NormalTable`).
+    table: Option<NormalTable>,
+}
+
+impl LayerSetup {
+    pub fn new(model: &Model, layer: &Layer, index: u64, quantities: &[Quantity], draw: &Draw) -> Self {
+        let want_sparkles = quantities.iter().any(|q| !q.is_mean());
+        let table = match (layer.light, layer.view) {
+            (Light::Directional { to_light, radius }, View::Distant(to_view))
+                if draw.flakes == Flakes::Independent || !want_sparkles =>
+            {
+                NormalTable::new(model, to_light, to_view, radius.rad(), draw.double_sided)
+            }
+            _ => None,
+        };
+        LayerSetup { layer: *layer, index, table }
+    }
+}
+
+/// Bakes one layer over a whole texel set: [`LayerSetup`] and [`bake_band`] in one.
 pub fn bake_layer(
     model: &Model,
     set: &TexelSet,
@@ -123,25 +146,31 @@ pub fn bake_layer(
     layer_index: u64,
     quantities: &[Quantity],
     draw: &Draw,
-    needed: Option<&[bool]>,
     scratch: &mut Scratch,
 ) -> LayerMaps {
-    let (w, size) = (set.width as usize, (set.width * set.height) as usize);
+    bake_band(model, set, &LayerSetup::new(model, layer, layer_index, quantities, draw), quantities, draw, scratch)
+}
+
+/// Bakes one layer into pixel planes of the quantities asked for, covering the rows of `set`
+/// (a band or the whole atlas); nothing is computed for the other quantities.
+pub fn bake_band(
+    model: &Model,
+    set: &TexelSet,
+    setup: &LayerSetup,
+    quantities: &[Quantity],
+    draw: &Draw,
+    scratch: &mut Scratch,
+) -> LayerMaps {
+    let w = set.width as usize;
+    let offset = set.rows.start as usize * w;
+    let size = set.rows.len() * w;
     let want_sparkles = quantities.iter().any(|q| !q.is_mean());
     let want_mean = quantities.iter().any(|q| q.is_mean());
     if scratch.0.len() != quantities.len() || scratch.0.first().is_some_and(|p| p.len() != size) {
         scratch.0 = quantities.iter().map(|_| vec![0.0f32; size]).collect();
     }
     let planes = &mut scratch.0;
-    let table = match (layer.light, layer.view) {
-        (Light::Directional { to_light, radius }, View::Distant(to_view))
-            if draw.flakes == Flakes::Independent || !want_sparkles =>
-        {
-            NormalTable::new(model, to_light, to_view, radius.rad(), draw.double_sided)
-        }
-        _ => None,
-    };
-    let table = table.as_ref();
+    let (layer, layer_index, table) = (&setup.layer, setup.index, setup.table.as_ref());
     // Texels are sorted by pixel, so a band of rows owns a contiguous run of texels and a
     // disjoint slice of every plane: bands bake in parallel without sharing anything.
     let band = BAND_ROWS * w;
@@ -151,16 +180,17 @@ pub fn bake_layer(
             bands[b].push(chunk);
         }
     }
+    let cells = set.cells();
     let stats = bands
         .into_par_iter()
         .enumerate()
         .map(|(b, mut slices)| {
-            let (lo, hi) = ((b * band) as u32, ((b + 1) * band) as u32);
-            let first = set.texels.partition_point(|t| t.pixel < lo);
-            let last = set.texels.partition_point(|t| t.pixel < hi);
+            let (lo, hi) = ((offset + b * band) as u32, (offset + (b + 1) * band) as u32);
+            let first = cells.partition_point(|t| t.pixel < lo);
+            let last = cells.partition_point(|t| t.pixel < hi);
             let (mut sparkles, mut max_expected, mut clamped, mut central) = (0.0f64, 0.0f64, 0u64, 0u64);
             let mut memo = None;
-            let band = &set.texels[first..last];
+            let band = &cells[first..last];
             for (i, t) in band.iter().enumerate() {
                 let at = (t.pixel - lo) as usize;
                 // A texel sharing its neighbour's normal lies on a flat triangle: one exact
@@ -168,10 +198,7 @@ pub fn bake_layer(
                 let flat =
                     (i > 0 && band[i - 1].normal == t.normal) || band.get(i + 1).is_some_and(|n| n.normal == t.normal);
                 let table = table.filter(|_| !flat);
-                let value = match needed {
-                    Some(n) if !n[first + i] => None,
-                    _ => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut memo),
-                };
+                let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut memo);
                 let Some((v, expected, clt)) = value else {
                     slices.iter_mut().for_each(|s| s[at] = 0.0);
                     continue;
@@ -188,9 +215,21 @@ pub fn bake_layer(
             (sparkles, max_expected, clamped, central)
         })
         .collect::<Vec<_>>();
-    for plane in planes.iter_mut() {
-        for &(pix, src) in &set.gutter {
-            plane[pix as usize] = plane[set.texels[src as usize].pixel as usize];
+    // Gutter pixels repeat their cell; a cell outside the band's rows is evaluated again (its
+    // stream is keyed by its pixel, so it draws the same).
+    for &(pix, src) in &set.gutter {
+        let at = pix as usize - offset;
+        let t = &set.texels[src as usize];
+        if set.core.contains(&(src as usize)) {
+            for plane in planes.iter_mut() {
+                plane[at] = plane[t.pixel as usize - offset];
+            }
+        } else {
+            let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut None);
+            let v = value.map_or([0.0; 7], |v| v.0);
+            for (plane, q) in planes.iter_mut().zip(quantities) {
+                plane[at] = v[*q as usize];
+            }
         }
     }
     LayerMaps {

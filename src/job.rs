@@ -3,15 +3,18 @@
 //! layers out in files, and joins shards baked elsewhere.
 
 use std::fmt;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::bake::{self, Draw, Flakes, Layer, Light, Quantity, View};
+use rayon::prelude::*;
+
+use crate::bake::{self, Draw, Flakes, Layer, LayerSetup, Light, Quantity, View};
 use crate::config::ParamError;
 use crate::mesh::{self, MeshError};
-use crate::output::{self, Channel, HALF_MAX, Samples, WriteError};
+use crate::output::{self, Channel, EncodedRows, ExrWriter, HALF_MAX, Samples, WriteError};
 use crate::paint::Paint;
-use crate::raster::{self, TexelSet};
+use crate::raster::{self, Rasterizer, TexelSet};
 use crate::scene::Options;
 use crate::sparkle::{FlakeGrid, Model, Settings};
 use crate::unwrap::{self, UnwrapError, UvMesh, UvMode};
@@ -306,12 +309,17 @@ impl Clock {
     }
 }
 
-/// The stages up to the texel set, shared by every layer (and by merging).
+/// The stages up to the rasteriser, shared by every layer (and by merging).
 struct Prepared {
     model: Model,
     uv_mesh: UvMesh,
-    texels: TexelSet,
+    raster: Rasterizer,
+    /// The UVs are the mesh's own: overlaps are reported.
+    existing_uvs: bool,
 }
+
+/// Resolution at which `--uv auto` measures how much a mesh's own UVs overlap.
+const OVERLAP_PROBE: u32 = 512;
 
 fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Prepared, BakeError> {
     let model = Model::new(&job.paint, job.settings)?;
@@ -330,43 +338,50 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
     }
     clock.lap(summary, "load");
     let unwrap_err = |error| BakeError::Unwrap { path: job.mesh.clone(), error };
-    let xatlas = |summary: &mut Summary, clock: &mut Clock| -> Result<(UvMesh, TexelSet), BakeError> {
-        let m = unwrap::unwrap(&mesh, job.resolution, job.padding).map_err(unwrap_err)?;
-        clock.lap(summary, "unwrap");
-        let set = raster::rasterize(&m, job.resolution, job.gutter);
-        Ok((m, set))
-    };
-    let (uv_mesh, texels) = match job.uv {
-        UvMode::Xatlas => xatlas(summary, clock)?,
+    let xatlas = || unwrap::unwrap(&mesh, job.resolution, job.padding).map_err(unwrap_err);
+    let (uv_mesh, existing_uvs) = match job.uv {
+        UvMode::Xatlas => (xatlas()?, false),
         UvMode::Existing | UvMode::Auto => match unwrap::existing(&mesh) {
             Ok(m) => {
-                clock.lap(summary, "unwrap");
-                let set = raster::rasterize(&m, job.resolution, job.gutter);
-                // Overlapping UVs cannot hold one sparkle per surface point.
-                if job.uv == UvMode::Auto && set.overlapping * 200 > set.texels.len() {
+                // Overlapping UVs cannot hold one sparkle per surface point; the overlap is a
+                // fraction of the atlas, which a coarse raster measures well enough.
+                let probe =
+                    (job.uv == UvMode::Auto).then(|| raster::rasterize(&m, job.resolution.min(OVERLAP_PROBE), 0));
+                if probe.is_some_and(|p| p.overlapping * 200 > p.texels.len()) {
                     summary.warnings.push("the mesh's UVs overlap; unwrapped with xatlas instead".into());
-                    xatlas(summary, clock)?
+                    (xatlas()?, false)
                 } else {
-                    if set.overlapping > 0 {
-                        summary.warnings.push(format!(
-                            "{} texel centres are covered by overlapping UVs (the first triangle wins); use --uv xatlas for a unique atlas",
-                            set.overlapping
-                        ));
-                    }
-                    (m, set)
+                    (m, true)
                 }
             }
             Err(e) if job.uv == UvMode::Existing => return Err(unwrap_err(e)),
-            Err(_) => xatlas(summary, clock)?,
+            Err(_) => (xatlas()?, false),
         },
     };
-    clock.lap(summary, "raster");
-    if texels.texels.is_empty() {
-        return Err(unwrap_err(UnwrapError::Xatlas("no texel centre is covered; raise --resolution".into())));
+    clock.lap(summary, "unwrap");
+    let raster = Rasterizer::new(&uv_mesh, job.resolution, job.gutter);
+    Ok(Prepared { model, uv_mesh, raster, existing_uvs })
+}
+
+/// After the pass over the atlas: refuse an atlas without cells, warn about small texels and
+/// overlapping UVs.
+fn check_cells(
+    job: &BakeJob,
+    prepared: &Prepared,
+    summary: &mut Summary,
+    area_m2: f64,
+    overlapping: usize,
+) -> Result<(), BakeError> {
+    if summary.texels == 0 {
+        if job.shard.is_some() {
+            return Ok(()); // a shard's rows may be empty; the whole bake is checked unsharded
+        }
+        return Err(BakeError::Unwrap {
+            path: job.mesh.clone(),
+            error: UnwrapError::Xatlas("no texel centre is covered; raise --resolution".into()),
+        });
     }
-    summary.texels = texels.texels.len();
-    summary.gutter_texels = texels.gutter.len();
-    summary.texel_mm = (texels.area_m2() / texels.texels.len() as f64).sqrt() * 1e3;
+    summary.texel_mm = (area_m2 / summary.texels as f64).sqrt() * 1e3;
     if summary.texel_mm * 1e-3 < 10.0 * job.paint.flake_diameter_m {
         summary.warnings.push(format!(
             "texels are {:.3} mm, less than ten flake diameters ({:.3} mm): the model treats a cell as much larger than a flake; lower --resolution",
@@ -374,12 +389,17 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
             10.0 * job.paint.flake_diameter_m * 1e3
         ));
     }
-    Ok(Prepared { model, uv_mesh, texels })
+    if prepared.existing_uvs && overlapping > 0 {
+        summary.warnings.push(format!(
+            "{overlapping} texel centres are covered by overlapping UVs (the first triangle wins); use --uv xatlas for a unique atlas"
+        ));
+    }
+    Ok(())
 }
 
 /// Which layers, and which atlas rows, a shard bakes: layers round-robin when there are at
 /// least as many layers as shards, else bands of rows of every layer.
-fn shard_part(job: &BakeJob) -> (Vec<usize>, Option<(u32, u32)>) {
+fn shard_part(job: &BakeJob) -> (Vec<usize>, Option<Range<u32>>) {
     let all: Vec<usize> = (0..job.layers.len()).collect();
     match job.shard {
         None => (all, None),
@@ -388,28 +408,50 @@ fn shard_part(job: &BakeJob) -> (Vec<usize>, Option<(u32, u32)>) {
         }
         Some(s) => {
             let h = job.resolution as u64;
-            let rows =
-                ((s.index as u64 * h / s.count as u64) as u32, ((s.index as u64 + 1) * h / s.count as u64) as u32);
+            let rows = (s.index as u64 * h / s.count as u64) as u32..((s.index as u64 + 1) * h / s.count as u64) as u32;
             (all, Some(rows))
         }
     }
 }
 
-/// Memory a bake needs at its peak, bytes: the texel set and owner map, the scratch planes, and
-/// the layers held until they are written (one with the `files` layout), twice over for the
-/// encoded file.
+/// Atlas rows per band of the pass: a multiple of the EXR block height, small enough that a
+/// band's texels and planes stay in cache.
+const PASS_ROWS: u32 = 64;
+
+/// The bands of the pass: rows cut every [`PASS_ROWS`] and at the ends of a shard's rows.
+fn pass_bands(resolution: u32, shard_rows: Option<&Range<u32>>) -> Vec<Range<u32>> {
+    let mut cuts: Vec<u32> = (0..resolution).step_by(PASS_ROWS as usize).chain([resolution]).collect();
+    if let Some(r) = shard_rows {
+        cuts.extend([r.start, r.end]);
+    }
+    cuts.sort_unstable();
+    cuts.dedup();
+    cuts.windows(2).map(|w| w[0]..w[1]).collect()
+}
+
+/// Memory a bake needs at its peak, bytes: every output's compressed blocks, kept until the
+/// metadata is known (at most the raw size: ZIP grows incompressible data by well under 1 %),
+/// and the bands in flight.
 pub fn estimate_memory(job: &BakeJob) -> u64 {
     let pixels = job.resolution as u64 * job.resolution as u64;
-    let quantities = job.channels.quantities().len() as u64 + 1;
+    let quantities = job.channels.quantities().len() as u64;
     let sample = if job.half { 2 } else { 4 };
-    let held = match (job.layout, job.shard) {
-        (Layout::Files, None) => 1,
-        _ => shard_part(job).0.len() as u64,
+    let layers = shard_part(job).0.len() as u64;
+    let coverage = u64::from(job.channels.coverage);
+    let channel_planes = match (job.layout, job.shard) {
+        (Layout::Grid, None) => {
+            let (cols, rows) = grid_shape(job.layers.len());
+            (cols * rows) as u64 * 4 * 2
+        }
+        (_, Some(_)) => layers * quantities,
+        (Layout::Files, None) => layers * (quantities + coverage),
+        (Layout::Layers, None) => layers * quantities + coverage,
     };
-    let texel_set = pixels * (std::mem::size_of::<crate::raster::Texel>() as u64 + 4 + 17);
-    let layers = held * pixels * quantities * sample * 2;
-    let grid = if job.layout == Layout::Grid { held * pixels * 4 * sample * 2 } else { 0 };
-    texel_set + pixels * quantities * 4 + layers + grid
+    let outputs = pixels * channel_planes * sample * 101 / 100;
+    let band_pixels = ((PASS_ROWS + 2 * job.gutter) as u64 * job.resolution as u64).min(pixels);
+    let per_band = band_pixels * (std::mem::size_of::<crate::raster::Texel>() as u64 + 5)
+        + band_pixels * (quantities * 4 + layers * quantities * sample) * 2;
+    outputs + 2 * rayon::current_num_threads() as u64 * per_band
 }
 
 /// Half of the physical memory (from /proc/meminfo), or 8 GiB where that cannot be read.
@@ -428,10 +470,10 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
 /// Where a bake is, for a progress display.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Progress {
-    /// The per-mesh stages (load, unwrap, raster) are done.
+    /// The per-mesh stages (load, unwrap) are done.
     Prepared,
-    /// Layer `done` of `of` is baked.
-    Layer { done: usize, of: usize },
+    /// Rows `done` of `of` are baked (every layer of them).
+    Rows { done: u32, of: u32 },
 }
 
 /// [`run`], telling `observe` as each stage ends.
@@ -443,7 +485,7 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
             "--max-memory",
             "",
             format!(
-                "the bake needs about {:.1} GiB, more than the limit of {:.1} GiB; use --layout files (one layer in memory at a time), --shard I/N, a lower --resolution, or raise --max-memory",
+                "the bake needs about {:.1} GiB, more than the limit of {:.1} GiB; use --shard I/N, fewer --channels, a lower --resolution, or raise --max-memory",
                 gib(need),
                 gib(job.max_memory)
             ),
@@ -453,52 +495,17 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
     let mut summary = Summary::default();
     let mut clock = Clock(Instant::now());
     let prepared = prepare(job, &mut summary, &mut clock)?;
-    let set = &prepared.texels;
+    observe(Progress::Prepared);
     let (layer_ids, rows) = shard_part(job);
-    let needed = rows.map(|(a, b)| rows_needed(set, a, b));
     let quantities = job.channels.quantities();
     let draw = job.draw();
-    let mut scratch = bake::Scratch::default();
-    let streaming = job.layout == Layout::Files && job.shard.is_none();
-    let mut planes: Vec<Vec<Channel>> = Vec::new();
-    observe(Progress::Prepared);
-    for (done, &i) in layer_ids.iter().enumerate() {
-        let layer = &job.layers[i].layer;
-        let maps = bake::bake_layer(
-            &prepared.model,
-            set,
-            layer,
-            i as u64,
-            &quantities,
-            &draw,
-            needed.as_deref(),
-            &mut scratch,
-        );
-        summary.layers.push(LayerStats {
-            sparkles: maps.sparkles,
-            max_expected: maps.max_expected,
-            clamped: maps.clamped,
-            central_limit: maps.central_limit,
-        });
-        let mut p: Vec<Channel> =
-            maps.planes.into_iter().map(|(q, values)| Channel { name: q.name().to_string(), values }).collect();
-        if let Some((a, b)) = rows {
-            keep_rows(&mut p, set.width, a, b);
-        }
-        if streaming {
-            // Each layer goes to its own file as soon as it is baked: memory stays one layer.
-            let path = layer_file(&job.out, &job.layers[i].name);
-            let keep = planes.is_empty().then(|| p.clone()); // the first layer, for the preview
-            let bytes = encode(set, with_coverage(set, job, p), &metadata(job, &summary, Some(i)))?;
-            output::write_atomic(&path, &bytes)?;
-            summary.files.push(path);
-            planes.extend(keep);
-        } else {
-            planes.push(p);
-        }
-        observe(Progress::Layer { done: done + 1, of: layer_ids.len() });
-    }
-    clock.lap(&mut summary, "bake");
+    let setups: Vec<LayerSetup> = layer_ids
+        .iter()
+        .map(|&i| LayerSetup::new(&prepared.model, &job.layers[i].layer, i as u64, &quantities, &draw))
+        .collect();
+    let source = Source::Bake { draw, setups: &setups };
+    let files = plan(job, &layer_ids)?;
+    let outcome = pass(job, &prepared, &layer_ids, rows.as_ref(), &source, files, &mut summary, &mut clock, observe)?;
     for (l, stats) in summary.layers.iter().enumerate() {
         if stats.clamped > 0 {
             summary.warnings.push(format!(
@@ -507,54 +514,368 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
             ));
         }
     }
-    if let Some(shard) = job.shard {
-        write_shard(job, &prepared, shard, &layer_ids, rows, planes, &mut summary)?;
-    } else {
-        write_outputs(job, &prepared, planes, &mut summary)?;
-    }
+    finish(job, &prepared, &layer_ids, rows, outcome, &mut summary)?;
     clock.lap(&mut summary, "write");
     Ok(summary)
 }
 
-/// Texels whose values a band of rows shows: its cells and the cells its gutter repeats.
-fn rows_needed(set: &TexelSet, a: u32, b: u32) -> Vec<bool> {
-    let in_rows = |pix: u32| (a..b).contains(&(pix / set.width));
-    let mut needed: Vec<bool> = set.texels.iter().map(|t| in_rows(t.pixel)).collect();
-    for &(pix, src) in &set.gutter {
-        if in_rows(pix) {
-            needed[src as usize] = true;
+/// Where the values of a band's layers come from.
+enum Source<'a> {
+    /// Baked here.
+    Bake { draw: Draw, setups: &'a [LayerSetup] },
+    /// Read from shards: every layer of the job, its planes in quantity order.
+    Shards(&'a [Vec<Channel>]),
+}
+
+/// One output EXR of the pass.
+struct OutFile {
+    path: PathBuf,
+    writer: ExrWriter,
+    content: Content,
+    /// The layer whose file this is (the `files` layout): its metadata names only it.
+    layer: Option<usize>,
+}
+
+enum Content {
+    /// The coverage channel when asked for, then the quantities of the pass layers listed.
+    Channels { coverage: bool, layers: Vec<usize> },
+    /// The pass layers as tiles of a grid: three quantities as R, G, B, and the coverage as A.
+    Grid { quantities: [Quantity; 3] },
+}
+
+/// The EXR files of a bake of `layers` (job layer ids), with their channels.
+fn plan(job: &BakeJob, layers: &[usize]) -> Result<Vec<OutFile>, BakeError> {
+    let quantities = job.channels.quantities();
+    let (w, h) = (job.resolution, job.resolution);
+    let names = |coverage: bool, ks: &[usize], prefixed: bool| -> Vec<String> {
+        let mut v: Vec<String> = Vec::new();
+        if coverage {
+            v.push("A".into());
+        }
+        for &k in ks {
+            let prefix = if prefixed { format!("{}.", job.layers[layers[k]].name) } else { String::new() };
+            v.extend(quantities.iter().map(|q| format!("{prefix}{}", q.name())));
+        }
+        v
+    };
+    let file = |path: PathBuf, width: u32, height: u32, names: Vec<String>, content: Content, layer: Option<usize>| {
+        let writer = ExrWriter::new(width, height, &names, job.half)
+            .map_err(|reason| BakeError::Write(WriteError { path: path.clone(), reason }))?;
+        Ok(OutFile { path, writer, content, layer })
+    };
+    let all: Vec<usize> = (0..layers.len()).collect();
+    if job.shard.is_some() {
+        let n = names(false, &all, true);
+        return Ok(vec![file(job.out.clone(), w, h, n, Content::Channels { coverage: false, layers: all }, None)?]);
+    }
+    match job.layout {
+        Layout::Layers => {
+            let n = names(job.channels.coverage, &all, layers.len() > 1);
+            let content = Content::Channels { coverage: job.channels.coverage, layers: all };
+            Ok(vec![file(job.out.clone(), w, h, n, content, None)?])
+        }
+        Layout::Files => all
+            .iter()
+            .map(|&k| {
+                let path = layer_file(&job.out, &job.layers[layers[k]].name);
+                let content = Content::Channels { coverage: job.channels.coverage, layers: vec![k] };
+                file(path, w, h, names(job.channels.coverage, &[k], false), content, Some(layers[k]))
+            })
+            .collect(),
+        Layout::Grid => {
+            let (cols, rows) = grid_shape(layers.len());
+            let (gw, gh) = (cols as u32 * w, rows as u32 * h);
+            let rgba: Vec<String> = ["R", "G", "B", "A"].map(String::from).to_vec();
+            let mut files = Vec::new();
+            if job.channels.rgb.iter().any(|&c| c) {
+                let content = Content::Grid { quantities: [Quantity::R, Quantity::G, Quantity::B] };
+                files.push(file(job.out.clone(), gw, gh, rgba.clone(), content, None)?);
+            }
+            if job.channels.mean.iter().any(|&c| c) {
+                let content = Content::Grid { quantities: [Quantity::MeanR, Quantity::MeanG, Quantity::MeanB] };
+                files.push(file(sibling(&job.out, "mean.exr"), gw, gh, rgba, content, None)?);
+            }
+            Ok(files)
         }
     }
-    needed
 }
 
-fn keep_rows(planes: &mut [Channel], width: u32, a: u32, b: u32) {
-    for p in planes {
-        p.values.zero_outside((a * width) as usize..(b * width) as usize);
+/// What one band of the pass produced.
+struct BandOut {
+    rows: Range<u32>,
+    encoded: Vec<(usize, EncodedRows)>,
+    stats: Vec<LayerStats>,
+    texels: usize,
+    gutter: usize,
+    area_m2: f64,
+    overlapping: usize,
+    /// Box sums of the preview rows the band touches (R, G, B, mean.G), from preview row `.0`.
+    preview: Option<(usize, Vec<[f32; 4]>)>,
+    /// CPU seconds spent rasterising, baking and compressing.
+    cpu: [f64; 3],
+}
+
+/// What the pass leaves for writing.
+struct Outcome {
+    files: Vec<OutFile>,
+    preview: Option<Preview>,
+}
+
+/// The preview image being summed, [`PREVIEW_MAX`] pixels on a side at most.
+struct Preview {
+    /// Atlas texels per preview pixel side.
+    k: usize,
+    w: usize,
+    h: usize,
+    sums: Vec<[f32; 4]>,
+}
+
+/// The pass over the atlas: band by band (bands in parallel), rasterise, bake every layer,
+/// and compress the files' blocks; nothing of the whole atlas is held but compressed blocks.
+#[allow(clippy::too_many_arguments)]
+fn pass(
+    job: &BakeJob,
+    prepared: &Prepared,
+    layers: &[usize],
+    shard_rows: Option<&Range<u32>>,
+    source: &Source,
+    mut files: Vec<OutFile>,
+    summary: &mut Summary,
+    clock: &mut Clock,
+    observe: &mut dyn FnMut(Progress),
+) -> Result<Outcome, BakeError> {
+    let started = Instant::now();
+    let quantities = job.channels.quantities();
+    let (w, h) = (job.resolution as usize, job.resolution as usize);
+    let has = |q: Quantity| quantities.contains(&q);
+    let preview_on =
+        job.shard.is_none() && [Quantity::R, Quantity::G, Quantity::B, Quantity::MeanG].into_iter().all(has);
+    let mut preview = preview_on.then(|| {
+        let k = w.div_ceil(PREVIEW_MAX).max(1);
+        Preview { k, w: w / k, h: h / k, sums: vec![[0.0; 4]; (w / k) * (h / k)] }
+    });
+    let preview_k = preview.as_ref().map(|p| (p.k, p.w, p.h));
+    let mut cpu = [0.0f64; 3];
+    let (mut area_m2, mut overlapping) = (0.0f64, 0usize);
+    summary.layers = vec![LayerStats::default(); layers.len()];
+    let bands = pass_bands(job.resolution, shard_rows);
+    let task = |rows: &Range<u32>, scratch: &mut bake::Scratch, files: &[OutFile]| -> Result<BandOut, BakeError> {
+        let t0 = Instant::now();
+        let active = shard_rows.is_none_or(|r| r.start <= rows.start && rows.end <= r.end);
+        let set = if active {
+            prepared.raster.band(rows.clone())
+        } else {
+            TexelSet { width: job.resolution, height: job.resolution, rows: rows.clone(), ..TexelSet::default() }
+        };
+        let t1 = Instant::now();
+        let mut stats = Vec::with_capacity(layers.len());
+        let maps: Vec<Vec<(Quantity, Samples)>> = match source {
+            Source::Bake { draw, setups } => setups
+                .iter()
+                .map(|setup| {
+                    let m = bake::bake_band(&prepared.model, &set, setup, &quantities, draw, scratch);
+                    stats.push(LayerStats {
+                        sparkles: m.sparkles,
+                        max_expected: m.max_expected,
+                        clamped: m.clamped,
+                        central_limit: m.central_limit,
+                    });
+                    m.planes
+                })
+                .collect(),
+            Source::Shards(planes) => {
+                let range = rows.start as usize * w..rows.end as usize * w;
+                layers
+                    .iter()
+                    .map(|&i| {
+                        quantities.iter().zip(&planes[i]).map(|(&q, c)| (q, c.values.slice(range.clone()))).collect()
+                    })
+                    .collect()
+            }
+        };
+        let t2 = Instant::now();
+        let coverage = {
+            let mut v = vec![0.0f32; rows.len() * w];
+            let offset = rows.start as usize * w;
+            for t in set.cells() {
+                v[t.pixel as usize - offset] = t.coverage;
+            }
+            Samples::from_f32(&v, job.half)
+        };
+        let mut encoded = Vec::new();
+        for (f, file) in files.iter().enumerate() {
+            let err = |reason| BakeError::Write(WriteError { path: file.path.clone(), reason });
+            match &file.content {
+                Content::Channels { coverage: with_coverage, layers: ks } => {
+                    let mut planes: Vec<&Samples> = Vec::new();
+                    if *with_coverage {
+                        planes.push(&coverage);
+                    }
+                    for &k in ks {
+                        planes.extend(maps[k].iter().map(|(_, s)| s));
+                    }
+                    encoded.push((f, file.writer.encode(rows.start as usize, &planes).map_err(err)?));
+                }
+                Content::Grid { quantities: group } => {
+                    let (cols, grid_rows) = grid_shape(layers.len());
+                    let n = rows.len();
+                    for ty in 0..grid_rows {
+                        let mut tiles: Vec<Samples> = (0..4).map(|_| Samples::zeros(cols * w * n, job.half)).collect();
+                        for tx in 0..cols {
+                            let Some(m) = maps.get(ty * cols + tx) else { continue };
+                            let sources = group.map(|g| m.iter().find(|(q, _)| *q == g).map(|(_, s)| s));
+                            for (tile, src) in tiles.iter_mut().zip(sources.into_iter().chain([Some(&coverage)])) {
+                                let Some(src) = src else { continue };
+                                for y in 0..n {
+                                    tile.copy_from(y * cols * w + tx * w, src, y * w, w).map_err(err)?;
+                                }
+                            }
+                        }
+                        let planes: Vec<&Samples> = tiles.iter().collect();
+                        let y0 = ty * h + rows.start as usize;
+                        encoded.push((f, file.writer.encode(y0, &planes).map_err(err)?));
+                    }
+                }
+            }
+        }
+        let preview = preview_k.map(|(k, pw, ph)| {
+            let first = maps[0].iter();
+            let get =
+                |q: Quantity| first.clone().find(|(p, _)| *p == q).map(|(_, s)| s).expect("preview quantities baked");
+            let planes = [get(Quantity::R), get(Quantity::G), get(Quantity::B), get(Quantity::MeanG)];
+            let p0 = rows.start as usize / k;
+            let p1 = ((rows.end as usize).div_ceil(k)).min(ph).max(p0);
+            let mut sums = vec![[0.0f32; 4]; (p1 - p0) * pw];
+            let scale = 1.0 / (k * k) as f32;
+            for y in rows.start as usize..rows.end as usize {
+                let py = y / k;
+                if py >= ph {
+                    break;
+                }
+                let row = (y - rows.start as usize) * w;
+                for px in 0..pw {
+                    let s = &mut sums[(py - p0) * pw + px];
+                    for (c, plane) in planes.iter().enumerate() {
+                        s[c] += (0..k).map(|i| plane.get(row + px * k + i)).sum::<f32>() * scale;
+                    }
+                }
+            }
+            (p0, sums)
+        });
+        let t3 = Instant::now();
+        Ok(BandOut {
+            rows: rows.clone(),
+            encoded,
+            stats,
+            texels: set.cells().len(),
+            gutter: set.gutter.len(),
+            area_m2: set.area_m2(),
+            overlapping: set.overlapping,
+            preview,
+            cpu: [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()],
+        })
+    };
+    // A window of bands at a time: enough to keep every thread busy, few enough that the
+    // uncompressed bands in flight stay small.
+    let window = 2 * rayon::current_num_threads();
+    for group in bands.chunks(window) {
+        let outs: Vec<Result<BandOut, BakeError>> =
+            group.par_iter().map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files)).collect();
+        for out in outs {
+            let out = out?;
+            for (f, rows) in out.encoded {
+                let file = &mut files[f];
+                file.writer.add(rows).map_err(|reason| WriteError { path: file.path.clone(), reason })?;
+            }
+            for (total, s) in summary.layers.iter_mut().zip(&out.stats) {
+                total.sparkles += s.sparkles;
+                total.max_expected = total.max_expected.max(s.max_expected);
+                total.clamped += s.clamped;
+                total.central_limit += s.central_limit;
+            }
+            summary.texels += out.texels;
+            summary.gutter_texels += out.gutter;
+            area_m2 += out.area_m2;
+            overlapping += out.overlapping;
+            if let (Some(p), Some((p0, sums))) = (preview.as_mut(), out.preview) {
+                for (dst, src) in p.sums[p0 * p.w..].iter_mut().zip(sums) {
+                    for c in 0..4 {
+                        dst[c] += src[c];
+                    }
+                }
+            }
+            for c in 0..3 {
+                cpu[c] += out.cpu[c];
+            }
+            observe(Progress::Rows { done: out.rows.end, of: job.resolution });
+        }
     }
-}
-
-fn coverage_plane(set: &TexelSet, half: bool) -> Channel {
-    let mut values = vec![0.0f32; (set.width * set.height) as usize];
-    for t in &set.texels {
-        values[t.pixel as usize] = t.coverage;
+    check_cells(job, prepared, summary, area_m2, overlapping)?;
+    // The three stages run fused on every thread: their wall time is split in proportion to
+    // the CPU time each took.
+    let wall = started.elapsed().as_secs_f64();
+    let total: f64 = cpu.iter().sum::<f64>().max(1e-12);
+    for (name, c) in ["raster", "bake", "compress"].into_iter().zip(cpu) {
+        summary.stages.push((name, wall * c / total));
     }
-    Channel { name: "A".into(), values: Samples::from_f32(&values, half) }
+    clock.0 = Instant::now();
+    Ok(Outcome { files, preview })
 }
 
-fn with_coverage(set: &TexelSet, job: &BakeJob, mut planes: Vec<Channel>) -> Vec<Channel> {
-    if job.channels.coverage {
-        planes.push(coverage_plane(set, job.half));
+/// Writes the EXRs with their metadata, and (for a whole bake) the mesh, the preview and the
+/// sidecar.
+fn finish(
+    job: &BakeJob,
+    prepared: &Prepared,
+    layer_ids: &[usize],
+    rows: Option<Range<u32>>,
+    outcome: Outcome,
+    summary: &mut Summary,
+) -> Result<(), BakeError> {
+    let mut out: Vec<(PathBuf, Vec<u8>)> = Vec::new();
+    if let Some(shard) = job.shard {
+        let stats: Vec<serde_json::Value> = summary
+            .layers
+            .iter()
+            .map(|s| serde_json::json!([s.sparkles, s.max_expected, s.clamped, s.central_limit]))
+            .collect();
+        let meta = serde_json::json!({
+            "scene": record(job),
+            "shard": {"index": shard.index, "count": shard.count, "layers": layer_ids, "rows": rows.map(|r| [r.start, r.end])},
+            "layer_stats": stats,
+        })
+        .to_string();
+        for f in outcome.files {
+            let bytes = f.writer.finish(&meta).map_err(|reason| WriteError { path: f.path.clone(), reason })?;
+            out.push((f.path, bytes));
+        }
+    } else {
+        let name = job.mesh.file_stem().map_or("mesh".into(), |s| s.to_string_lossy().into_owned());
+        out.push((sibling(&job.out, "glb"), output::encode_glb(&prepared.uv_mesh, &name)));
+        if let Some(p) = outcome.preview {
+            let channel = |c: usize| p.sums.iter().map(|s| s[c]).collect::<Vec<f32>>();
+            let (r, g, b, mean) = (channel(0), channel(1), channel(2), channel(3));
+            let white = mean.iter().copied().fold(0.0f32, f32::max);
+            let png = output::encode_png(p.w as u32, p.h as u32, [&r, &g, &b], if white > 0.0 { white } else { 1.0 })
+                .map_err(|reason| WriteError { path: sibling(&job.out, "png"), reason })?;
+            out.push((sibling(&job.out, "png"), png));
+        }
+        let meta = metadata(job, summary, None);
+        out.push((sibling(&job.out, "json"), meta.clone().into_bytes()));
+        for f in outcome.files {
+            let meta = match f.layer {
+                Some(i) => metadata(job, summary, Some(i)),
+                None => meta.clone(),
+            };
+            let bytes = f.writer.finish(&meta).map_err(|reason| WriteError { path: f.path.clone(), reason })?;
+            out.push((f.path, bytes));
+        }
     }
-    planes
-}
-
-fn encode(set: &TexelSet, channels: Vec<Channel>, metadata: &str) -> Result<Vec<u8>, WriteError> {
-    encode_sized(set.width, set.height, channels, metadata, Path::new("exr"))
-}
-
-fn encode_sized(w: u32, h: u32, channels: Vec<Channel>, metadata: &str, path: &Path) -> Result<Vec<u8>, WriteError> {
-    output::encode_exr(w, h, channels, metadata).map_err(|reason| WriteError { path: path.to_path_buf(), reason })
+    for (path, bytes) in out {
+        output::write_atomic(&path, &bytes)?;
+        summary.files.push(path);
+    }
+    Ok(())
 }
 
 /// `X.exr` → `X.<layer>.exr`.
@@ -567,106 +888,6 @@ pub fn layer_file(out: &Path, layer: &str) -> PathBuf {
 fn grid_shape(n: usize) -> (usize, usize) {
     let cols = (n as f64).sqrt().ceil() as usize;
     (cols, n.div_ceil(cols))
-}
-
-/// Writes the final layout, the mesh, the preview and the sidecar.
-fn write_outputs(
-    job: &BakeJob,
-    prepared: &Prepared,
-    planes: Vec<Vec<Channel>>,
-    summary: &mut Summary,
-) -> Result<(), BakeError> {
-    let set = &prepared.texels;
-    let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
-    let name = job.mesh.file_stem().map_or("mesh".into(), |s| s.to_string_lossy().into_owned());
-    files.push((sibling(&job.out, "glb"), output::encode_glb(&prepared.uv_mesh, &name)));
-    if let Some(png) = preview(set, planes.first().map(Vec::as_slice).unwrap_or(&[]), &job.out)? {
-        files.push((sibling(&job.out, "png"), png));
-    }
-    files.push((sibling(&job.out, "json"), metadata(job, summary, None).into_bytes()));
-    let meta = metadata(job, summary, None);
-    match job.layout {
-        Layout::Files => {} // written while baking
-        Layout::Layers => {
-            let single = job.layers.len() == 1;
-            let mut channels: Vec<Channel> = Vec::new();
-            for (l, p) in job.layers.iter().zip(planes) {
-                channels.extend(p.into_iter().map(|c| Channel {
-                    name: if single { c.name } else { format!("{}.{}", l.name, c.name) },
-                    values: c.values,
-                }));
-            }
-            files.push((job.out.clone(), encode(set, with_coverage(set, job, channels), &meta)?));
-        }
-        Layout::Grid => {
-            let (cols, rows) = grid_shape(job.layers.len());
-            let (w, h) = (set.width as usize, set.height as usize);
-            let coverage = coverage_plane(set, job.half);
-            let tile = |group: [&str; 3]| -> Option<Vec<Channel>> {
-                let mut out: Vec<Channel> = ["R", "G", "B", "A"]
-                    .iter()
-                    .map(|n| Channel { name: n.to_string(), values: Samples::zeros(cols * w * rows * h, job.half) })
-                    .collect();
-                let mut any = false;
-                for (l, p) in planes.iter().enumerate() {
-                    let (tx, ty) = (l % cols, l / cols);
-                    let sources: Vec<Option<&Channel>> =
-                        group.iter().map(|g| p.iter().find(|c| c.name == *g)).chain([Some(&coverage)]).collect();
-                    for (k, src) in sources.into_iter().enumerate() {
-                        let Some(src) = src else { continue };
-                        any |= k < 3;
-                        for y in 0..h {
-                            let dst = (ty * h + y) * cols * w + tx * w;
-                            out[k]
-                                .values
-                                .copy_from(dst, &src.values, y * w, w)
-                                .expect("planes of one bake share a type");
-                        }
-                    }
-                }
-                any.then_some(out)
-            };
-            let (gw, gh) = ((cols * w) as u32, (rows * h) as u32);
-            if let Some(c) = tile(["R", "G", "B"]) {
-                files.push((job.out.clone(), encode_sized(gw, gh, c, &meta, &job.out)?));
-            }
-            if let Some(c) = tile(["mean.R", "mean.G", "mean.B"]) {
-                let path = sibling(&job.out, "mean.exr");
-                files.push((path.clone(), encode_sized(gw, gh, c, &meta, &path)?));
-            }
-        }
-    }
-    for (path, bytes) in files {
-        output::write_atomic(&path, &bytes)?;
-        summary.files.push(path);
-    }
-    Ok(())
-}
-
-/// The preview PNG of the first layer, when its colour and mean channels were baked.
-/// The preview PNG of the first layer, when its colour and mean channels were baked; at most
-/// [`PREVIEW_MAX`] pixels wide, box-filtered (the mean of a luminance map is exact under it).
-fn preview(set: &TexelSet, planes: &[Channel], out: &Path) -> Result<Option<Vec<u8>>, WriteError> {
-    let k = (set.width as usize).div_ceil(PREVIEW_MAX).max(1);
-    let (w, h) = (set.width as usize / k, set.height as usize / k);
-    let find = |n: &str| {
-        planes.iter().find(|c| c.name == n).map(|c| {
-            let mut small = vec![0.0f32; w * h];
-            for (i, v) in small.iter_mut().enumerate() {
-                let (x, y) = (i % w * k, i / w * k);
-                let sum: f32 = (0..k * k).map(|j| c.values.get((y + j / k) * set.width as usize + x + j % k)).sum();
-                *v = sum / (k * k) as f32;
-            }
-            small
-        })
-    };
-    let (Some(r), Some(g), Some(b), Some(mean)) = (find("R"), find("G"), find("B"), find("mean.G")) else {
-        return Ok(None);
-    };
-    let white = mean.iter().copied().fold(0.0f32, f32::max);
-    let png = output::encode_png(w as u32, h as u32, [&r, &g, &b], if white > 0.0 { white } else { 1.0 })
-        .map_err(|reason| WriteError { path: sibling(out, "png"), reason })?;
-    Ok(Some(png))
 }
 
 /// Largest side of the preview PNG, pixels.
@@ -715,7 +936,7 @@ fn metadata(job: &BakeJob, summary: &Summary, only: Option<usize>) -> String {
                         if job.layers.len() == 1 { String::new() } else { format!("{}.", l.name) }.into()
                 }
             }
-            if let Some(s) = summary.layers.get(if only.is_some() { summary.layers.len() - 1 } else { i }) {
+            if let Some(s) = summary.layers.get(i) {
                 o["sparkles"] = s.sparkles.into();
                 o["max_expected_per_texel"] = s.max_expected.into();
                 o["clamped"] = s.clamped.into();
@@ -759,38 +980,6 @@ fn record(job: &BakeJob) -> serde_json::Value {
     serde_json::to_value(&t).expect("toml converts to json")
 }
 
-fn write_shard(
-    job: &BakeJob,
-    prepared: &Prepared,
-    shard: Shard,
-    layer_ids: &[usize],
-    rows: Option<(u32, u32)>,
-    planes: Vec<Vec<Channel>>,
-    summary: &mut Summary,
-) -> Result<(), BakeError> {
-    let set = &prepared.texels;
-    let mut channels = Vec::new();
-    for (&i, p) in layer_ids.iter().zip(planes) {
-        channels.extend(
-            p.into_iter().map(|c| Channel { name: format!("{}.{}", job.layers[i].name, c.name), values: c.values }),
-        );
-    }
-    let stats: Vec<serde_json::Value> = summary
-        .layers
-        .iter()
-        .map(|s| serde_json::json!([s.sparkles, s.max_expected, s.clamped, s.central_limit]))
-        .collect();
-    let meta = serde_json::json!({
-        "scene": record(job),
-        "shard": {"index": shard.index, "count": shard.count, "layers": layer_ids, "rows": rows.map(|(a, b)| [a, b])},
-        "layer_stats": stats,
-    });
-    let bytes = encode(set, channels, &meta.to_string())?;
-    output::write_atomic(&job.out, &bytes)?;
-    summary.files.push(job.out.clone());
-    Ok(())
-}
-
 /// Joins shard files into the outputs of the whole bake, byte-identical to baking on one
 /// machine. The scene is read from the shards' metadata; `out` names the result.
 pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
@@ -832,9 +1021,8 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
     let mut summary = Summary::default();
     let mut clock = Clock(Instant::now());
     let prepared = prepare(&job, &mut summary, &mut clock)?;
-    let set = &prepared.texels;
     let names = job.channels.layer_names();
-    let size = (set.width * set.height) as usize;
+    let size = (job.resolution as usize).pow(2);
     let mut planes: Vec<Vec<Channel>> = job
         .layers
         .iter()
@@ -842,7 +1030,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
             names.iter().map(|n| Channel { name: n.to_string(), values: Samples::zeros(size, job.half) }).collect()
         })
         .collect();
-    summary.layers = vec![LayerStats::default(); job.layers.len()];
+    let mut stats = vec![LayerStats::default(); job.layers.len()];
     for (path, image, meta) in &parts {
         let ids: Vec<usize> = meta["shard"]["layers"]
             .as_array()
@@ -854,7 +1042,11 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
         let rows = meta["shard"]["rows"]
             .as_array()
             .map(|r| (r[0].as_u64().unwrap_or(0) as usize, r[1].as_u64().unwrap_or(0) as usize));
-        let (lo, hi) = rows.map_or((0, size), |(a, b)| (a * set.width as usize, b * set.width as usize));
+        let w = job.resolution as usize;
+        let (lo, hi) = rows.map_or((0, size), |(a, b)| (a * w, b * w));
+        if lo > hi || hi > size {
+            return Err(merge_err(path, "rows out of the atlas".into()));
+        }
         for (k, &i) in ids.iter().enumerate() {
             let layer = job.layers.get(i).ok_or_else(|| merge_err(path, format!("layer {i} is not in the scene")))?;
             for plane in &mut planes[i] {
@@ -867,30 +1059,28 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
                 plane.values.copy_from(lo, src, lo, hi - lo).map_err(|e| merge_err(path, e))?;
             }
             let s = &meta["layer_stats"][k];
-            let stats = &mut summary.layers[i];
+            let stats = &mut stats[i];
             stats.sparkles += s[0].as_f64().unwrap_or(0.0);
             stats.max_expected = stats.max_expected.max(s[1].as_f64().unwrap_or(0.0));
             stats.clamped += s[2].as_u64().unwrap_or(0);
             stats.central_limit += s[3].as_u64().unwrap_or(0);
         }
     }
-    if job.layout == Layout::Files {
-        for (i, p) in planes.iter().enumerate() {
-            let path = layer_file(&job.out, &job.layers[i].name);
-            let bytes = encode(set, with_coverage(set, &job, p.clone()), &metadata_one(&job, &summary, i))?;
-            output::write_atomic(&path, &bytes)?;
-            summary.files.push(path);
-        }
-        planes.truncate(1); // only the preview needs them now
-    }
-    write_outputs(&job, &prepared, planes, &mut summary)?;
+    let layer_ids: Vec<usize> = (0..job.layers.len()).collect();
+    let files = plan(&job, &layer_ids)?;
+    let outcome = pass(
+        &job,
+        &prepared,
+        &layer_ids,
+        None,
+        &Source::Shards(&planes),
+        files,
+        &mut summary,
+        &mut clock,
+        &mut |_| {},
+    )?;
+    summary.layers = stats;
+    finish(&job, &prepared, &layer_ids, None, outcome, &mut summary)?;
     clock.lap(&mut summary, "write");
     Ok(summary)
-}
-
-/// The metadata of the file of layer `i` in the `files` layout, as the streaming bake wrote it
-/// (with the statistics of the layers up to `i`).
-fn metadata_one(job: &BakeJob, summary: &Summary, i: usize) -> String {
-    let partial = Summary { layers: summary.layers[..=i].to_vec(), ..summary.clone() };
-    metadata(job, &partial, Some(i))
 }

@@ -309,9 +309,10 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         if tty && started.elapsed().as_secs_f64() > 0.5 {
             match p {
                 job::Progress::Prepared => eprint!("\rprepared the atlas ({:.1} s)", started.elapsed().as_secs_f64()),
-                job::Progress::Layer { done, of } => {
-                    let bar = "#".repeat(done * 30 / of) + &"-".repeat(30 - done * 30 / of);
-                    eprint!("\r[{bar}] layer {done}/{of}, {:.1} s", started.elapsed().as_secs_f64());
+                job::Progress::Rows { done, of } => {
+                    let filled = (done as usize * 30).checked_div(of as usize).unwrap_or(30);
+                    let bar = "#".repeat(filled) + &"-".repeat(30 - filled);
+                    eprint!("\r[{bar}] rows {done}/{of}, {:.1} s", started.elapsed().as_secs_f64());
                 }
             }
         }

@@ -6,10 +6,7 @@ use std::fmt;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use exr::prelude::{
-    AnyChannel, AnyChannels, AttributeValue, Blocks, Compression, Encoding, FlatSamples, Image, Layer, LayerAttributes,
-    LineOrder, SmallVec, Text, WritableImage, f16,
-};
+use exr::prelude::{AttributeValue, Compression, FlatSamples, LayerAttributes, LineOrder, SmallVec, Text, f16};
 
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
@@ -120,6 +117,14 @@ impl Samples {
         }
     }
 
+    /// The values at `range`.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Samples {
+        match self {
+            Samples::F16(v) => Samples::F16(v[range].to_vec()),
+            Samples::F32(v) => Samples::F32(v[range].to_vec()),
+        }
+    }
+
     /// Zeroes every value outside `keep`.
     pub fn zero_outside(&mut self, keep: std::ops::Range<usize>) {
         match self {
@@ -158,28 +163,214 @@ pub const METADATA: &str = "sparklebake";
 /// Encodes an EXR with ZIP compression, each channel in its own sample type, and `metadata`
 /// (JSON saying how the image was made) as a text attribute of the header.
 pub fn encode_exr(width: u32, height: u32, channels: Vec<Channel>, metadata: &str) -> Result<Vec<u8>, String> {
-    let size = (width as usize, height as usize);
-    let list: Vec<AnyChannel<FlatSamples>> = channels
-        .into_iter()
-        .map(|c| {
-            let samples = match c.values {
-                Samples::F16(v) => FlatSamples::F16(v),
-                Samples::F32(v) => FlatSamples::F32(v),
-            };
-            AnyChannel::new(c.name.as_str(), samples)
+    let names: Vec<String> = channels.iter().map(|c| c.name.clone()).collect();
+    let half = channels.iter().all(|c| matches!(c.values, Samples::F16(_)));
+    if channels.iter().any(|c| matches!(c.values, Samples::F16(_)) != half) {
+        return Err("half and single floats mixed in one image".into());
+    }
+    let mut writer = ExrWriter::new(width, height, &names, half)?;
+    let planes: Vec<&Samples> = channels.iter().map(|c| &c.values).collect();
+    let rows = writer.encode(0, &planes)?;
+    writer.add(rows)?;
+    writer.finish(metadata)
+}
+
+/// Lines of a ZIP block.
+const BLOCK_LINES: usize = 16;
+
+/// An EXR written a band of rows at a time. [`ExrWriter::encode`] compresses the ZIP blocks
+/// (16 lines) that its rows cover on the caller's thread, so bands compress in parallel; the
+/// blocks are kept compressed until [`ExrWriter::finish`] writes the header with the metadata,
+/// which is known only at the end of a bake. The bytes are those of the `exr` crate writing the
+/// whole image at once.
+#[derive(Debug)]
+pub struct ExrWriter {
+    width: usize,
+    height: usize,
+    /// For each channel in EXR order (sorted by name), its place in the caller's order.
+    order: Vec<usize>,
+    half: bool,
+    /// The header, with the metadata left empty until `finish` (compression does not read it).
+    headers: exr::meta::Headers,
+    chunks: Vec<Option<exr::block::chunk::Chunk>>,
+    /// Lines of the blocks that straddle two `encode` calls, per block.
+    pending: std::collections::BTreeMap<usize, Vec<Option<Vec<u8>>>>,
+    /// The compressed all-zero block of full and of last-block height.
+    zero: [std::sync::OnceLock<exr::block::chunk::Chunk>; 2],
+}
+
+/// What one [`ExrWriter::encode`] produced: compressed blocks, and the lines of blocks it covers
+/// only in part.
+#[derive(Debug, Default)]
+pub struct EncodedRows {
+    chunks: Vec<(usize, exr::block::chunk::Chunk)>,
+    lines: Vec<(usize, Vec<u8>)>,
+}
+
+impl ExrWriter {
+    /// An image of `names` channels, all half or all single floats.
+    pub fn new(width: u32, height: u32, names: &[String], half: bool) -> Result<Self, String> {
+        use exr::meta::attribute::{ChannelDescription, SampleType};
+        use exr::meta::header::Header;
+        let mut order: Vec<usize> = (0..names.len()).collect();
+        order.sort_by(|&a, &b| names[a].as_bytes().cmp(names[b].as_bytes()));
+        if order.windows(2).any(|w| names[w[0]] == names[w[1]]) {
+            return Err("two channels of the same name".into());
+        }
+        let sample = if half { SampleType::F16 } else { SampleType::F32 };
+        let mut list = SmallVec::new();
+        for &i in &order {
+            let name =
+                Text::new_or_none(&names[i]).ok_or_else(|| format!("channel name `{}` is not ascii", names[i]))?;
+            list.push(ChannelDescription::named(name, sample));
+        }
+        let size = (width as usize, height as usize);
+        let header = Header::new(Text::from(""), size, list)
+            .with_encoding(Compression::ZIP16, exr::meta::BlockDescription::ScanLines, LineOrder::Increasing)
+            .with_attributes(layer_attributes(""));
+        let blocks = (height as usize).div_ceil(BLOCK_LINES);
+        Ok(ExrWriter {
+            width: width as usize,
+            height: height as usize,
+            order,
+            half,
+            headers: SmallVec::from_vec(vec![header]),
+            chunks: vec![None; blocks],
+            pending: Default::default(),
+            zero: Default::default(),
         })
-        .collect();
+    }
+
+    /// Encodes lines `y0..y0 + n`, given one plane of `n * width` samples per channel in the
+    /// order of `names`. Blocks wholly inside are compressed (in parallel), the others' lines
+    /// kept for [`ExrWriter::add`] to complete.
+    pub fn encode(&self, y0: usize, planes: &[&Samples]) -> Result<EncodedRows, String> {
+        let n = planes.first().map_or(0, |p| p.len() / self.width.max(1));
+        if planes.len() != self.order.len()
+            || planes.iter().any(|p| p.len() != n * self.width || matches!(p, Samples::F16(_)) != self.half)
+            || y0 + n > self.height
+        {
+            return Err(format!("rows {y0}..{} do not fit the image", y0 + n));
+        }
+        let sample = if self.half { 2 } else { 4 };
+        let line_bytes = self.order.len() * self.width * sample;
+        // Lines `ys` in the block layout: per line, per channel in EXR order, its samples.
+        let bytes = |ys: std::ops::Range<usize>| -> Vec<u8> {
+            let mut data = vec![0u8; ys.len() * line_bytes];
+            let mut out = data.chunks_exact_mut(self.width * sample);
+            for y in ys {
+                let (a, b) = ((y - y0) * self.width, (y - y0 + 1) * self.width);
+                for &c in &self.order {
+                    let dst = out.next().expect("sized for every line and channel");
+                    match planes[c] {
+                        Samples::F16(v) => dst
+                            .chunks_exact_mut(2)
+                            .zip(&v[a..b])
+                            .for_each(|(d, x)| d.copy_from_slice(&x.to_bits().to_ne_bytes())),
+                        Samples::F32(v) => {
+                            dst.chunks_exact_mut(4).zip(&v[a..b]).for_each(|(d, x)| d.copy_from_slice(&x.to_ne_bytes()))
+                        }
+                    }
+                }
+            }
+            data
+        };
+        let blocks = y0 / BLOCK_LINES..(y0 + n).div_ceil(BLOCK_LINES);
+        let whole = |b: usize| b * BLOCK_LINES >= y0 && ((b + 1) * BLOCK_LINES).min(self.height) <= y0 + n;
+        let chunks = blocks
+            .clone()
+            .into_par_iter()
+            .filter(|&b| whole(b))
+            .map(|b| self.compress(b, bytes(self.lines(b))).map(|c| (b, c)))
+            .collect::<Result<Vec<_>, String>>()?;
+        let lines = blocks.filter(|&b| !whole(b)).flat_map(|b| self.lines(b)).filter(|y| (y0..y0 + n).contains(y));
+        Ok(EncodedRows { chunks, lines: lines.map(|y| (y, bytes(y..y + 1))).collect() })
+    }
+
+    /// Keeps what [`ExrWriter::encode`] produced, compressing the blocks it completes.
+    pub fn add(&mut self, rows: EncodedRows) -> Result<(), String> {
+        for (b, chunk) in rows.chunks {
+            self.chunks[b] = Some(chunk);
+        }
+        for (y, bytes) in rows.lines {
+            let b = y / BLOCK_LINES;
+            let count = self.lines(b).len();
+            let lines = self.pending.entry(b).or_insert_with(|| vec![None; count]);
+            lines[y - b * BLOCK_LINES] = Some(bytes);
+            if lines.iter().all(Option::is_some) {
+                let data = self.pending.remove(&b).into_iter().flatten().flatten().flatten().collect();
+                self.chunks[b] = Some(self.compress(b, data)?);
+            }
+        }
+        Ok(())
+    }
+
+    /// The file: the header with `metadata`, then every block. Fails if a row was never given.
+    pub fn finish(mut self, metadata: &str) -> Result<Vec<u8>, String> {
+        use exr::block::writer::ChunksWriter;
+        let missing = self.chunks.iter().filter(|c| c.is_none()).count();
+        if missing > 0 {
+            return Err(format!("{missing} blocks of rows of the image were never baked"));
+        }
+        let chunks: Vec<_> = std::mem::take(&mut self.chunks).into_iter().flatten().collect();
+        self.headers[0].own_attributes = layer_attributes(metadata);
+        let mut buf = std::io::Cursor::new(Vec::new());
+        exr::block::write(&mut buf, self.headers, true, |_, writer| {
+            for (i, chunk) in chunks.into_iter().enumerate() {
+                writer.write_chunk(i, chunk)?;
+            }
+            Ok(())
+        })
+        .map_err(|e| e.to_string())?;
+        Ok(buf.into_inner())
+    }
+
+    fn lines(&self, block: usize) -> std::ops::Range<usize> {
+        block * BLOCK_LINES..((block + 1) * BLOCK_LINES).min(self.height)
+    }
+
+    fn compress(&self, block: usize, data: Vec<u8>) -> Result<exr::block::chunk::Chunk, String> {
+        use exr::block::{BlockIndex, UncompressedBlock};
+        use exr::math::Vec2;
+        let lines = self.lines(block);
+        let index = BlockIndex {
+            layer: 0,
+            pixel_position: Vec2(0, lines.start),
+            pixel_size: Vec2(self.width, lines.len()),
+            level: Vec2(0, 0),
+        };
+        let compress =
+            |data| UncompressedBlock { index, data }.compress_to_chunk(&self.headers).map_err(|e| e.to_string());
+        // Empty rows are common (shards, atlas margins): their block compresses to the same bytes
+        // wherever it is, but for its position.
+        if data.iter().all(|&b| b == 0) {
+            let zero = &self.zero[usize::from(lines.len() < BLOCK_LINES)];
+            let template = match zero.get() {
+                Some(c) => c.clone(),
+                None => zero.get_or_init(|| compress(data.clone()).expect("a zero block compresses")).clone(),
+            };
+            return Ok(at_block(template, lines.start));
+        }
+        compress(data)
+    }
+}
+
+/// A compressed scan-line block moved to start at line `y`.
+fn at_block(mut chunk: exr::block::chunk::Chunk, y: usize) -> exr::block::chunk::Chunk {
+    if let exr::block::chunk::CompressedBlock::ScanLine(b) = &mut chunk.compressed_block {
+        b.y_coordinate = y as i32;
+    }
+    chunk
+}
+
+/// The header attributes of every EXR sparklebake writes.
+fn layer_attributes(metadata: &str) -> LayerAttributes {
     let mut attrs = LayerAttributes::default();
     attrs.software_name = Some(Text::from(concat!("sparklebake ", env!("CARGO_PKG_VERSION"))));
     // One attribute only: the exr crate writes custom attributes in hash-map order, which
     // changes from run to run, and the bytes must not.
     attrs.other.insert(Text::from(METADATA), AttributeValue::Text(Text::from(metadata)));
-    let encoding =
-        Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
-    let layer = Layer::new(size, attrs, encoding, AnyChannels::sort(SmallVec::from_vec(list)));
-    let mut buf = std::io::Cursor::new(Vec::new());
-    Image::from_layer(layer).write().to_buffered(&mut buf).map_err(|e| e.to_string())?;
-    Ok(buf.into_inner())
+    attrs
 }
 
 /// An EXR read back: its size, channels (sorted by name, as EXR stores them), whether they were

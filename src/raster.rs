@@ -22,30 +22,41 @@ pub struct Texel {
     pub coverage: f32,
 }
 
-/// The cells of an atlas and its gutter.
+/// The cells of an atlas, or of a band of its rows, and the gutter.
 #[derive(Debug, Clone, Default)]
 pub struct TexelSet {
     pub width: u32,
     pub height: u32,
-    /// Covered texels in pixel order.
+    /// The atlas rows this set is for (all of them for a whole atlas).
+    pub rows: std::ops::Range<u32>,
+    /// Covered texels in pixel order: those of `rows`, and for a band also those of the
+    /// neighbouring rows that its gutter repeats.
     pub texels: Vec<Texel>,
-    /// Gutter pixels and the index (into `texels`) of the cell whose values they repeat.
+    /// The texels in `rows`: an index range of `texels`.
+    pub core: std::ops::Range<usize>,
+    /// Gutter pixels in `rows` and the index (into `texels`) of the cell whose values they repeat.
     pub gutter: Vec<(u32, u32)>,
-    /// Texel centres claimed by more than one triangle (overlapping UVs); the first one wins.
+    /// Texel centres in `rows` claimed by more than one triangle (overlapping UVs); the first
+    /// one wins.
     pub overlapping: usize,
 }
 
 impl TexelSet {
-    /// Total world-space area of the cells, m².
+    /// The cells in `rows`.
+    pub fn cells(&self) -> &[Texel] {
+        &self.texels[self.core.clone()]
+    }
+
+    /// Total world-space area of the cells in `rows`, m².
     pub fn area_m2(&self) -> f64 {
-        self.texels.iter().map(|t| t.area_m2 as f64).sum()
+        self.cells().iter().map(|t| t.area_m2 as f64).sum()
     }
 }
 
 const EMPTY: u32 = u32::MAX;
 const SUB: usize = 4;
-/// Atlas rows per parallel band of the rasteriser.
-const BAND: usize = 32;
+/// Atlas rows per bin of triangles, and per parallel piece of a band.
+const BIN: usize = 32;
 
 /// A triangle set up for rasterising: pixel-space UVs (counter-clockwise), edges, and what its
 /// texels inherit.
@@ -54,133 +65,192 @@ struct Prepared {
     area2: f32,
     lo: Vec2,
     hi: Vec2,
-    idx: [usize; 3],
+    /// World positions and unit shading normals of the vertices, in edge order.
+    positions: [Vec3; 3],
+    normals: [Vec3; 3],
     /// World area of one texel of this triangle, m².
     texel_area: f32,
 }
 
+/// A mesh set up to rasterise any band of rows of its atlas: the triangles in pixel space,
+/// binned by rows. Bands give the same cells as the whole atlas, so a bake can stream band by
+/// band without ever holding the atlas's texels.
+pub struct Rasterizer {
+    tris: Vec<Prepared>,
+    bins: Vec<Vec<u32>>,
+    resolution: u32,
+    gutter: u32,
+}
+
 /// Rasterises `mesh` into a `resolution` x `resolution` atlas with `gutter` rings of dilation.
 pub fn rasterize(mesh: &UvMesh, resolution: u32, gutter: u32) -> TexelSet {
-    let (w, h) = (resolution as usize, resolution as usize);
-    let scale = resolution as f32;
-    let tris: Vec<Prepared> = mesh
-        .triangles
-        .iter()
-        .filter_map(|tri| {
-            let mut idx = tri.map(|i| i as usize);
-            let mut p = idx.map(|i| mesh.uvs[i] * scale);
-            let mut area2 = cross(p[1] - p[0], p[2] - p[0]);
-            if area2 < 0.0 {
-                p.swap(1, 2);
-                idx.swap(1, 2);
-                area2 = -area2;
-            }
-            if !(area2 > 1e-12) {
-                return None; // zero UV area: no texel can be attributed to it
-            }
-            let [wa, wb, wc] = idx.map(|i| mesh.positions[i]);
-            let world_area = 0.5 * (wb - wa).cross(wc - wa).length();
-            if !(world_area > 0.0) {
-                return None; // no surface behind these texels
-            }
-            Some(Prepared {
-                edges: [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])],
-                area2,
-                lo: p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO),
-                hi: p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale)),
-                idx,
-                // The triangle's world/UV area ratio times one texel.
-                texel_area: world_area / (0.5 * area2),
+    Rasterizer::new(mesh, resolution, gutter).band(0..resolution)
+}
+
+impl Rasterizer {
+    pub fn new(mesh: &UvMesh, resolution: u32, gutter: u32) -> Self {
+        let h = resolution as usize;
+        let scale = resolution as f32;
+        let tris: Vec<Prepared> = mesh
+            .triangles
+            .iter()
+            .filter_map(|tri| {
+                let mut idx = tri.map(|i| i as usize);
+                let mut p = idx.map(|i| mesh.uvs[i] * scale);
+                let mut area2 = cross(p[1] - p[0], p[2] - p[0]);
+                if area2 < 0.0 {
+                    p.swap(1, 2);
+                    idx.swap(1, 2);
+                    area2 = -area2;
+                }
+                if !(area2 > 1e-12) {
+                    return None; // zero UV area: no texel can be attributed to it
+                }
+                let positions = idx.map(|i| mesh.positions[i]);
+                let [wa, wb, wc] = positions;
+                let world_area = 0.5 * (wb - wa).cross(wc - wa).length();
+                if !(world_area > 0.0) {
+                    return None; // no surface behind these texels
+                }
+                Some(Prepared {
+                    edges: [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])],
+                    area2,
+                    lo: p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO),
+                    hi: p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale)),
+                    positions,
+                    normals: idx.map(|i| mesh.normals[i]),
+                    // The triangle's world/UV area ratio times one texel.
+                    texel_area: world_area / (0.5 * area2),
+                })
             })
-        })
-        .collect();
-    // Bin triangles by band, in triangle order: within a band the first triangle wins.
-    let bands = h.div_ceil(BAND);
-    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); bands];
-    for (i, t) in tris.iter().enumerate() {
-        if t.hi.y <= t.lo.y || t.hi.x <= t.lo.x {
-            continue;
+            .collect();
+        // Bins hold their triangles in triangle order: the first triangle wins a texel.
+        let bins_n = h.div_ceil(BIN).max(1);
+        let mut bins: Vec<Vec<u32>> = vec![Vec::new(); bins_n];
+        for (i, t) in tris.iter().enumerate() {
+            if t.hi.y <= t.lo.y || t.hi.x <= t.lo.x {
+                continue;
+            }
+            for b in (t.lo.y as usize / BIN)..=((t.hi.y as usize - 1) / BIN).min(bins_n - 1) {
+                bins[b].push(i as u32);
+            }
         }
-        for b in (t.lo.y as usize / BAND)..=((t.hi.y as usize - 1) / BAND).min(bands - 1) {
-            bins[b].push(i as u32);
-        }
+        Rasterizer { tris, bins, resolution, gutter }
     }
-    // Pass 1, bands in parallel: which triangle owns each texel centre, and the covered
-    // subsamples of every texel.
-    let mut owner = vec![EMPTY; w * h];
-    let mut subsamples = vec![0u8; w * h];
-    let per_band: Vec<(usize, usize)> = owner
-        .par_chunks_mut(BAND * w)
-        .zip(subsamples.par_chunks_mut(BAND * w))
-        .zip(bins.par_iter())
-        .enumerate()
-        .map(|(b, ((owner, subsamples), bin))| {
-            let (y0, y1) = (b * BAND, ((b + 1) * BAND).min(h));
-            let mut overlapping = 0;
-            for &ti in bin {
-                let t = &tris[ti as usize];
-                for y in (t.lo.y as usize).max(y0)..(t.hi.y as usize).min(y1) {
-                    for x in t.lo.x as usize..t.hi.x as usize {
-                        let pix = (y - y0) * w + x;
-                        let corner = Vec2::new(x as f32, y as f32);
-                        let count = coverage(&t.edges, corner);
-                        if count == 0 {
-                            continue;
+
+    /// The cells and gutter of atlas rows `rows`. The gutter reaches `gutter` rows past a band,
+    /// so those rows are rasterised too and the cells there that the gutter repeats are kept.
+    pub fn band(&self, rows: std::ops::Range<u32>) -> TexelSet {
+        let (w, h) = (self.resolution as usize, self.resolution as usize);
+        let g = self.gutter as usize;
+        let (ya, yb) = ((rows.start as usize).saturating_sub(g), (rows.end as usize + g).min(h));
+        let (core_a, core_b) = (rows.start as usize - ya, rows.end as usize - ya); // band-local rows
+        // Pieces of the band: its rows cut at the bin boundaries.
+        let mut pieces = Vec::new();
+        let mut y = ya;
+        while y < yb {
+            let end = ((y / BIN + 1) * BIN).min(yb);
+            pieces.push(y..end);
+            y = end;
+        }
+        // Pass 1, pieces in parallel: which triangle owns each texel centre, and the covered
+        // subsamples of every texel.
+        let mut owner = vec![EMPTY; (yb - ya) * w];
+        let mut subsamples = vec![0u8; (yb - ya) * w];
+        let sub_pieces = split_rows(&mut subsamples, &pieces, w);
+        let per_piece: Vec<(usize, usize)> = split_rows(&mut owner, &pieces, w)
+            .into_par_iter()
+            .zip(sub_pieces)
+            .zip(pieces.par_iter())
+            .map(|((owner, subsamples), r)| {
+                let mut overlapping = 0;
+                for &ti in &self.bins[r.start / BIN] {
+                    let t = &self.tris[ti as usize];
+                    for y in (t.lo.y as usize).max(r.start)..(t.hi.y as usize).min(r.end) {
+                        let in_core = (core_a..core_b).contains(&(y - ya));
+                        for x in t.lo.x as usize..t.hi.x as usize {
+                            let pix = (y - r.start) * w + x;
+                            let corner = Vec2::new(x as f32, y as f32);
+                            let count = coverage(&t.edges, corner);
+                            if count == 0 {
+                                continue;
+                            }
+                            subsamples[pix] = subsamples[pix].saturating_add(count);
+                            if !t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))) {
+                                continue;
+                            }
+                            if owner[pix] != EMPTY {
+                                overlapping += usize::from(in_core);
+                                continue;
+                            }
+                            owner[pix] = ti;
                         }
-                        subsamples[pix] = subsamples[pix].saturating_add(count);
-                        if !t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))) {
-                            continue;
-                        }
-                        if owner[pix] != EMPTY {
-                            overlapping += 1;
-                            continue;
-                        }
-                        owner[pix] = ti;
                     }
                 }
-            }
-            (owner.iter().filter(|&&o| o != EMPTY).count(), overlapping)
-        })
-        .collect();
-    let overlapping = per_band.iter().map(|b| b.1).sum();
-    // Pass 2: the cells, written in place into their final slots (bands in order give the
-    // texels in pixel order); the owner map then holds texel indices for the gutter.
-    let mut texels = vec![Texel::default(); per_band.iter().map(|b| b.0).sum()];
-    let mut slots: Vec<(u32, &mut [Texel])> = Vec::with_capacity(per_band.len());
-    let (mut rest, mut offset) = (&mut texels[..], 0u32);
-    for &(count, _) in &per_band {
-        let (band, tail) = rest.split_at_mut(count);
-        slots.push((offset, band));
-        (rest, offset) = (tail, offset + count as u32);
-    }
-    owner.par_chunks_mut(BAND * w).zip(subsamples.par_chunks(BAND * w)).zip(slots).enumerate().for_each(
-        |(b, ((owner, subsamples), (offset, slots)))| {
-            let mut slots = slots.iter_mut().zip(offset..);
-            for (pix, ti) in owner.iter_mut().enumerate() {
-                if *ti == EMPTY {
-                    continue;
+                (owner.iter().filter(|&&o| o != EMPTY).count(), overlapping)
+            })
+            .collect();
+        let overlapping = per_piece.iter().map(|b| b.1).sum();
+        // Pass 2: the cells, written in place into their final slots (pieces in order give the
+        // texels in pixel order); the owner map then holds texel indices for the gutter.
+        let mut texels = vec![Texel::default(); per_piece.iter().map(|b| b.0).sum()];
+        let mut slots: Vec<(u32, &mut [Texel])> = Vec::with_capacity(per_piece.len());
+        let (mut rest, mut offset) = (&mut texels[..], 0u32);
+        for &(count, _) in &per_piece {
+            let (piece, tail) = rest.split_at_mut(count);
+            slots.push((offset, piece));
+            (rest, offset) = (tail, offset + count as u32);
+        }
+        split_rows(&mut owner, &pieces, w).into_par_iter().zip(pieces.par_iter()).zip(slots).for_each(
+            |((owner, r), (offset, slots))| {
+                let mut slots = slots.iter_mut().zip(offset..);
+                let subsamples = &subsamples[(r.start - ya) * w..(r.end - ya) * w];
+                for (pix, ti) in owner.iter_mut().enumerate() {
+                    if *ti == EMPTY {
+                        continue;
+                    }
+                    let t = &self.tris[*ti as usize];
+                    let (slot, index) = slots.next().expect("pass 1 counted this texel");
+                    *ti = index;
+                    let (x, y) = (pix % w, r.start + pix / w);
+                    let centre = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
+                    let bary = [0, 1, 2].map(|k| t.edges[k].eval(centre) / t.area2);
+                    let [wa, wb, wc] = t.positions;
+                    let [na, nb, nc] = t.normals;
+                    let normal = (na * bary[0] + nb * bary[1] + nc * bary[2]).normalize_or_zero();
+                    *slot = Texel {
+                        pixel: (y * w + x) as u32,
+                        position: wa * bary[0] + wb * bary[1] + wc * bary[2],
+                        normal: if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal },
+                        area_m2: t.texel_area,
+                        coverage: (subsamples[pix] as f32 / (SUB * SUB) as f32).min(1.0),
+                    };
                 }
-                let t = &tris[*ti as usize];
-                let (slot, index) = slots.next().expect("pass 1 counted this texel");
-                *ti = index;
-                let (x, y) = (pix % w, pix / w);
-                let centre = Vec2::new(x as f32 + 0.5, (b * BAND + y) as f32 + 0.5);
-                let bary = [0, 1, 2].map(|k| t.edges[k].eval(centre) / t.area2);
-                let [wa, wb, wc] = t.idx.map(|i| mesh.positions[i]);
-                let [na, nb, nc] = t.idx.map(|i| mesh.normals[i]);
-                let normal = (na * bary[0] + nb * bary[1] + nc * bary[2]).normalize_or_zero();
-                *slot = Texel {
-                    pixel: (b * BAND * w + pix) as u32,
-                    position: wa * bary[0] + wb * bary[1] + wc * bary[2],
-                    normal: if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal },
-                    area_m2: t.texel_area,
-                    coverage: (subsamples[pix] as f32 / (SUB * SUB) as f32).min(1.0),
-                };
-            }
-        },
-    );
-    let gutter = dilate(&mut owner, w, h, gutter);
-    TexelSet { width: resolution, height: resolution, texels, gutter, overlapping }
+            },
+        );
+        drop(subsamples);
+        let gutter: Vec<(u32, u32)> = dilate(&mut owner, w, yb - ya, self.gutter)
+            .into_iter()
+            .filter(|&(pix, _)| (core_a * w..core_b * w).contains(&(pix as usize)))
+            .map(|(pix, src)| ((ya * w) as u32 + pix, src))
+            .collect();
+        let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
+        let core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
+        TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping }
+    }
+}
+
+/// `v` (rows of `w` pixels from the first piece's start) cut into the rows of each piece.
+fn split_rows<'a, T>(v: &'a mut [T], pieces: &[std::ops::Range<usize>], w: usize) -> Vec<&'a mut [T]> {
+    let mut rest = v;
+    pieces
+        .iter()
+        .map(|r| {
+            let (a, b) = std::mem::take(&mut rest).split_at_mut(r.len() * w);
+            rest = b;
+            a
+        })
+        .collect()
 }
 
 const NEIGHBOURS: [(i32, i32); 8] = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1)];
@@ -349,6 +419,37 @@ mod tests {
             let s = set.texels[src as usize].pixel;
             let (sx, sy) = ((s % 32) as i32, (s / 32) as i32);
             assert!((x - sx).abs() <= 2 && (y - sy).abs() <= 2);
+        }
+    }
+
+    /// Bands of any height, pieced together, are the whole atlas: the same cells, and every
+    /// gutter pixel repeating the same cell, even where the gutter reaches across bands.
+    #[test]
+    fn bands_piece_together_into_the_whole_atlas() {
+        let s = crate::shapes::sphere(0.5, 12);
+        let m = UvMesh {
+            positions: s.positions,
+            normals: s.normals,
+            // Shrunk into the middle, so that the gutter has room on every side.
+            uvs: s.uvs.unwrap().into_iter().map(|uv| uv * 0.8 + Vec2::splat(0.1)).collect(),
+            triangles: s.triangles,
+            source: UvSource::Existing,
+        };
+        let whole = rasterize(&m, 100, 4);
+        assert!(whole.gutter.len() > 100 && whole.texels.len() > 3000);
+        let r = Rasterizer::new(&m, 100, 4);
+        for height in [1u32, 7, 32, 45] {
+            let (mut cells, mut gutter, mut overlapping) = (Vec::new(), Vec::new(), 0);
+            for y0 in (0..100).step_by(height as usize) {
+                let band = r.band(y0..(y0 + height).min(100));
+                cells.extend_from_slice(band.cells());
+                gutter.extend(band.gutter.iter().map(|&(pix, src)| (pix, band.texels[src as usize])));
+                overlapping += band.overlapping;
+            }
+            assert!(cells == whole.texels, "band height {height}: cells differ");
+            let want: Vec<(u32, Texel)> = whole.gutter.iter().map(|&(p, s)| (p, whole.texels[s as usize])).collect();
+            assert!(gutter == want, "band height {height}: gutter differs");
+            assert_eq!(overlapping, whole.overlapping);
         }
     }
 

@@ -21,7 +21,7 @@ struct PerTexel {
 
 fn bake_all(model: &Model, set: &TexelSet, layer: &Layer, seed: u64) -> PerTexel {
     let draw = Draw { seed, flakes: Flakes::Independent, double_sided: false, half: false };
-    let maps: LayerMaps = bake_layer(model, set, layer, 0, &Quantity::ALL, &draw, None, &mut Default::default());
+    let maps: LayerMaps = bake_layer(model, set, layer, 0, &Quantity::ALL, &draw, &mut Default::default());
     let at = |q: Quantity, i: usize| maps.get(q).unwrap().get(set.texels[i].pixel as usize);
     let n = set.texels.len();
     PerTexel {
