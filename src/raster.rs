@@ -168,7 +168,8 @@ impl Rasterizer {
                     let t = &self.tris[ti as usize];
                     for y in (t.lo.y as usize).max(r.start)..(t.hi.y as usize).min(r.end) {
                         let in_core = (core_a..core_b).contains(&(y - ya));
-                        for x in t.lo.x as usize..t.hi.x as usize {
+                        let Some((x0, x1)) = t.span(y as f32) else { continue };
+                        for x in x0.max(t.lo.x as usize)..x1.min(t.hi.x as usize) {
                             let pix = (y - r.start) * w + x;
                             let corner = Vec2::new(x as f32, y as f32);
                             let count = coverage(&t.edges, corner);
@@ -237,6 +238,37 @@ impl Rasterizer {
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
         let core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
         TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping }
+    }
+}
+
+impl Prepared {
+    /// The texel columns `x0..x1` whose squares in the row `y..y + 1` can meet the triangle:
+    /// the x-extent of the triangle clipped to the row, widened to whole texels. Every texel
+    /// left out of it is wholly outside, so skipping it changes nothing.
+    #[inline]
+    fn span(&self, y: f32) -> Option<(usize, usize)> {
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        for e in &self.edges {
+            let (p, q) = (e.a, e.a + e.d);
+            let (t0, t1) = if e.d.y == 0.0 {
+                if p.y < y || p.y > y + 1.0 {
+                    continue;
+                }
+                (0.0, 1.0)
+            } else {
+                let (ta, tb) = ((y - p.y) / e.d.y, (y + 1.0 - p.y) / e.d.y);
+                (ta.min(tb).max(0.0), ta.max(tb).min(1.0))
+            };
+            if t0 > t1 {
+                continue;
+            }
+            for t in [t0, t1] {
+                let x = p.x + t * (q.x - p.x);
+                lo = lo.min(x);
+                hi = hi.max(x);
+            }
+        }
+        (lo <= hi).then(|| ((lo.floor() - 1.0).max(0.0) as usize, (hi.ceil() + 1.0).max(0.0) as usize))
     }
 }
 

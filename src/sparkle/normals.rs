@@ -12,7 +12,8 @@
 //!   with `u < <N>` on the texel's hashed uniform `u`, and a texel is skipped only when
 //!   `u >= 2 <N>_table`, which is exact unless the interpolation is off by a factor of two. Every
 //!   other texel is evaluated exactly, so the sparkles drawn are those of the exact model.
-//! - `ln` of the analytic mean per channel, bilinearly: the density of flake normals is close to
+//! - `ln` of the analytic mean, bilinearly (of the channel with the largest `f0`; the others as
+//!   their ratio to it, linearly): the density of flake normals is close to
 //!   a Gaussian in the angle, whose logarithm is smooth to second order, so the relative error is
 //!   about `(step / sigma)^2 / 8` everywhere, tails included. The report measures it.
 //!
@@ -40,8 +41,11 @@ const MAX_ANGLE: f64 = 80.0 * std::f64::consts::PI / 180.0;
 struct Node {
     /// `<N> / A`, 1/m²; negative where the model gives no cell (beyond the horizon, TIR).
     count_per_m2: f32,
-    /// `ln` of the analytic mean per channel (`-inf` for a channel whose mean is zero).
-    ln_mean: [f32; 3],
+    /// `ln` of the analytic mean of the reference channel; `-inf` where it is zero.
+    ln_mean: f32,
+    /// The mean of each channel over the reference channel's: smooth (Fresnel and attenuation
+    /// ratios), so it is interpolated linearly and one exponential serves all three channels.
+    ratio: [f32; 3],
 }
 
 /// What the table says of one normal.
@@ -70,6 +74,8 @@ pub struct NormalTable {
     cos_max: f64,
     /// Nodes whose light or view is more grazing than this cosine are not interpolated.
     cos_grazing: f64,
+    /// The channel whose mean is interpolated in the log: the one of largest `f0`.
+    reference: usize,
     /// Cells per unit of gnomonic coordinate.
     inv_step: f64,
     /// Cells per side.
@@ -107,6 +113,7 @@ impl NormalTable {
             // `d² ln(cos theta) / d theta² = -1 / cos² theta`: past `cos theta = 2 width` it bends
             // more than a quarter of the density's `1 / width²`.
             cos_grazing: (2.0 * model.tables.width()).clamp(0.1, 0.5),
+            reference: (0..3).fold(0, |best, c| if model.f0[c] > model.f0[best] { c } else { best }),
             inv_step: cells as f64 / (2.0 * extent),
             cells,
             tiles_per_side,
@@ -134,21 +141,22 @@ impl NormalTable {
         let tile = self.tiles[ty * self.tiles_per_side + tx].get_or_init(|| self.build(model, tx, ty));
         let side = TILE + 1;
         let at = (cy % TILE) * side + cx % TILE;
-        let q = [tile[at], tile[at + 1], tile[at + side], tile[at + side + 1]];
-        if q.iter().any(|n| !(n.count_per_m2 >= 0.0)) {
+        let (n00, n10, n01, n11) = (&tile[at], &tile[at + 1], &tile[at + side], &tile[at + side + 1]);
+        // No cell at a corner, or the edge of the region with a mean (not smooth): exact.
+        let valid = |n: &Node| n.count_per_m2 >= 0.0 && n.ln_mean > f32::NEG_INFINITY;
+        if !(valid(n00) && valid(n10) && valid(n01) && valid(n11)) {
             return None;
         }
-        let w = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
-        let count_per_m2 = (0..4).map(|k| w[k] * q[k].count_per_m2 as f64).sum();
-        let mut mean = [0.0; 3];
-        for (ch, m) in mean.iter_mut().enumerate() {
-            let zeros = q.iter().filter(|n| n.ln_mean[ch] == f32::NEG_INFINITY).count();
-            match zeros {
-                4 => {}
-                0 => *m = (0..4).map(|k| w[k] * q[k].ln_mean[ch] as f64).sum::<f64>().exp(),
-                _ => return None, // the edge of the region with a mean: not smooth
-            }
-        }
+        let (fx, fy) = (fx as f32, fy as f32);
+        let (w00, w10, w01, w11) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
+        let lerp = |f: fn(&Node) -> f32| w00 * f(n00) + w10 * f(n10) + w01 * f(n01) + w11 * f(n11);
+        let count_per_m2 = lerp(|n| n.count_per_m2) as f64;
+        let reference = lerp(|n| n.ln_mean).exp();
+        let mean = [
+            (reference * lerp(|n| n.ratio[0])) as f64,
+            (reference * lerp(|n| n.ratio[1])) as f64,
+            (reference * lerp(|n| n.ratio[2])) as f64,
+        ];
         Some(Interpolated { count_per_m2, mean })
     }
 
@@ -176,11 +184,16 @@ impl NormalTable {
                 // logarithms bend faster than the density's: those texels are evaluated exactly.
                 let grazing = normal.dot(self.to_light).abs().min(normal.dot(self.to_view).abs()) < self.cos_grazing;
                 match model.cell(&g).filter(|_| !grazing) {
-                    Some(cell) => Node {
-                        count_per_m2: cell.expected_count as f32,
-                        ln_mean: cell.mean().map(|m| if m > 0.0 { m.ln() as f32 } else { f32::NEG_INFINITY }),
-                    },
-                    None => Node { count_per_m2: -1.0, ln_mean: [f32::NEG_INFINITY; 3] },
+                    Some(cell) => {
+                        let mean = cell.mean();
+                        let reference = mean[self.reference];
+                        Node {
+                            count_per_m2: cell.expected_count as f32,
+                            ln_mean: if reference > 0.0 { reference.ln() as f32 } else { f32::NEG_INFINITY },
+                            ratio: mean.map(|m| if reference > 0.0 { (m / reference) as f32 } else { 0.0 }),
+                        }
+                    }
+                    None => Node { count_per_m2: -1.0, ln_mean: f32::NEG_INFINITY, ratio: [0.0; 3] },
                 }
             })
             .collect()
