@@ -48,20 +48,48 @@ fn coherence() {
 }
 
 /// A 4096² single-layer bake of the sample panel end to end, against the exr crate alone
-/// writing an EXR of the same size, channels and content: the floor of this job.
+/// writing an EXR of the same size, channels, compression and content from memory (its own
+/// high-level writer, as an application would use it): the floor of this job. Best of three.
 fn floor() {
+    use exr::prelude::*;
     let dir = std::env::temp_dir().join(format!("sparklebake-floor-{}", std::process::id()));
     let out = dir.join("panel.exr");
     let o = Options { resolution: Some(4096), out: Some(out.clone()), ..Options::default() };
     let job = o.build().expect("valid bench options");
-    let t0 = Instant::now();
-    let s = job::run(&job).expect("bench bake");
-    let bake = t0.elapsed().as_secs_f64();
+    let mut best: Option<(f64, job::Summary)> = None;
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        let s = job::run(&job).expect("bench bake");
+        let secs = t0.elapsed().as_secs_f64();
+        if best.as_ref().is_none_or(|b| secs < b.0) {
+            best = Some((secs, s));
+        }
+    }
+    let (bake, s) = best.expect("three runs");
     let image = sparklebake::output::read_exr(&out).expect("read back");
-    let t1 = Instant::now();
-    let bytes = sparklebake::output::encode_exr(image.width, image.height, image.channels, "{}").expect("encode");
-    std::fs::write(dir.join("floor.exr"), &bytes).expect("write");
-    let floor = t1.elapsed().as_secs_f64();
+    let channels: Vec<AnyChannel<FlatSamples>> = image
+        .channels
+        .iter()
+        .map(|c| {
+            let samples = match &c.values {
+                sparklebake::output::Samples::F16(v) => FlatSamples::F16(v.clone()),
+                sparklebake::output::Samples::F32(v) => FlatSamples::F32(v.clone()),
+            };
+            AnyChannel::new(c.name.as_str(), samples)
+        })
+        .collect();
+    let encoding =
+        Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
+    let size = (image.width as usize, image.height as usize);
+    let layer = Layer::new(size, LayerAttributes::default(), encoding, AnyChannels::sort(SmallVec::from_vec(channels)));
+    let image = Image::from_layer(layer);
+    let floor = (0..3)
+        .map(|_| {
+            let t1 = Instant::now();
+            image.write().to_file(dir.join("floor.exr")).expect("write");
+            t1.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
     let stages: Vec<String> = s.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
     println!(
         "bake: panel 4096x4096, 1 layer, 8 half channels: end to end {bake:.3} s; exr crate alone writing the same EXR {floor:.3} s; ratio {:.2} ({})",
@@ -88,6 +116,11 @@ fn throughput() {
 }
 
 fn main() {
+    // `cargo bench --bench bake -- panel` runs only the end-to-end panel against the floor.
+    if std::env::args().skip(1).any(|a| a == "panel") {
+        floor();
+        return;
+    }
     let threads = rayon::current_num_threads();
     println!("bake: plane 512x512, all channels, half floats, layout layers, independent flakes, {threads} threads");
     for layers in [1usize, 16, 64] {

@@ -84,10 +84,14 @@ impl Samples {
         if !half {
             return Samples::F32(values.to_vec());
         }
+        use half::slice::HalfFloatSliceExt;
         let mut out = vec![f16::ZERO; values.len()];
-        out.par_chunks_mut(1 << 16)
-            .zip(values.par_chunks(1 << 16))
-            .for_each(|(o, v)| o.iter_mut().zip(v).for_each(|(o, &v)| *o = f16::from_f32(v.min(HALF_MAX))));
+        out.par_chunks_mut(1 << 16).zip(values.par_chunks(1 << 16)).for_each(|(o, v)| {
+            // The vectorised conversion rounds like `f16::from_f32`; values past the half range
+            // (the only infinities: maps hold finite values) are clamped to the largest half.
+            o.convert_from_f32_slice(v);
+            o.iter_mut().filter(|x| x.is_infinite()).for_each(|x| *x = f16::MAX);
+        });
         Samples::F16(out)
     }
 
@@ -540,6 +544,75 @@ pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Resu
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn half_conversion_rounds_like_the_scalar_one_and_clamps() {
+        let values: Vec<f32> =
+            (0..70_000).map(|i| i as f32 * 1.37 + 1e-3 * (i % 7) as f32).chain([1e9, 65519.0]).collect();
+        let Samples::F16(got) = Samples::from_f32(&values, true) else { panic!("half asked for") };
+        for (g, v) in got.iter().zip(&values) {
+            assert_eq!(g.to_bits(), f16_bits(*v), "{v}");
+        }
+        assert_eq!(got[got.len() - 2], f16::MAX);
+    }
+
+    /// Bands given in any order and any height give the bytes of the whole image at once.
+    #[test]
+    fn rows_in_pieces_make_the_same_file() {
+        let (w, h) = (37u32, 53u32);
+        let plane = |k: f32| {
+            Samples::from_f32(&(0..w * h).map(|i| ((i as f32 * k).sin() * 4.0).max(0.0)).collect::<Vec<_>>(), true)
+        };
+        let planes = [plane(0.37), plane(1.1)];
+        let names = ["mean.R".to_string(), "A".to_string()];
+        let whole = encode_exr(
+            w,
+            h,
+            names.iter().zip(&planes).map(|(n, p)| Channel { name: n.clone(), values: p.clone() }).collect(),
+            "{}",
+        )
+        .unwrap();
+        // The exr crate's own writer, given the whole image.
+        {
+            use exr::prelude::*;
+            let list: Vec<AnyChannel<FlatSamples>> = names
+                .iter()
+                .zip(&planes)
+                .map(|(n, p)| {
+                    let Samples::F16(v) = p else { unreachable!() };
+                    AnyChannel::new(n.as_str(), FlatSamples::F16(v.clone()))
+                })
+                .collect();
+            let encoding = Encoding {
+                compression: Compression::ZIP16,
+                blocks: Blocks::ScanLines,
+                line_order: LineOrder::Increasing,
+            };
+            let layer = Layer::new(
+                (w as usize, h as usize),
+                layer_attributes("{}"),
+                encoding,
+                AnyChannels::sort(SmallVec::from_vec(list)),
+            );
+            let mut buf = std::io::Cursor::new(Vec::new());
+            Image::from_layer(layer).write().to_buffered(&mut buf).unwrap();
+            assert!(buf.into_inner() == whole, "not the exr crate's bytes");
+        }
+        let mut writer = ExrWriter::new(w, h, &names, true).unwrap();
+        for rows in [40..53, 7..40, 0..7] {
+            let range = rows.start as usize * w as usize..rows.end as usize * w as usize;
+            let part: Vec<Samples> = planes.iter().map(|p| p.slice(range.clone())).collect();
+            let refs: Vec<&Samples> = part.iter().collect();
+            let encoded = writer.encode(rows.start as usize, &refs).unwrap();
+            writer.add(encoded).unwrap();
+        }
+        assert!(writer.finish("{}").unwrap() == whole);
+        let mut missing = ExrWriter::new(w, h, &names, true).unwrap();
+        let part: Vec<Samples> = planes.iter().map(|p| p.slice(0..(w * 20) as usize)).collect();
+        let encoded = missing.encode(0, &part.iter().collect::<Vec<_>>()).unwrap();
+        missing.add(encoded).unwrap();
+        assert!(missing.finish("{}").unwrap_err().contains("never baked"));
+    }
 
     #[test]
     fn failed_write_leaves_the_old_file_and_no_temporary() {
