@@ -108,8 +108,8 @@ pub struct Draw {
 /// Rows of the atlas per parallel work item.
 const BAND_ROWS: usize = 8;
 
-/// Single-float planes reused from layer to layer: only texel and gutter pixels are ever written,
-/// and all of them every layer, so nothing needs clearing between layers.
+/// Single-float planes reused from band to band and layer to layer (cleared each time: only
+/// texel and gutter pixels are written).
 #[derive(Debug, Default)]
 pub struct Scratch(Vec<Vec<f32>>);
 
@@ -168,6 +168,8 @@ pub fn bake_band(
     let want_mean = quantities.iter().any(|q| q.is_mean());
     if scratch.0.len() != quantities.len() || scratch.0.first().is_some_and(|p| p.len() != size) {
         scratch.0 = quantities.iter().map(|_| vec![0.0f32; size]).collect();
+    } else {
+        scratch.0.iter_mut().for_each(|p| p.fill(0.0));
     }
     let planes = &mut scratch.0;
     let (layer, layer_index, table) = (&setup.layer, setup.index, setup.table.as_ref());
@@ -199,10 +201,7 @@ pub fn bake_band(
                     (i > 0 && band[i - 1].normal == t.normal) || band.get(i + 1).is_some_and(|n| n.normal == t.normal);
                 let table = table.filter(|_| !flat);
                 let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut memo);
-                let Some((v, expected, clt)) = value else {
-                    slices.iter_mut().for_each(|s| s[at] = 0.0);
-                    continue;
-                };
+                let Some((v, expected, clt)) = value else { continue }; // the planes start at zero
                 central += u64::from(clt);
                 sparkles += v[3] as f64;
                 max_expected = max_expected.max(expected);

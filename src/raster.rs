@@ -169,22 +169,34 @@ impl Rasterizer {
                     for y in (t.lo.y as usize).max(r.start)..(t.hi.y as usize).min(r.end) {
                         let in_core = (core_a..core_b).contains(&(y - ya));
                         let Some((x0, x1)) = t.span(y as f32) else { continue };
-                        for x in x0.max(t.lo.x as usize)..x1.min(t.hi.x as usize) {
-                            let pix = (y - r.start) * w + x;
+                        let (x0, x1) = (x0.max(t.lo.x as usize), x1.min(t.hi.x as usize).max(x0));
+                        let (i0, i1) = t.inner(y as f32);
+                        let (i0, i1) = (i0.clamp(x0, x1), i1.clamp(x0, x1));
+                        let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
+                        let row = (y - r.start) * w;
+                        let mut claim = |pix: usize, owner: &mut [u32]| {
+                            if owner[pix] != EMPTY {
+                                overlapping += usize::from(in_core);
+                            } else {
+                                owner[pix] = ti;
+                            }
+                        };
+                        // Wholly inside: every subsample and the centre are covered.
+                        for pix in row + i0..row + i1 {
+                            subsamples[pix] = subsamples[pix].saturating_add((SUB * SUB) as u8);
+                            claim(pix, owner);
+                        }
+                        for x in (x0..i0).chain(i1..x1) {
+                            let pix = row + x;
                             let corner = Vec2::new(x as f32, y as f32);
                             let count = coverage(&t.edges, corner);
                             if count == 0 {
                                 continue;
                             }
                             subsamples[pix] = subsamples[pix].saturating_add(count);
-                            if !t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))) {
-                                continue;
+                            if t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))) {
+                                claim(pix, owner);
                             }
-                            if owner[pix] != EMPTY {
-                                overlapping += usize::from(in_core);
-                                continue;
-                            }
-                            owner[pix] = ti;
                         }
                     }
                 }
@@ -269,6 +281,39 @@ impl Prepared {
             }
         }
         (lo <= hi).then(|| ((lo.floor() - 1.0).max(0.0) as usize, (hi.ceil() + 1.0).max(0.0) as usize))
+    }
+}
+
+impl Prepared {
+    /// Texel columns `x0..x1` of the row `y..y + 1` whose squares are wholly inside the
+    /// triangle, shrunk by a texel on each side so that rounding cannot admit one that the
+    /// corner test of [`coverage`] would not.
+    #[inline]
+    fn inner(&self, y: f32) -> (usize, usize) {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for e in &self.edges {
+            let (ax, ay, dx, dy) = (e.a.x as f64, e.a.y as f64, e.d.x as f64, e.d.y as f64);
+            for yy in [y as f64, y as f64 + 1.0] {
+                // e = dx (yy - ay) - dy (x - ax) >= 0 at the texel's corners x and x + 1.
+                if dy == 0.0 {
+                    if dx * (yy - ay) <= 0.0 {
+                        return (0, 0);
+                    }
+                } else {
+                    let bound = ax + dx * (yy - ay) / dy;
+                    if dy > 0.0 {
+                        hi = hi.min(bound - 1.0);
+                    } else {
+                        lo = lo.max(bound);
+                    }
+                }
+            }
+        }
+        let (first, last) = (lo.ceil() + 1.0, hi.floor() - 1.0);
+        if !(first <= last) || last < 0.0 {
+            return (0, 0);
+        }
+        (first.max(0.0) as usize, (last + 1.0).min(u32::MAX as f64) as usize)
     }
 }
 
