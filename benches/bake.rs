@@ -1,5 +1,6 @@
 //! Bake throughput: `cargo bench --bench bake`. Prints time per layer for arrays of 1, 16 and
-//! 64 layers on the 1 m plane at 512x512, with the per-mesh stages shown apart.
+//! 64 layers on the 1 m plane at 512x512, with the per-mesh stages shown apart, the throughput
+//! target (2048x2048, 16 layers) and the 4096x4096 panel against the exr crate's write.
 
 use std::time::Instant;
 
@@ -107,10 +108,13 @@ fn throughput() {
             o.flakes = Some(flakes.into());
         });
         let b = stage(&s, "bake");
+        // Rasterising, baking and compressing run fused band by band; the pass is all three.
+        let pass = b + stage(&s, "raster") + stage(&s, "compress");
         println!(
-            "bake: plane 2048x2048, 16 layers, {flakes} flakes: bake stage {b:.3} s = {:.1} M texel-layers/s on {} threads",
+            "bake: plane 2048x2048, 16 layers, {flakes} flakes: bake stage {b:.3} s = {:.1} M texel-layers/s on {} threads; whole pass with raster and compression {pass:.3} s = {:.1} M/s",
             (s.texels * 16) as f64 / b / 1e6,
-            rayon::current_num_threads()
+            rayon::current_num_threads(),
+            (s.texels * 16) as f64 / pass / 1e6,
         );
     }
 }
@@ -126,10 +130,11 @@ fn main() {
     for layers in [1usize, 16, 64] {
         // One flake mode for all three, so that only the number of layers changes.
         let (secs, s) = bake(layers, |o| o.flakes = Some("independent".into()));
-        let per_mesh = stage(&s, "load") + stage(&s, "unwrap") + stage(&s, "raster");
-        let (bake, write) = (stage(&s, "bake"), stage(&s, "write"));
+        let per_mesh = stage(&s, "load") + stage(&s, "unwrap");
+        // The raster runs once per band for every layer, fused with the bake and compression.
+        let (bake, write) = (stage(&s, "bake"), stage(&s, "raster") + stage(&s, "compress") + stage(&s, "write"));
         println!(
-            "bake: {layers:>3} layers: {secs:7.3} s total, per-mesh {:6.1} ms once, per layer {:6.1} ms bake + {:6.1} ms write ({:.1} M texel-layers/s baking)",
+            "bake: {layers:>3} layers: {secs:7.3} s total, per-mesh {:6.1} ms once, per layer {:6.1} ms bake + {:6.1} ms raster, compress, write ({:.1} M texel-layers/s baking)",
             per_mesh * 1e3,
             bake / layers as f64 * 1e3,
             write / layers as f64 * 1e3,
