@@ -702,66 +702,8 @@ fn pass(
             }
             Samples::from_f32(&v, job.half)
         };
-        let mut encoded = Vec::new();
-        for (f, file) in files.iter().enumerate() {
-            let err = |reason| BakeError::Write(WriteError { path: file.path.clone(), reason });
-            match &file.content {
-                Content::Channels { coverage: with_coverage, layers: ks } => {
-                    let mut planes: Vec<&Samples> = Vec::new();
-                    if *with_coverage {
-                        planes.push(&coverage);
-                    }
-                    for &k in ks {
-                        planes.extend(maps[k].iter().map(|(_, s)| s));
-                    }
-                    encoded.push((f, file.writer.encode(rows.start as usize, &planes).map_err(err)?));
-                }
-                Content::Grid { quantities: group } => {
-                    let (cols, grid_rows) = grid_shape(layers.len());
-                    let n = rows.len();
-                    for ty in 0..grid_rows {
-                        let mut tiles: Vec<Samples> = (0..4).map(|_| Samples::zeros(cols * w * n, job.half)).collect();
-                        for tx in 0..cols {
-                            let Some(m) = maps.get(ty * cols + tx) else { continue };
-                            let sources = group.map(|g| m.iter().find(|(q, _)| *q == g).map(|(_, s)| s));
-                            for (tile, src) in tiles.iter_mut().zip(sources.into_iter().chain([Some(&coverage)])) {
-                                let Some(src) = src else { continue };
-                                for y in 0..n {
-                                    tile.copy_from(y * cols * w + tx * w, src, y * w, w).map_err(err)?;
-                                }
-                            }
-                        }
-                        let planes: Vec<&Samples> = tiles.iter().collect();
-                        let y0 = ty * h + rows.start as usize;
-                        encoded.push((f, file.writer.encode(y0, &planes).map_err(err)?));
-                    }
-                }
-            }
-        }
-        let preview = preview_k.map(|(k, pw, ph)| {
-            let first = maps[0].iter();
-            let get =
-                |q: Quantity| first.clone().find(|(p, _)| *p == q).map(|(_, s)| s).expect("preview quantities baked");
-            let planes = [get(Quantity::R), get(Quantity::G), get(Quantity::B), get(Quantity::MeanG)];
-            let p0 = rows.start as usize / k;
-            let p1 = ((rows.end as usize).div_ceil(k)).min(ph).max(p0);
-            let mut sums = vec![[0.0f32; 4]; (p1 - p0) * pw];
-            let scale = 1.0 / (k * k) as f32;
-            for y in rows.start as usize..rows.end as usize {
-                let py = y / k;
-                if py >= ph {
-                    break;
-                }
-                let row = (y - rows.start as usize) * w;
-                for px in 0..pw {
-                    let s = &mut sums[(py - p0) * pw + px];
-                    for (c, plane) in planes.iter().enumerate() {
-                        s[c] += (0..k).map(|i| plane.get(row + px * k + i)).sum::<f32>() * scale;
-                    }
-                }
-            }
-            (p0, sums)
-        });
+        let encoded = encode_band(job, files, layers.len(), rows, &maps, &coverage)?;
+        let preview = preview_k.map(|(k, pw, ph)| preview_sums(&maps[0], rows, w, k, pw, ph));
         let t3 = Instant::now();
         Ok(BandOut {
             rows: rows.clone(),
@@ -820,6 +762,87 @@ fn pass(
     }
     clock.0 = Instant::now();
     Ok(Outcome { files, preview })
+}
+
+/// The compressed blocks (and straddling lines) of one band for every output file.
+fn encode_band(
+    job: &BakeJob,
+    files: &[OutFile],
+    layer_count: usize,
+    rows: &Range<u32>,
+    maps: &[Vec<(Quantity, Samples)>],
+    coverage: &Samples,
+) -> Result<Vec<(usize, EncodedRows)>, BakeError> {
+    let (w, h) = (job.resolution as usize, job.resolution as usize);
+    let mut encoded = Vec::new();
+    for (f, file) in files.iter().enumerate() {
+        let err = |reason| BakeError::Write(WriteError { path: file.path.clone(), reason });
+        match &file.content {
+            Content::Channels { coverage: with_coverage, layers: ks } => {
+                let mut planes: Vec<&Samples> = Vec::new();
+                if *with_coverage {
+                    planes.push(coverage);
+                }
+                for &k in ks {
+                    planes.extend(maps[k].iter().map(|(_, s)| s));
+                }
+                encoded.push((f, file.writer.encode(rows.start as usize, &planes).map_err(err)?));
+            }
+            Content::Grid { quantities: group } => {
+                // The band's rows of every tile row of the grid, tiles side by side.
+                let (cols, grid_rows) = grid_shape(layer_count);
+                let n = rows.len();
+                for ty in 0..grid_rows {
+                    let mut tiles: Vec<Samples> = (0..4).map(|_| Samples::zeros(cols * w * n, job.half)).collect();
+                    for tx in 0..cols {
+                        let Some(m) = maps.get(ty * cols + tx) else { continue };
+                        let sources = group.map(|g| m.iter().find(|(q, _)| *q == g).map(|(_, s)| s));
+                        for (tile, src) in tiles.iter_mut().zip(sources.into_iter().chain([Some(coverage)])) {
+                            let Some(src) = src else { continue };
+                            for y in 0..n {
+                                tile.copy_from(y * cols * w + tx * w, src, y * w, w).map_err(err)?;
+                            }
+                        }
+                    }
+                    let planes: Vec<&Samples> = tiles.iter().collect();
+                    encoded.push((f, file.writer.encode(ty * h + rows.start as usize, &planes).map_err(err)?));
+                }
+            }
+        }
+    }
+    Ok(encoded)
+}
+
+/// Box sums (R, G, B, mean.G) of the preview rows that atlas `rows` touch, `k` texels per
+/// preview pixel side, from preview row `.0` on.
+fn preview_sums(
+    maps: &[(Quantity, Samples)],
+    rows: &Range<u32>,
+    w: usize,
+    k: usize,
+    pw: usize,
+    ph: usize,
+) -> (usize, Vec<[f32; 4]>) {
+    let get = |q: Quantity| maps.iter().find(|(p, _)| *p == q).map(|(_, s)| s).expect("preview quantities baked");
+    let planes = [get(Quantity::R), get(Quantity::G), get(Quantity::B), get(Quantity::MeanG)];
+    let p0 = rows.start as usize / k;
+    let p1 = ((rows.end as usize).div_ceil(k)).min(ph).max(p0);
+    let mut sums = vec![[0.0f32; 4]; (p1 - p0) * pw];
+    let scale = 1.0 / (k * k) as f32;
+    for y in rows.start as usize..rows.end as usize {
+        let py = y / k;
+        if py >= ph {
+            break;
+        }
+        let row = (y - rows.start as usize) * w;
+        for px in 0..pw {
+            let s = &mut sums[(py - p0) * pw + px];
+            for (c, plane) in planes.iter().enumerate() {
+                s[c] += (0..k).map(|i| plane.get(row + px * k + i)).sum::<f32>() * scale;
+            }
+        }
+    }
+    (p0, sums)
 }
 
 /// Writes the EXRs with their metadata, and (for a whole bake) the mesh, the preview and the
