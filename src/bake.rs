@@ -8,7 +8,9 @@ use rayon::prelude::*;
 use crate::output::{HALF_MAX, Samples};
 use crate::raster::{Texel, TexelSet};
 use crate::sparkle::random::key_uniform;
-use crate::sparkle::{AngularRadius, Cell, CellGeometry, Cone, FlakeGrid, Model, NormalTable, stream_key};
+use crate::sparkle::{
+    AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Model, NormalTable, stream_key,
+};
 
 /// The light of one layer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -191,7 +193,7 @@ pub fn bake_band(
             let first = cells.partition_point(|t| t.pixel < lo);
             let last = cells.partition_point(|t| t.pixel < hi);
             let (mut sparkles, mut max_expected, mut clamped, mut central) = (0.0f64, 0.0f64, 0u64, 0u64);
-            let mut memo = None;
+            let mut memo = Memo::default();
             let band = &cells[first..last];
             for (i, t) in band.iter().enumerate() {
                 let at = (t.pixel - lo) as usize;
@@ -224,7 +226,8 @@ pub fn bake_band(
                 plane[at] = plane[t.pixel as usize - offset];
             }
         } else {
-            let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut None);
+            let value =
+                texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut Memo::default());
             let v = value.map_or([0.0; 7], |v| v.0);
             for (plane, q) in planes.iter_mut().zip(quantities) {
                 plane[at] = v[*q as usize];
@@ -241,13 +244,17 @@ pub fn bake_band(
 }
 
 /// The last evaluated cell of a band, for reuse by the next texel with the same geometry.
-#[derive(Clone, Copy)]
+#[derive(Default)]
 struct Memo {
+    /// The next texel of this normal and area may reuse what follows.
+    valid: bool,
     normal: glam::Vec3,
     area: f32,
     evaluated: Option<(Cell, Option<Cone>)>,
     /// The analytic mean of the cell, when the bake writes it.
     mean: [f64; 3],
+    /// The grid cells of the cone, in coherent mode.
+    plan: CoherentPlan,
 }
 
 /// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
@@ -263,7 +270,7 @@ fn texel(
     want_sparkles: bool,
     want_mean: bool,
     table: Option<&NormalTable>,
-    memo: &mut Option<Memo>,
+    memo: &mut Memo,
 ) -> Option<([f32; 7], f64, bool)> {
     let p = t.position.as_dvec3();
     let (to_light, light_radius, scale) = match layer.light {
@@ -286,49 +293,48 @@ fn texel(
     // Under a distant light and viewer a cell's expectation is a pure function of its normal
     // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
     let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
-    let (evaluated, mean) = match memo {
-        Some(m) if position_free && m.normal == t.normal && m.area == t.area_m2 => (m.evaluated, m.mean),
-        _ => {
-            let normal = t.normal.as_dvec3();
-            // A texel that certainly draws nothing needs only the interpolated mean (exact
-            // otherwise: see `sparkle::NormalTable`).
-            if let Some(look) = table.and_then(|table| table.lookup(model, normal)) {
-                let expected = look.count_per_m2 * area_m2;
-                let none = !want_sparkles
-                    || (2.0 * expected < model.settings.bernoulli_below
-                        && key_uniform(stream_key(seed, layer_index, key)) >= 2.0 * expected);
-                if none {
-                    let mut v = [0.0f32; 7];
-                    if want_mean {
-                        for c in 0..3 {
-                            v[4 + c] = (look.mean[c] * scale) as f32;
-                        }
+    if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
+        let normal = t.normal.as_dvec3();
+        // A texel that certainly draws nothing needs only the interpolated mean (exact
+        // otherwise: see `sparkle::NormalTable`).
+        if let Some(look) = table.and_then(|table| table.lookup(model, normal)) {
+            let expected = look.count_per_m2 * area_m2;
+            let none = !want_sparkles
+                || (2.0 * expected < model.settings.bernoulli_below
+                    && key_uniform(stream_key(seed, layer_index, key)) >= 2.0 * expected);
+            if none {
+                let mut v = [0.0f32; 7];
+                if want_mean {
+                    for c in 0..3 {
+                        v[4 + c] = (look.mean[c] * scale) as f32;
                     }
-                    return Some((v, expected, false));
                 }
+                return Some((v, expected, false));
             }
-            let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
-            let evaluated = match draw.flakes {
-                Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
-                _ => model.cell(&g).map(|c| (c, None)),
-            };
-            let mean = match evaluated {
-                Some((c, _)) if want_mean => c.mean(),
-                _ => [0.0; 3],
-            };
-            if position_free {
-                *memo = Some(Memo { normal: t.normal, area: t.area_m2, evaluated, mean });
-            }
-            (evaluated, mean)
         }
-    };
-    let (cell, cone) = evaluated?;
+        let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
+        let evaluated = match draw.flakes {
+            Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
+            _ => model.cell(&g).map(|c| (c, None)),
+        };
+        let mean = match evaluated {
+            Some((c, _)) if want_mean => c.mean(),
+            _ => [0.0; 3],
+        };
+        if let (Flakes::Coherent(grid), Some((c, Some(cone)))) = (draw.flakes, evaluated) {
+            model.plan_coherent(&c, &cone, grid, area_m2, &mut memo.plan);
+        }
+        (memo.valid, memo.normal, memo.area, memo.evaluated, memo.mean) =
+            (position_free, t.normal, t.area_m2, evaluated, mean);
+    }
+    let (cell, cone) = memo.evaluated?;
+    let mean = memo.mean;
     let mut v = [0.0f32; 7];
     let mut clt = false;
     if want_sparkles {
         let s = match (draw.flakes, cone) {
-            (Flakes::Coherent(grid), Some(cone)) => {
-                let (s, normal) = model.sample_coherent(&cell, &cone, grid, area_m2, seed, layer_index, key);
+            (Flakes::Coherent(_), Some(cone)) => {
+                let (s, normal) = model.sample_planned(&cell, &cone, &memo.plan, seed, layer_index, key);
                 clt = normal;
                 s
             }

@@ -13,7 +13,7 @@ use std::f64::consts::PI;
 
 use glam::{DVec2, DVec3};
 
-use super::random::{POISSON_INVERSION_BELOW, key_uniform, poisson_inversion, stream_key};
+use super::random::{POISSON_INVERSION_BELOW, key_uniform, mix64, poisson_inversion, seeded_stream_key, stream_key};
 use super::{Cell, CellGeometry, CellRng, DepthModel, Model, Sample, schlick};
 
 /// The grid over flake normals: square cells of side `cell` in the equal-area projection
@@ -74,6 +74,7 @@ impl Model {
     /// The sparkles of one texel in coherent mode: the flakes of its population inside the cone.
     /// Returns the sample and whether it fell back to the central-limit draw (keyed by
     /// `(seed, layer, texel)`) because `<N>` exceeded the normal threshold.
+    #[allow(clippy::too_many_arguments)]
     pub fn sample_coherent(
         &self,
         cell: &Cell,
@@ -84,8 +85,19 @@ impl Model {
         layer: u64,
         texel: u64,
     ) -> (Sample, bool) {
+        let mut plan = CoherentPlan::default();
+        self.plan_coherent(cell, cone, grid, area_m2, &mut plan);
+        self.sample_planned(cell, cone, &plan, seed, layer, texel)
+    }
+
+    /// The grid cells a cone touches and their flake counts' means: a function of the cell's
+    /// geometry and area only, so texels of one flat triangle share it. `plan` is overwritten
+    /// (its allocation reused).
+    pub fn plan_coherent(&self, cell: &Cell, cone: &Cone, grid: FlakeGrid, area_m2: f64, plan: &mut CoherentPlan) {
+        plan.cells.clear();
+        plan.h = grid.cell;
         if cell.expected_count > self.settings.normal_above {
-            return (self.sample_normal(cell, &mut CellRng::new(seed, layer, texel)), true);
+            return; // drawn from the central limit
         }
         let h = grid.cell;
         // Projected centre of the cone and a radius that contains its projection: the map
@@ -105,91 +117,122 @@ impl Model {
         let (j0, j1) = (((centre.y - reach) / h).floor() as i64, ((centre.y + reach) / h).floor() as i64);
         // Flakes per unit projected area at density bound 1: A nu H / (2 pi).
         let density = area_m2 * self.nu_per_m3 * self.thickness_m / (2.0 * PI);
-        let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
-        let mut l = [0.0; 3];
-        let mut count = 0u64;
         for i in i0..=i1 {
             for j in j0..=j1 {
                 let (x0, y0) = (i as f64 * h, j as f64 * h);
                 // The point of the grid cell nearest the pole bounds P over the cell.
-                let nx = if x0 > 0.0 {
-                    x0
-                } else if x0 + h < 0.0 {
-                    x0 + h
-                } else {
-                    0.0
+                let nearest = |a: f64| {
+                    if a > 0.0 {
+                        a
+                    } else if a + h < 0.0 {
+                        a + h
+                    } else {
+                        0.0
+                    }
                 };
-                let ny = if y0 > 0.0 {
-                    y0
-                } else if y0 + h < 0.0 {
-                    y0 + h
-                } else {
-                    0.0
-                };
-                let r_min = (nx * nx + ny * ny).sqrt();
-                let bound = self.tables.p_bound(0.5 * r_min);
+                let (nx, ny) = (nearest(x0), nearest(y0));
+                let bound = self.tables.p_bound(0.5 * (nx * nx + ny * ny).sqrt());
                 if !(bound > 0.0) {
                     continue;
                 }
                 let tag = CELL_TAG | ((i as u64 & 0x7fff_ffff) << 32) | (j as u64 & 0xffff_ffff);
-                let key = stream_key(seed, tag, texel);
-                let mu = density * bound * h * h;
-                // The count comes from a uniform hashed from the key: an empty grid cell, the
-                // usual case, costs no generator.
-                let n = if mu < POISSON_INVERSION_BELOW {
-                    poisson_inversion(mu, key_uniform(key))
-                } else {
-                    CellRng::from_key(!key).poisson(mu)
-                };
-                if n == 0 {
+                plan.cells.push(PlannedCell { tag, x0, y0, bound, mu: density * bound * h * h });
+            }
+        }
+    }
+
+    /// [`Model::sample_coherent`] with the grid cells planned.
+    pub fn sample_planned(
+        &self,
+        cell: &Cell,
+        cone: &Cone,
+        plan: &CoherentPlan,
+        seed: u64,
+        layer: u64,
+        texel: u64,
+    ) -> (Sample, bool) {
+        if cell.expected_count > self.settings.normal_above {
+            return (self.sample_normal(cell, &mut CellRng::new(seed, layer, texel)), true);
+        }
+        let (h, half) = (plan.h, cone.half);
+        let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
+        let seed_hash = mix64(seed);
+        let mut l = [0.0; 3];
+        let mut count = 0u64;
+        for &PlannedCell { tag, x0, y0, bound, mu } in &plan.cells {
+            let key = seeded_stream_key(seed_hash, tag, texel);
+            // The count comes from a uniform hashed from the key: an empty grid cell, the
+            // usual case, costs no generator.
+            let n = if mu < POISSON_INVERSION_BELOW {
+                poisson_inversion(mu, key_uniform(key))
+            } else {
+                CellRng::from_key(!key).poisson(mu)
+            };
+            if n == 0 {
+                continue;
+            }
+            let mut rng = CellRng::from_key(key);
+            for f in 0..n {
+                // A flake's normal comes from the cell's stream, three uniforms each; its area,
+                // depth and visibility from a stream of its own, drawn only when it is in the
+                // cone. Neither depends on the layer, so the population is the same for all.
+                let (x, y) = (x0 + h * rng.uniform(), y0 + h * rng.uniform());
+                let accept = rng.uniform() * bound;
+                let r2 = x * x + y * y;
+                if r2 > 2.0 {
                     continue;
                 }
-                let mut rng = CellRng::from_key(key);
-                for f in 0..n {
-                    // A flake's normal comes from the cell's stream, three uniforms each; its area,
-                    // depth and visibility from a stream of its own, drawn only when it is in the
-                    // cone. Neither depends on the layer, so the population is the same for all.
-                    let (x, y) = (x0 + h * rng.uniform(), y0 + h * rng.uniform());
-                    let accept = rng.uniform() * bound;
-                    let r2 = x * x + y * y;
-                    if r2 > 2.0 {
-                        continue;
-                    }
-                    let cos_beta = 1.0 - 0.5 * r2;
-                    if accept > self.tables.p(cos_beta) {
-                        continue;
-                    }
-                    let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
-                    let m = DVec3::new(x * k, y * k, cos_beta);
-                    if m.dot(half) < cone.cos_gamma {
-                        continue;
-                    }
-                    let mut own = CellRng::from_key(stream_key(key, FLAKE_TAG, f));
-                    let s = own.positive_normal(self.area.0, self.area.1);
-                    let z = own.uniform() * self.thickness_m;
-                    let visible = own.uniform();
-                    if z > cell.depth_m {
-                        continue;
-                    }
-                    let atten_base = match self.settings.depth_model {
-                        DepthModel::Masking => 0.0,
-                        DepthModel::NoMasking => {
-                            if visible >= (-t_min * z).exp() {
-                                continue; // masked or shadowed by the flakes above
-                            }
-                            t_min
-                        }
-                    };
-                    let cos_alpha = m.dot(cone.view).clamp(0.0, 1.0);
-                    let rp = schlick(self.f0, cos_alpha);
-                    let e = cone.scale * s * cos_alpha;
-                    for c in 0..3 {
-                        l[c] += rp[c] * e * (-(cell.attenuation[c] - atten_base) * z).exp();
-                    }
-                    count += 1;
+                let cos_beta = 1.0 - 0.5 * r2;
+                if accept > self.tables.p(cos_beta) {
+                    continue;
                 }
+                let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
+                let m = DVec3::new(x * k, y * k, cos_beta);
+                if m.dot(half) < cone.cos_gamma {
+                    continue;
+                }
+                let mut own = CellRng::from_key(stream_key(key, FLAKE_TAG, f));
+                let s = own.positive_normal(self.area.0, self.area.1);
+                let z = own.uniform() * self.thickness_m;
+                let visible = own.uniform();
+                if z > cell.depth_m {
+                    continue;
+                }
+                let atten_base = match self.settings.depth_model {
+                    DepthModel::Masking => 0.0,
+                    DepthModel::NoMasking => {
+                        if visible >= (-t_min * z).exp() {
+                            continue; // masked or shadowed by the flakes above
+                        }
+                        t_min
+                    }
+                };
+                let cos_alpha = m.dot(cone.view).clamp(0.0, 1.0);
+                let rp = schlick(self.f0, cos_alpha);
+                let e = cone.scale * s * cos_alpha;
+                for c in 0..3 {
+                    l[c] += rp[c] * e * (-(cell.attenuation[c] - atten_base) * z).exp();
+                }
+                count += 1;
             }
         }
         (Sample { luminance: l, count: count as f64 }, false)
     }
+}
+
+/// The grid cells of one cone: [`Model::plan_coherent`].
+#[derive(Debug, Clone, Default)]
+pub struct CoherentPlan {
+    h: f64,
+    cells: Vec<PlannedCell>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct PlannedCell {
+    tag: u64,
+    x0: f64,
+    y0: f64,
+    /// Upper bound of `P` over the cell, and the mean count at that bound.
+    bound: f64,
+    mu: f64,
 }

@@ -20,7 +20,7 @@ use glam::DVec3;
 
 use crate::config::{Bounds, ParamError};
 use crate::paint::Paint;
-pub use coherent::{Cone, FlakeGrid};
+pub use coherent::{CoherentPlan, Cone, FlakeGrid};
 pub use normals::{Interpolated, NormalTable};
 use random::normal_cdf;
 pub use random::{CellRng, stream_key};

@@ -20,7 +20,13 @@ pub fn mix64(mut z: u64) -> u64 {
 /// cell) and the cell index. Nested mixing keeps `(a, b)` and `(b, a)` apart.
 #[inline]
 pub fn stream_key(seed: u64, tag: u64, cell: u64) -> u64 {
-    mix64(mix64(mix64(seed) ^ tag) ^ cell)
+    seeded_stream_key(mix64(seed), tag, cell)
+}
+
+/// [`stream_key`] with the seed's hash `mix64(seed)` made once by a caller that draws many keys.
+#[inline]
+pub(crate) fn seeded_stream_key(seed_hash: u64, tag: u64, cell: u64) -> u64 {
+    mix64(mix64(seed_hash ^ tag) ^ cell)
 }
 
 /// The generator of one cell.
@@ -112,6 +118,10 @@ pub const POISSON_INVERSION_BELOW: f64 = 10.0;
 /// function first exceeds the uniform `u`.
 #[inline]
 pub fn poisson_inversion(lambda: f64, u: f64) -> u64 {
+    // `exp(-lambda) >= 1 - lambda`: most uniforms fall below it and are 0 without the exponential.
+    if u < 1.0 - lambda {
+        return 0;
+    }
     let mut p = (-lambda).exp();
     let mut cdf = p;
     let mut k = 0u64;
@@ -211,6 +221,30 @@ fn erf_small(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The shortcut for the uniforms below `1 - lambda` gives the counts of the full inversion.
+    #[test]
+    fn poisson_inversion_shortcut_changes_no_count() {
+        let full = |lambda: f64, u: f64| {
+            let (mut p, mut k) = ((-lambda).exp(), 0u64);
+            let mut cdf = p;
+            while u >= cdf && k < 200 {
+                k += 1;
+                p *= lambda / k as f64;
+                cdf += p;
+            }
+            k
+        };
+        for lambda in [1e-12, 1e-6, 1e-3, 0.05, 0.3, 1.0, 4.0] {
+            for i in 0..20_000 {
+                let u = key_uniform(i);
+                assert_eq!(poisson_inversion(lambda, u), full(lambda, u), "lambda {lambda}, u {u}");
+            }
+            // Right at the edge of the shortcut.
+            let u = 1.0 - lambda;
+            assert_eq!(poisson_inversion(lambda, u), full(lambda, u));
+        }
+    }
 
     #[test]
     fn streams_are_fixed_by_key_not_by_order() {
