@@ -151,3 +151,54 @@ fn scene_file_says_what_the_flags_say() {
     assert_ne!(read_exr(&dir.join("c/x.exr")).unwrap().channels, a.channels);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The grid layout holds each layer's maps in its tile, also when the tile height is not a
+/// multiple of the EXR block height (blocks then straddle two rows of tiles, assembled from two
+/// bands).
+#[test]
+fn grid_tiles_hold_the_layers_at_any_resolution() {
+    let dir = scratch("grid-tiles");
+    let (res, layers) = (40usize, 5usize);
+    let bake = |layout: &str| {
+        let out = dir.join(format!("{layout}/x.exr"));
+        run_ok(
+            bin()
+                .args(["bake", "--mesh", "meshes/sphere.glb", "--resolution", "40", "--light-set", "ring:40:5"])
+                .args(["--layout", layout, "--out"])
+                .arg(&out),
+        );
+        out
+    };
+    let (grid, flat) = (read_exr(&bake("grid")).unwrap(), read_exr(&bake("layers")).unwrap());
+    let mean = read_exr(&dir.join("grid/x.mean.exr")).unwrap();
+    let (cols, rows) = (3usize, 2usize); // ceil(sqrt(5)) columns
+    assert_eq!((grid.width as usize, grid.height as usize), (cols * res, rows * res));
+    let names: Vec<String> = (0..layers).map(|i| format!("l{i:02}v00")).collect();
+    let coverage = flat.channel("A").unwrap();
+    let mut lit = 0;
+    for (l, name) in names.iter().enumerate() {
+        let (tx, ty) = (l % cols, l / cols);
+        for (image, grid_channel, layer_channel) in
+            [(&grid, "R", "R"), (&grid, "G", "G"), (&grid, "B", "B"), (&grid, "A", ""), (&mean, "G", "mean.G")]
+        {
+            let tile = image.channel(grid_channel).unwrap();
+            let want = if layer_channel.is_empty() {
+                coverage.clone()
+            } else {
+                flat.channel(&format!("{name}.{layer_channel}")).unwrap()
+            };
+            for y in 0..res {
+                for x in 0..res {
+                    let got = tile[(ty * res + y) * cols * res + tx * res + x];
+                    assert_eq!(got, want[y * res + x], "layer {name} {grid_channel} at {x},{y}");
+                    lit += usize::from(got > 0.0);
+                }
+            }
+        }
+    }
+    assert!(lit > 1000, "the maps are empty");
+    // The sixth tile has no layer: zero.
+    let r = grid.channel("R").unwrap();
+    assert!((0..res).all(|y| (0..res).all(|x| r[(res + y) * cols * res + 2 * res + x] == 0.0)));
+    std::fs::remove_dir_all(&dir).ok();
+}
