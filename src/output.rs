@@ -90,7 +90,11 @@ impl Samples {
             // The vectorised conversion rounds like `f16::from_f32`; values past the half range
             // (the only infinities: maps hold finite values) are clamped to the largest half.
             o.convert_from_f32_slice(v);
-            o.iter_mut().filter(|x| x.is_infinite()).for_each(|x| *x = f16::MAX);
+            for x in o.iter_mut() {
+                // Branch-free, so that it vectorises: +inf (0x7c00) becomes f16::MAX (0x7bff).
+                let b = x.to_bits();
+                *x = f16::from_bits(b - u16::from(b == 0x7c00));
+            }
         });
         Samples::F16(out)
     }
