@@ -197,11 +197,7 @@ pub fn bake_band(
             let band = &cells[first..last];
             for (i, t) in band.iter().enumerate() {
                 let at = (t.pixel - lo) as usize;
-                // A texel sharing its neighbour's normal lies on a flat triangle: one exact
-                // evaluation serves the whole run (the memo), so the table is not needed there.
-                let flat =
-                    (i > 0 && band[i - 1].normal == t.normal) || band.get(i + 1).is_some_and(|n| n.normal == t.normal);
-                let table = table.filter(|_| !flat);
+                let table = table.filter(|_| !on_flat_run(cells, first + i, w));
                 let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut memo);
                 let Some((v, expected, clt)) = value else { continue }; // the planes start at zero
                 central += u64::from(clt);
@@ -226,6 +222,7 @@ pub fn bake_band(
                 plane[at] = plane[t.pixel as usize - offset];
             }
         } else {
+            let table = table.filter(|_| !on_flat_run(&set.texels, src as usize, w));
             let value =
                 texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut Memo::default());
             let v = value.map_or([0.0; 7], |v| v.0);
@@ -241,6 +238,16 @@ pub fn bake_band(
         clamped: stats.iter().map(|s| s.2).sum(),
         central_limit: stats.iter().map(|s| s.3).sum(),
     }
+}
+
+/// Whether texel `i` shares its normal with the texel beside it in its row: it lies on a flat
+/// triangle, where one exact evaluation serves the whole run (the memo) and the table over
+/// normals is not used. Decided within the row, so that every division of the atlas into bands
+/// makes the same choice for every texel (a gutter pixel repeats its cell to the bit).
+fn on_flat_run(texels: &[Texel], i: usize, width: usize) -> bool {
+    let (t, row) = (&texels[i], texels[i].pixel as usize / width);
+    let beside = |n: &Texel| n.normal == t.normal && n.pixel as usize / width == row && n.pixel.abs_diff(t.pixel) == 1;
+    (i > 0 && beside(&texels[i - 1])) || texels.get(i + 1).is_some_and(beside)
 }
 
 /// The last evaluated cell of a band, for reuse by the next texel with the same geometry.
@@ -293,25 +300,26 @@ fn texel(
     // Under a distant light and viewer a cell's expectation is a pure function of its normal
     // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
     let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
-    if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
-        let normal = t.normal.as_dvec3();
-        // A texel that certainly draws nothing needs only the interpolated mean (exact
-        // otherwise: see `sparkle::NormalTable`).
-        if let Some(look) = table.and_then(|table| table.lookup(model, normal)) {
-            let expected = look.count_per_m2 * area_m2;
-            let none = !want_sparkles
-                || (2.0 * expected < model.settings.bernoulli_below
-                    && key_uniform(stream_key(seed, layer_index, key)) >= 2.0 * expected);
-            if none {
-                let mut v = [0.0f32; 7];
-                if want_mean {
-                    for c in 0..3 {
-                        v[4 + c] = (look.mean[c] * scale) as f32;
-                    }
+    let normal = t.normal.as_dvec3();
+    // Before the memo, so that a texel's values never depend on which texel came before it.
+    // A texel that certainly draws nothing needs only the interpolated mean (exact
+    // otherwise: see `sparkle::NormalTable`).
+    if let Some(look) = table.and_then(|table| table.lookup(model, normal)) {
+        let expected = look.count_per_m2 * area_m2;
+        let none = !want_sparkles
+            || (2.0 * expected < model.settings.bernoulli_below
+                && key_uniform(stream_key(seed, layer_index, key)) >= 2.0 * expected);
+        if none {
+            let mut v = [0.0f32; 7];
+            if want_mean {
+                for c in 0..3 {
+                    v[4 + c] = (look.mean[c] * scale) as f32;
                 }
-                return Some((v, expected, false));
             }
+            return Some((v, expected, false));
         }
+    }
+    if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
         let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
         let evaluated = match draw.flakes {
             Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
