@@ -222,6 +222,41 @@ pub struct LayerStats {
     pub central_limit: u64,
 }
 
+impl LayerStats {
+    /// Adds the statistics of another part of the same layer (a band, a shard).
+    fn add(&mut self, other: &LayerStats) {
+        self.sparkles += other.sparkles;
+        self.max_expected = self.max_expected.max(other.max_expected);
+        self.clamped += other.clamped;
+        self.central_limit += other.central_limit;
+    }
+
+    /// As a shard's metadata holds it.
+    fn to_json(self) -> serde_json::Value {
+        serde_json::json!([self.sparkles, self.max_expected, self.clamped, self.central_limit])
+    }
+
+    fn from_json(v: &serde_json::Value) -> Self {
+        LayerStats {
+            sparkles: v[0].as_f64().unwrap_or(0.0),
+            max_expected: v[1].as_f64().unwrap_or(0.0),
+            clamped: v[2].as_u64().unwrap_or(0),
+            central_limit: v[3].as_u64().unwrap_or(0),
+        }
+    }
+}
+
+impl From<&bake::LayerMaps> for LayerStats {
+    fn from(m: &bake::LayerMaps) -> Self {
+        LayerStats {
+            sparkles: m.sparkles,
+            max_expected: m.max_expected,
+            clamped: m.clamped,
+            central_limit: m.central_limit,
+        }
+    }
+}
+
 /// What a bake did.
 #[derive(Debug, Clone, Default)]
 pub struct Summary {
@@ -659,6 +694,10 @@ fn pass(
     let (mut area_m2, mut overlapping) = (0.0f64, 0usize);
     summary.layers = vec![LayerStats::default(); layers.len()];
     let bands = pass_bands(job.resolution, shard_rows);
+    let needs_coverage = files.iter().any(|f| match f.content {
+        Content::Channels { coverage, .. } => coverage,
+        Content::Grid { .. } => true,
+    });
     let task = |rows: &Range<u32>, scratch: &mut bake::Scratch, files: &[OutFile]| -> Result<BandOut, BakeError> {
         let t0 = Instant::now();
         let active = shard_rows.is_none_or(|r| r.start <= rows.start && rows.end <= r.end);
@@ -674,12 +713,7 @@ fn pass(
                 .iter()
                 .map(|setup| {
                     let m = bake::bake_band(&prepared.model, &set, setup, &quantities, draw, scratch);
-                    stats.push(LayerStats {
-                        sparkles: m.sparkles,
-                        max_expected: m.max_expected,
-                        clamped: m.clamped,
-                        central_limit: m.central_limit,
-                    });
+                    stats.push(LayerStats::from(&m));
                     m.planes
                 })
                 .collect(),
@@ -694,15 +728,15 @@ fn pass(
             }
         };
         let t2 = Instant::now();
-        let coverage = {
+        let coverage = needs_coverage.then(|| {
             let mut v = vec![0.0f32; rows.len() * w];
             let offset = rows.start as usize * w;
             for t in set.cells() {
                 v[t.pixel as usize - offset] = t.coverage;
             }
             Samples::from_f32(&v, job.half)
-        };
-        let encoded = encode_band(job, files, layers.len(), rows, &maps, &coverage)?;
+        });
+        let encoded = encode_band(job, files, layers.len(), rows, &maps, coverage.as_ref())?;
         let preview = preview_k.map(|(k, pw, ph)| preview_sums(&maps[0], rows, w, k, pw, ph));
         let t3 = Instant::now();
         Ok(BandOut {
@@ -730,10 +764,7 @@ fn pass(
                 file.writer.add(rows).map_err(|reason| WriteError { path: file.path.clone(), reason })?;
             }
             for (total, s) in summary.layers.iter_mut().zip(&out.stats) {
-                total.sparkles += s.sparkles;
-                total.max_expected = total.max_expected.max(s.max_expected);
-                total.clamped += s.clamped;
-                total.central_limit += s.central_limit;
+                total.add(s);
             }
             summary.texels += out.texels;
             summary.gutter_texels += out.gutter;
@@ -771,8 +802,9 @@ fn encode_band(
     layer_count: usize,
     rows: &Range<u32>,
     maps: &[Vec<(Quantity, Samples)>],
-    coverage: &Samples,
+    coverage: Option<&Samples>,
 ) -> Result<Vec<(usize, EncodedRows)>, BakeError> {
+    let coverage = || coverage.expect("the coverage plane is made when a file writes it");
     let (w, h) = (job.resolution as usize, job.resolution as usize);
     let mut encoded = Vec::new();
     for (f, file) in files.iter().enumerate() {
@@ -781,7 +813,7 @@ fn encode_band(
             Content::Channels { coverage: with_coverage, layers: ks } => {
                 let mut planes: Vec<&Samples> = Vec::new();
                 if *with_coverage {
-                    planes.push(coverage);
+                    planes.push(coverage());
                 }
                 for &k in ks {
                     planes.extend(maps[k].iter().map(|(_, s)| s));
@@ -797,7 +829,7 @@ fn encode_band(
                     for tx in 0..cols {
                         let Some(m) = maps.get(ty * cols + tx) else { continue };
                         let sources = group.map(|g| m.iter().find(|(q, _)| *q == g).map(|(_, s)| s));
-                        for (tile, src) in tiles.iter_mut().zip(sources.into_iter().chain([Some(coverage)])) {
+                        for (tile, src) in tiles.iter_mut().zip(sources.into_iter().chain([Some(coverage())])) {
                             let Some(src) = src else { continue };
                             for y in 0..n {
                                 tile.copy_from(y * cols * w + tx * w, src, y * w, w).map_err(err)?;
@@ -857,11 +889,7 @@ fn finish(
 ) -> Result<(), BakeError> {
     let mut out: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     if let Some(shard) = job.shard {
-        let stats: Vec<serde_json::Value> = summary
-            .layers
-            .iter()
-            .map(|s| serde_json::json!([s.sparkles, s.max_expected, s.clamped, s.central_limit]))
-            .collect();
+        let stats: Vec<serde_json::Value> = summary.layers.iter().map(|s| s.to_json()).collect();
         let meta = serde_json::json!({
             "scene": record(job),
             "shard": {"index": shard.index, "count": shard.count, "layers": layer_ids, "rows": rows.map(|r| [r.start, r.end])},
@@ -1081,12 +1109,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
                 }
                 plane.values.copy_from(lo, src, lo, hi - lo).map_err(|e| merge_err(path, e))?;
             }
-            let s = &meta["layer_stats"][k];
-            let stats = &mut stats[i];
-            stats.sparkles += s[0].as_f64().unwrap_or(0.0);
-            stats.max_expected = stats.max_expected.max(s[1].as_f64().unwrap_or(0.0));
-            stats.clamped += s[2].as_u64().unwrap_or(0);
-            stats.central_limit += s[3].as_u64().unwrap_or(0);
+            stats[i].add(&LayerStats::from_json(&meta["layer_stats"][k]));
         }
     }
     let layer_ids: Vec<usize> = (0..job.layers.len()).collect();

@@ -207,13 +207,9 @@ impl Rasterizer {
         // Pass 2: the cells, written in place into their final slots (pieces in order give the
         // texels in pixel order); the owner map then holds texel indices for the gutter.
         let mut texels = vec![Texel::default(); per_piece.iter().map(|b| b.0).sum()];
-        let mut slots: Vec<(u32, &mut [Texel])> = Vec::with_capacity(per_piece.len());
-        let (mut rest, mut offset) = (&mut texels[..], 0u32);
-        for &(count, _) in &per_piece {
-            let (piece, tail) = rest.split_at_mut(count);
-            slots.push((offset, piece));
-            (rest, offset) = (tail, offset + count as u32);
-        }
+        let offsets = per_piece.iter().scan(0u32, |o, &(count, _)| Some(std::mem::replace(o, *o + count as u32)));
+        let slots: Vec<(u32, &mut [Texel])> =
+            offsets.zip(split_lengths(&mut texels, per_piece.iter().map(|p| p.0))).collect();
         split_rows(&mut owner, &pieces, w).into_par_iter().zip(pieces.par_iter()).zip(slots).for_each(
             |((owner, r), (offset, slots))| {
                 let mut slots = slots.iter_mut().zip(offset..);
@@ -282,9 +278,7 @@ impl Prepared {
         }
         (lo <= hi).then(|| ((lo.floor() - 1.0).max(0.0) as usize, (hi.ceil() + 1.0).max(0.0) as usize))
     }
-}
 
-impl Prepared {
     /// Texel columns `x0..x1` of the row `y..y + 1` whose squares are wholly inside the
     /// triangle, shrunk by a texel on each side so that rounding cannot admit one that the
     /// corner test of [`coverage`] would not.
@@ -319,11 +313,15 @@ impl Prepared {
 
 /// `v` (rows of `w` pixels from the first piece's start) cut into the rows of each piece.
 fn split_rows<'a, T>(v: &'a mut [T], pieces: &[std::ops::Range<usize>], w: usize) -> Vec<&'a mut [T]> {
+    split_lengths(v, pieces.iter().map(|r| r.len() * w))
+}
+
+/// `v` cut into consecutive slices of the given lengths.
+fn split_lengths<T>(v: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
     let mut rest = v;
-    pieces
-        .iter()
-        .map(|r| {
-            let (a, b) = std::mem::take(&mut rest).split_at_mut(r.len() * w);
+    lengths
+        .map(|n| {
+            let (a, b) = std::mem::take(&mut rest).split_at_mut(n);
             rest = b;
             a
         })

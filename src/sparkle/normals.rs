@@ -76,7 +76,7 @@ pub struct NormalTable {
     cos_grazing: f64,
     /// The channel whose mean is interpolated in the log: the one of largest `f0`.
     reference: usize,
-    /// Cells per unit of gnomonic coordinate.
+    /// Cells per unit of projected coordinate.
     inv_step: f64,
     /// Cells per side.
     cells: usize,
@@ -88,7 +88,8 @@ impl NormalTable {
     /// A table with node spacing `step` (a fraction of the width of the flake-normal density),
     /// or `None` when `step` is 0 (exact evaluation asked for) or light and view are opposite.
     pub fn new(model: &Model, to_light: DVec3, to_view: DVec3, light_radius: f64, double_sided: bool) -> Option<Self> {
-        let step = model.settings.normal_table_step * model.tables.width();
+        let width = model.tables.width();
+        let step = model.settings.normal_table_step * width;
         let centre = (to_light + to_view).try_normalize()?;
         if !(step > 0.0) {
             return None;
@@ -112,7 +113,7 @@ impl NormalTable {
             cos_max: angle.cos(),
             // `d² ln(cos theta) / d theta² = -1 / cos² theta`: past `cos theta = 2 width` it bends
             // more than a quarter of the density's `1 / width²`.
-            cos_grazing: (2.0 * model.tables.width()).clamp(0.1, 0.5),
+            cos_grazing: (2.0 * width).clamp(0.1, 0.5),
             reference: (0..3).fold(0, |best, c| if model.f0[c] > model.f0[best] { c } else { best }),
             inv_step: cells as f64 / (2.0 * extent),
             cells,
