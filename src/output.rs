@@ -133,20 +133,6 @@ impl Samples {
         }
     }
 
-    /// Zeroes every value outside `keep`.
-    pub fn zero_outside(&mut self, keep: std::ops::Range<usize>) {
-        match self {
-            Samples::F16(v) => {
-                v[..keep.start].fill(f16::ZERO);
-                v[keep.end..].fill(f16::ZERO);
-            }
-            Samples::F32(v) => {
-                v[..keep.start].fill(0.0);
-                v[keep.end..].fill(0.0);
-            }
-        }
-    }
-
     /// Copies `len` values from `src` at `from` to `self` at `to`; the two must have the same type.
     pub fn copy_from(&mut self, to: usize, src: &Samples, from: usize, len: usize) -> Result<(), String> {
         match (self, src) {
@@ -564,9 +550,10 @@ mod tests {
     #[test]
     fn rows_in_pieces_make_the_same_file() {
         let (w, h) = (37u32, 53u32);
-        let plane = |k: f32| {
-            Samples::from_f32(&(0..w * h).map(|i| ((i as f32 * k).sin() * 4.0).max(0.0)).collect::<Vec<_>>(), true)
-        };
+        // Rows 16..48 are empty: two blocks from the one cached zero block, moved to their rows.
+        let value =
+            |i: u32, k: f32| if (16 * w..48 * w).contains(&i) { 0.0 } else { ((i as f32 * k).sin() * 4.0).max(0.0) };
+        let plane = |k: f32| Samples::from_f32(&(0..w * h).map(|i| value(i, k)).collect::<Vec<_>>(), true);
         let planes = [plane(0.37), plane(1.1)];
         let names = ["mean.R".to_string(), "A".to_string()];
         let whole = encode_exr(
