@@ -118,6 +118,15 @@ impl Samples {
         }
     }
 
+    /// The values from `start` on into `out`, as single floats (vectorised for half floats).
+    pub fn read_into(&self, start: usize, out: &mut [f32]) {
+        use half::slice::HalfFloatSliceExt;
+        match self {
+            Samples::F16(v) => v[start..start + out.len()].convert_to_f32_slice(out),
+            Samples::F32(v) => out.copy_from_slice(&v[start..start + out.len()]),
+        }
+    }
+
     pub fn to_f32(&self) -> Vec<f32> {
         match self {
             Samples::F16(v) => v.iter().map(|x| x.to_f32()).collect(),
@@ -260,9 +269,9 @@ impl ExrWriter {
                         Samples::F16(v) => dst
                             .chunks_exact_mut(2)
                             .zip(&v[a..b])
-                            .for_each(|(d, x)| d.copy_from_slice(&x.to_bits().to_ne_bytes())),
+                            .for_each(|(d, x)| d.copy_from_slice(&x.to_bits().to_le_bytes())),
                         Samples::F32(v) => {
-                            dst.chunks_exact_mut(4).zip(&v[a..b]).for_each(|(d, x)| d.copy_from_slice(&x.to_ne_bytes()))
+                            dst.chunks_exact_mut(4).zip(&v[a..b]).for_each(|(d, x)| d.copy_from_slice(&x.to_le_bytes()))
                         }
                     }
                 }
@@ -324,29 +333,68 @@ impl ExrWriter {
     }
 
     fn compress(&self, block: usize, data: Vec<u8>) -> Result<exr::block::chunk::Chunk, String> {
-        use exr::block::{BlockIndex, UncompressedBlock};
-        use exr::math::Vec2;
+        use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
         let lines = self.lines(block);
-        let index = BlockIndex {
-            layer: 0,
-            pixel_position: Vec2(0, lines.start),
-            pixel_size: Vec2(self.width, lines.len()),
-            level: Vec2(0, 0),
+        let chunk = |compressed_pixels_le| Chunk {
+            layer_index: 0,
+            compressed_block: CompressedBlock::ScanLine(CompressedScanLineBlock {
+                y_coordinate: lines.start as i32,
+                compressed_pixels_le,
+            }),
         };
-        let compress =
-            |data| UncompressedBlock { index, data }.compress_to_chunk(&self.headers).map_err(|e| e.to_string());
         // Empty rows are common (shards, atlas margins): their block compresses to the same bytes
         // wherever it is, but for its position.
         if data.iter().all(|&b| b == 0) {
             let zero = &self.zero[usize::from(lines.len() < BLOCK_LINES)];
             let template = match zero.get() {
                 Some(c) => c.clone(),
-                None => zero.get_or_init(|| compress(data.clone()).expect("a zero block compresses")).clone(),
+                None => zero.get_or_init(|| chunk(zip_block(&data).expect("a zero block compresses"))).clone(),
             };
             return Ok(at_block(template, lines.start));
         }
-        compress(data)
+        zip_block(&data).map(chunk)
     }
+}
+
+/// zlib level of the ZIP blocks: zlib-rs at 4 compresses these maps (long runs between smooth
+/// channels) about as tight as the exr crate's miniz at 4 (within 5 %), in a third of the time.
+const ZIP_LEVEL: i32 = 4;
+
+/// OpenEXR's ZIP compression of one block of little-endian bytes: the even and the odd bytes
+/// split into two halves, every byte replaced by its difference to the one before plus 128,
+/// then zlib. A block that would not shrink is stored as it is, which readers recognise by its
+/// size. A pure function of the bytes: zlib-rs's output does not depend on the CPU.
+fn zip_block(data: &[u8]) -> Result<Vec<u8>, String> {
+    let n = data.len();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    // Two simple passes that vectorise: split, then differences.
+    let mut split = Vec::with_capacity(n);
+    split.extend(data.chunks_exact(2).map(|pair| pair[0]));
+    if n % 2 == 1 {
+        split.push(data[n - 1]);
+    }
+    split.extend(data.chunks_exact(2).map(|pair| pair[1]));
+    let mut predicted = Vec::with_capacity(n);
+    predicted.push(split[0]);
+    predicted.extend(split[1..].iter().zip(&split).map(|(b, before)| b.wrapping_sub(*before).wrapping_add(128)));
+    thread_local! {
+        /// zlib's output space, kept from block to block (zeroing it per block costs as much
+        /// as the predictor).
+        static OUT: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    OUT.with_borrow_mut(|out| {
+        let bound = zlib_rs::compress_bound(n);
+        if out.len() < bound {
+            out.resize(bound, 0);
+        }
+        let (written, code) = zlib_rs::compress_slice(out, &predicted, zlib_rs::DeflateConfig::new(ZIP_LEVEL));
+        if code != zlib_rs::ReturnCode::Ok {
+            return Err(format!("zlib failed to compress a block ({code:?})"));
+        }
+        Ok(if written.len() < n { written.to_vec() } else { data.to_vec() })
+    })
 }
 
 /// A compressed scan-line block moved to start at line `y`.
@@ -546,13 +594,19 @@ mod tests {
         assert_eq!(got[got.len() - 2], f16::MAX);
     }
 
-    /// Bands given in any order and any height give the bytes of the whole image at once.
+    /// Bands given in any order and any height give the bytes of the whole image at once, and
+    /// the exr crate reads back every sample: of blocks compressed, of the cached zero block
+    /// moved to its rows, and of a block of noise that is stored raw because it would not shrink.
     #[test]
     fn rows_in_pieces_make_the_same_file() {
         let (w, h) = (37u32, 53u32);
         // Rows 16..48 are empty: two blocks from the one cached zero block, moved to their rows.
-        let value =
-            |i: u32, k: f32| if (16 * w..48 * w).contains(&i) { 0.0 } else { ((i as f32 * k).sin() * 4.0).max(0.0) };
+        // Rows 48.. are noise in every bit.
+        let value = |i: u32, k: f32| match i / w {
+            16..48 => 0.0,
+            48.. => f32::from_bits(crate::sparkle::random::mix64(i as u64 ^ k.to_bits() as u64) as u32 >> 2),
+            _ => ((i as f32 * k).sin() * 4.0).max(0.0),
+        };
         let plane = |k: f32| Samples::from_f32(&(0..w * h).map(|i| value(i, k)).collect::<Vec<_>>(), true);
         let planes = [plane(0.37), plane(1.1)];
         let names = ["mean.R".to_string(), "A".to_string()];
@@ -563,31 +617,12 @@ mod tests {
             "{}",
         )
         .unwrap();
-        // The exr crate's own writer, given the whole image.
-        {
-            use exr::prelude::*;
-            let list: Vec<AnyChannel<FlatSamples>> = names
-                .iter()
-                .zip(&planes)
-                .map(|(n, p)| {
-                    let Samples::F16(v) = p else { unreachable!() };
-                    AnyChannel::new(n.as_str(), FlatSamples::F16(v.clone()))
-                })
-                .collect();
-            let encoding = Encoding {
-                compression: Compression::ZIP16,
-                blocks: Blocks::ScanLines,
-                line_order: LineOrder::Increasing,
-            };
-            let layer = Layer::new(
-                (w as usize, h as usize),
-                layer_attributes("{}"),
-                encoding,
-                AnyChannels::sort(SmallVec::from_vec(list)),
-            );
-            let mut buf = std::io::Cursor::new(Vec::new());
-            Image::from_layer(layer).write().to_buffered(&mut buf).unwrap();
-            assert!(buf.into_inner() == whole, "not the exr crate's bytes");
+        let path = std::env::temp_dir().join(format!("sparklebake-pieces-{}.exr", std::process::id()));
+        write_atomic(&path, &whole).unwrap();
+        let back = read_exr(&path).unwrap();
+        std::fs::remove_file(&path).ok();
+        for (n, p) in names.iter().zip(&planes) {
+            assert!(back.samples(n) == Some(p), "{n} read back differs");
         }
         let mut writer = ExrWriter::new(w, h, &names, true).unwrap();
         for rows in [40..53, 7..40, 0..7] {
@@ -603,6 +638,28 @@ mod tests {
         let encoded = missing.encode(0, &part.iter().collect::<Vec<_>>()).unwrap();
         missing.add(encoded).unwrap();
         assert!(missing.finish("{}").unwrap_err().contains("never baked"));
+    }
+
+    /// A block that shrinks undoes to its bytes through zlib, the predictor and the
+    /// interleave, by the steps of OpenEXR's reader; one that would not shrink is kept raw.
+    #[test]
+    fn zip_blocks_undo_to_their_bytes() {
+        let smooth: Vec<u8> = (0..4001u32).map(|i| (i / 7 % 5) as u8 * 3).collect();
+        let packed = zip_block(&smooth).unwrap();
+        assert!(packed.len() < smooth.len() / 4, "{}", packed.len());
+        let mut split = vec![0u8; smooth.len()];
+        let (got, code) = zlib_rs::decompress_slice(&mut split, &packed, zlib_rs::InflateConfig::default());
+        assert_eq!((got.len(), code), (smooth.len(), zlib_rs::ReturnCode::Ok));
+        for i in 1..split.len() {
+            split[i] = split[i].wrapping_add(split[i - 1]).wrapping_sub(128);
+        }
+        let half = split.len().div_ceil(2);
+        let undone: Vec<u8> =
+            (0..split.len()).map(|i| if i % 2 == 0 { split[i / 2] } else { split[half + i / 2] }).collect();
+        assert!(undone == smooth);
+        let noise: Vec<u8> = (0..4000u64).map(|i| crate::sparkle::random::mix64(i) as u8).collect();
+        assert!(zip_block(&noise).unwrap() == noise);
+        assert!(zip_block(&[7]).unwrap() == [7] && zip_block(&[]).unwrap().is_empty());
     }
 
     #[test]
