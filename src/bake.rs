@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::output::{HALF_MAX, Samples};
 use crate::raster::{Texel, TexelSet};
-use crate::sparkle::random::key_uniform;
+use crate::sparkle::random::{key_uniform, mix64, tag_hash};
 use crate::sparkle::{
     AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Model, NormalTable, stream_key,
 };
@@ -175,6 +175,7 @@ pub fn bake_band(
     }
     let planes = &mut scratch.0;
     let (layer, layer_index, table) = (&setup.layer, setup.index, setup.table.as_ref());
+    let layer_hash = tag_hash(mix64(draw.seed), layer_index);
     // Texels are sorted by pixel, so a band of rows owns a contiguous run of texels and a
     // disjoint slice of every plane: bands bake in parallel without sharing anything.
     let band = BAND_ROWS * w;
@@ -185,6 +186,9 @@ pub fn bake_band(
         }
     }
     let cells = set.cells();
+    // The planes of the mean quantities, and which channel each holds.
+    let mean_slots: Vec<(usize, usize)> =
+        quantities.iter().enumerate().filter(|(_, q)| q.is_mean()).map(|(k, q)| (k, *q as usize - 4)).collect();
     let stats = bands
         .into_par_iter()
         .enumerate()
@@ -198,7 +202,15 @@ pub fn bake_band(
             for (i, t) in band.iter().enumerate() {
                 let at = (t.pixel - lo) as usize;
                 let table = table.filter(|_| !on_flat_run(cells, first + i, w));
-                let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut memo);
+                if let Some((mean, expected)) = table.and_then(|tb| dark(model, tb, t, layer_hash, want_sparkles)) {
+                    max_expected = max_expected.max(expected);
+                    for &(k, c) in &mean_slots {
+                        clamped += u64::from(draw.half && mean[c] > HALF_MAX);
+                        slices[k][at] = mean[c];
+                    }
+                    continue;
+                }
+                let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut memo);
                 let Some((v, expected, clt)) = value else { continue }; // the planes start at zero
                 central += u64::from(clt);
                 sparkles += v[3] as f64;
@@ -223,9 +235,11 @@ pub fn bake_band(
             }
         } else {
             let table = table.filter(|_| !on_flat_run(&set.texels, src as usize, w));
-            let value =
-                texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, table, &mut Memo::default());
-            let v = value.map_or([0.0; 7], |v| v.0);
+            let v = match table.and_then(|tb| dark(model, tb, t, layer_hash, want_sparkles)) {
+                Some((mean, _)) => [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],
+                None => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut Memo::default())
+                    .map_or([0.0; 7], |v| v.0),
+            };
             for (plane, q) in planes.iter_mut().zip(quantities) {
                 plane[at] = v[*q as usize];
             }
@@ -264,6 +278,21 @@ struct Memo {
     plan: CoherentPlan,
 }
 
+/// For a texel under the layer's table that certainly draws nothing (its hashed uniform `u`
+/// is at least twice the interpolated `<N>`: see `sparkle::NormalTable`), its interpolated mean
+/// per channel and `<N>`; `None` when it must be evaluated exactly. Decided before the memo, so
+/// that a texel's values never depend on which texel came before it.
+/// `layer_hash` is the layer's [`tag_hash`], so that the texel's key is one mix away.
+#[inline(always)]
+fn dark(model: &Model, table: &NormalTable, t: &Texel, layer_hash: u64, want_sparkles: bool) -> Option<([f32; 3], f64)> {
+    let look = table.lookup(model, t.normal)?;
+    let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
+    let none = !want_sparkles
+        || (2.0 * expected < model.settings.bernoulli_below
+            && key_uniform(mix64(layer_hash ^ t.pixel as u64)) >= 2.0 * expected);
+    none.then_some((look.mean, expected))
+}
+
 /// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
 /// central limit; `None` when it cannot sparkle.
 #[inline]
@@ -276,7 +305,6 @@ fn texel(
     draw: &Draw,
     want_sparkles: bool,
     want_mean: bool,
-    table: Option<&NormalTable>,
     memo: &mut Memo,
 ) -> Option<([f32; 7], f64, bool)> {
     let p = t.position.as_dvec3();
@@ -301,24 +329,6 @@ fn texel(
     // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
     let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
     let normal = t.normal.as_dvec3();
-    // Before the memo, so that a texel's values never depend on which texel came before it.
-    // A texel that certainly draws nothing needs only the interpolated mean (exact
-    // otherwise: see `sparkle::NormalTable`).
-    if let Some(look) = table.and_then(|table| table.lookup(model, normal)) {
-        let expected = look.count_per_m2 * area_m2;
-        let none = !want_sparkles
-            || (2.0 * expected < model.settings.bernoulli_below
-                && key_uniform(stream_key(seed, layer_index, key)) >= 2.0 * expected);
-        if none {
-            let mut v = [0.0f32; 7];
-            if want_mean {
-                for c in 0..3 {
-                    v[4 + c] = (look.mean[c] * scale) as f32;
-                }
-            }
-            return Some((v, expected, false));
-        }
-    }
     if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
         let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
         let evaluated = match draw.flakes {

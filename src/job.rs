@@ -357,7 +357,15 @@ struct Prepared {
 const OVERLAP_PROBE: u32 = 512;
 
 fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Prepared, BakeError> {
-    let model = Model::new(&job.paint, job.settings)?;
+    // The model's tables do not depend on the mesh: they are built while it loads and unwraps.
+    let (model, uv) = rayon::join(|| Model::new(&job.paint, job.settings), || load_and_unwrap(job, summary, clock));
+    let (model, (uv_mesh, existing_uvs)) = (model?, uv?);
+    let raster = Rasterizer::new(&uv_mesh, job.resolution, job.gutter);
+    Ok(Prepared { model, uv_mesh, raster, existing_uvs })
+}
+
+/// The mesh with the UVs the bake uses, and whether they are its own.
+fn load_and_unwrap(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<(UvMesh, bool), BakeError> {
     let mesh = mesh::load(&job.mesh)?;
     if mesh.stats.degenerate_triangles > 0 {
         summary.warnings.push(format!("skipped {} degenerate triangles", mesh.stats.degenerate_triangles));
@@ -394,8 +402,7 @@ fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Pr
         },
     };
     clock.lap(summary, "unwrap");
-    let raster = Rasterizer::new(&uv_mesh, job.resolution, job.gutter);
-    Ok(Prepared { model, uv_mesh, raster, existing_uvs })
+    Ok((uv_mesh, existing_uvs))
 }
 
 /// After the pass over the atlas: refuse an atlas without cells, warn about small texels and
@@ -861,16 +868,17 @@ fn preview_sums(
     let p1 = ((rows.end as usize).div_ceil(k)).min(ph).max(p0);
     let mut sums = vec![[0.0f32; 4]; (p1 - p0) * pw];
     let scale = 1.0 / (k * k) as f32;
+    let mut line = vec![0.0f32; pw * k];
     for y in rows.start as usize..rows.end as usize {
         let py = y / k;
         if py >= ph {
             break;
         }
         let row = (y - rows.start as usize) * w;
-        for px in 0..pw {
-            let s = &mut sums[(py - p0) * pw + px];
-            for (c, plane) in planes.iter().enumerate() {
-                s[c] += (0..k).map(|i| plane.get(row + px * k + i)).sum::<f32>() * scale;
+        for (c, plane) in planes.iter().enumerate() {
+            plane.read_into(row, &mut line);
+            for (s, box_row) in sums[(py - p0) * pw..(py - p0 + 1) * pw].iter_mut().zip(line.chunks_exact(k)) {
+                s[c] += box_row.iter().sum::<f32>() * scale;
             }
         }
     }

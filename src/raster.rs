@@ -62,7 +62,8 @@ const BIN: usize = 32;
 /// texels inherit.
 struct Prepared {
     edges: [Edge; 3],
-    area2: f32,
+    /// `1 / (2 x UV area)`, pixels⁻²: edge functions times it are barycentrics.
+    inv_area2: f32,
     lo: Vec2,
     hi: Vec2,
     /// World positions and unit shading normals of the vertices, in edge order.
@@ -114,7 +115,7 @@ impl Rasterizer {
                 }
                 Some(Prepared {
                     edges: [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])],
-                    area2,
+                    inv_area2: 1.0 / area2,
                     lo: p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO),
                     hi: p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale)),
                     positions,
@@ -214,26 +215,28 @@ impl Rasterizer {
             |((owner, r), (offset, slots))| {
                 let mut slots = slots.iter_mut().zip(offset..);
                 let subsamples = &subsamples[(r.start - ya) * w..(r.end - ya) * w];
-                for (pix, ti) in owner.iter_mut().enumerate() {
-                    if *ti == EMPTY {
-                        continue;
+                for (row, (owner, subsamples)) in owner.chunks_exact_mut(w).zip(subsamples.chunks_exact(w)).enumerate() {
+                    let y = r.start + row;
+                    for (x, ti) in owner.iter_mut().enumerate() {
+                        if *ti == EMPTY {
+                            continue;
+                        }
+                        let t = &self.tris[*ti as usize];
+                        let (slot, index) = slots.next().expect("pass 1 counted this texel");
+                        *ti = index;
+                        let centre = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
+                        let bary = [0, 1, 2].map(|k| t.edges[k].eval(centre) * t.inv_area2);
+                        let [wa, wb, wc] = t.positions;
+                        let [na, nb, nc] = t.normals;
+                        let normal = (na * bary[0] + nb * bary[1] + nc * bary[2]).normalize_or_zero();
+                        *slot = Texel {
+                            pixel: (y * w + x) as u32,
+                            position: wa * bary[0] + wb * bary[1] + wc * bary[2],
+                            normal: if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal },
+                            area_m2: t.texel_area,
+                            coverage: (subsamples[x] as f32 / (SUB * SUB) as f32).min(1.0),
+                        };
                     }
-                    let t = &self.tris[*ti as usize];
-                    let (slot, index) = slots.next().expect("pass 1 counted this texel");
-                    *ti = index;
-                    let (x, y) = (pix % w, r.start + pix / w);
-                    let centre = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
-                    let bary = [0, 1, 2].map(|k| t.edges[k].eval(centre) / t.area2);
-                    let [wa, wb, wc] = t.positions;
-                    let [na, nb, nc] = t.normals;
-                    let normal = (na * bary[0] + nb * bary[1] + nc * bary[2]).normalize_or_zero();
-                    *slot = Texel {
-                        pixel: (y * w + x) as u32,
-                        position: wa * bary[0] + wb * bary[1] + wc * bary[2],
-                        normal: if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal },
-                        area_m2: t.texel_area,
-                        coverage: (subsamples[pix] as f32 / (SUB * SUB) as f32).min(1.0),
-                    };
                 }
             },
         );
@@ -343,16 +346,18 @@ fn dilate(owner: &mut [u32], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> 
     };
     for ring_index in 0..rings {
         let candidates: Vec<u32> = if ring_index == 0 {
-            // The first ring borders every chart: scan the rows in parallel, in pixel order.
+            // The first ring borders every chart: scan the rows in parallel, in pixel order, each
+            // empty pixel against the 3x3 block around it (no division per neighbour).
             let owner_ref = &*owner;
             (0..h)
                 .into_par_iter()
                 .flat_map_iter(|y| {
+                    let rows = [y.checked_sub(1), Some(y), (y + 1 < h).then_some(y + 1)];
                     (0..w).filter_map(move |x| {
-                        let pix = (y * w + x) as u32;
-                        let next = owner_ref[pix as usize] == EMPTY
-                            && NEIGHBOURS.iter().any(|&d| at(pix, d).is_some_and(|q| owner_ref[q] != EMPTY));
-                        next.then_some(pix)
+                        let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                        let next = owner_ref[y * w + x] == EMPTY
+                            && rows.iter().flatten().any(|&r| owner_ref[r * w + x0..=r * w + x1].iter().any(|&o| o != EMPTY));
+                        next.then_some((y * w + x) as u32)
                     })
                 })
                 .collect()

@@ -48,13 +48,36 @@ struct Node {
     ratio: [f32; 3],
 }
 
+/// One cell of the grid: its four corner nodes as bilinear coefficients `a + b fx + c fy + d fx fy`
+/// of `<N> / A`, `ln` of the reference mean and the three ratios, so that a lookup reads one
+/// struct and checks one flag.
+#[derive(Debug, Clone, Copy)]
+struct GridCell {
+    coef: [[f32; 4]; 5],
+    /// All four corners have a cell and a mean: the values are smooth across it.
+    smooth: bool,
+}
+
+impl GridCell {
+    fn new(n00: &Node, n10: &Node, n01: &Node, n11: &Node) -> Self {
+        let valid = |n: &Node| n.count_per_m2 >= 0.0 && n.ln_mean > f32::NEG_INFINITY;
+        let smooth = valid(n00) && valid(n10) && valid(n01) && valid(n11);
+        let field = |n: &Node, q: usize| if q == 0 { n.count_per_m2 } else if q == 1 { n.ln_mean } else { n.ratio[q - 2] };
+        let coef = std::array::from_fn(|q| {
+            let (a, b, c, d) = (field(n00, q), field(n10, q), field(n01, q), field(n11, q));
+            if smooth { [a, b - a, c - a, d - b - c + a] } else { [0.0; 4] }
+        });
+        GridCell { coef, smooth }
+    }
+}
+
 /// What the table says of one normal.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Interpolated {
     /// `<N> / A`, 1/m².
-    pub count_per_m2: f64,
+    pub count_per_m2: f32,
     /// Analytic mean of `L / E_perp` per channel, 1/sr.
-    pub mean: [f64; 3],
+    pub mean: [f32; 3],
 }
 
 /// The table of one layer's distant light and viewer.
@@ -70,8 +93,6 @@ pub struct NormalTable {
     t2: DVec3,
     /// Projected coordinates `sqrt(2 / (1 + n.centre)) (n.t1, n.t2)` span `[-extent, extent]`.
     extent: f64,
-    /// `cos` of the largest angle from the centre covered.
-    cos_max: f64,
     /// Nodes whose light or view is more grazing than this cosine are not interpolated.
     cos_grazing: f64,
     /// The channel whose mean is interpolated in the log: the one of largest `f0`.
@@ -81,7 +102,13 @@ pub struct NormalTable {
     /// Cells per side.
     cells: usize,
     tiles_per_side: usize,
-    tiles: Vec<OnceLock<Box<[Node]>>>,
+    tiles: Vec<OnceLock<Box<[GridCell]>>>,
+    /// The frame (centre, t1, t2), the offset `extent * inv_step`, `cos` of the largest angle
+    /// from the centre covered, and `inv_step`, in single floats as a lookup uses them.
+    frame32: [glam::Vec3; 3],
+    offset32: f32,
+    cos_max32: f32,
+    inv_step32: f32,
 }
 
 impl NormalTable {
@@ -101,6 +128,8 @@ impl NormalTable {
         let cells = ((2.0 * extent / step).ceil() as usize).clamp(TILE, 1 << 14).next_multiple_of(TILE);
         let tiles_per_side = cells / TILE;
         let t1 = centre.any_orthonormal_vector();
+        let t2 = centre.cross(t1);
+        let inv_step = cells as f64 / (2.0 * extent);
         Some(NormalTable {
             to_light,
             to_view,
@@ -108,62 +137,61 @@ impl NormalTable {
             double_sided,
             centre,
             t1,
-            t2: centre.cross(t1),
+            t2,
             extent,
-            cos_max: angle.cos(),
             // `d² ln(cos theta) / d theta² = -1 / cos² theta`: past `cos theta = 2 width` it bends
             // more than a quarter of the density's `1 / width²`.
             cos_grazing: (2.0 * width).clamp(0.1, 0.5),
             reference: (0..3).fold(0, |best, c| if model.f0[c] > model.f0[best] { c } else { best }),
-            inv_step: cells as f64 / (2.0 * extent),
+            inv_step,
             cells,
             tiles_per_side,
             tiles: (0..tiles_per_side * tiles_per_side).map(|_| OnceLock::new()).collect(),
+            frame32: [centre.as_vec3(), t1.as_vec3(), t2.as_vec3()],
+            offset32: (extent * inv_step) as f32,
+            cos_max32: angle.cos() as f32,
+            inv_step32: inv_step as f32,
         })
     }
 
     /// The interpolated expectation at a unit normal, or `None` where the texel must be evaluated
-    /// exactly (outside the table, or next to a node where the model gives no cell).
-    #[inline]
-    pub fn lookup(&self, model: &Model, normal: DVec3) -> Option<Interpolated> {
-        let c = normal.dot(self.centre);
-        if !(c > self.cos_max) {
+    /// exactly (outside the table, or next to a node where the model gives no cell). In single
+    /// floats: it runs for every texel, and its inputs and outputs are single floats.
+    #[inline(always)]
+    pub fn lookup(&self, model: &Model, normal: glam::Vec3) -> Option<Interpolated> {
+        let [centre, t1, t2] = self.frame32;
+        let c = normal.dot(centre);
+        if !(c > self.cos_max32) {
             return None;
         }
-        let k = (2.0 / (1.0 + c)).sqrt() * self.inv_step;
-        let x = normal.dot(self.t1) * k + self.extent * self.inv_step;
-        let y = normal.dot(self.t2) * k + self.extent * self.inv_step;
-        if !(x >= 0.0 && y >= 0.0 && x < self.cells as f64 && y < self.cells as f64) {
+        let k = (2.0 / (1.0 + c)).sqrt() * self.inv_step32;
+        let x = normal.dot(t1) * k + self.offset32;
+        let y = normal.dot(t2) * k + self.offset32;
+        let cells = self.cells as f32;
+        if !(x >= 0.0 && y >= 0.0 && x < cells && y < cells) {
             return None;
         }
-        let (cx, cy) = (x as usize, y as usize);
-        let (fx, fy) = (x - cx as f64, y - cy as f64);
+        // Both are in [0, cells) with cells <= 2^14: the 32-bit conversion is exact and cheap.
+        let (cx, cy) = ((x as i32 as usize).min(self.cells - 1), (y as i32 as usize).min(self.cells - 1));
+        let (fx, fy) = (x - cx as f32, y - cy as f32);
         let (tx, ty) = (cx / TILE, cy / TILE);
         let tile = self.tiles[ty * self.tiles_per_side + tx].get_or_init(|| self.build(model, tx, ty));
-        let side = TILE + 1;
-        let at = (cy % TILE) * side + cx % TILE;
-        let (n00, n10, n01, n11) = (&tile[at], &tile[at + 1], &tile[at + side], &tile[at + side + 1]);
+        let cell = &tile[(cy % TILE) * TILE + cx % TILE];
         // No cell at a corner, or the edge of the region with a mean (not smooth): exact.
-        let valid = |n: &Node| n.count_per_m2 >= 0.0 && n.ln_mean > f32::NEG_INFINITY;
-        if !(valid(n00) && valid(n10) && valid(n01) && valid(n11)) {
+        if !cell.smooth {
             return None;
         }
-        let (fx, fy) = (fx as f32, fy as f32);
-        let (w00, w10, w01, w11) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
-        let lerp = |f: fn(&Node) -> f32| w00 * f(n00) + w10 * f(n10) + w01 * f(n01) + w11 * f(n11);
-        let count_per_m2 = lerp(|n| n.count_per_m2) as f64;
-        let reference = lerp(|n| n.ln_mean).exp();
-        let mean = [
-            (reference * lerp(|n| n.ratio[0])) as f64,
-            (reference * lerp(|n| n.ratio[1])) as f64,
-            (reference * lerp(|n| n.ratio[2])) as f64,
-        ];
-        Some(Interpolated { count_per_m2, mean })
+        let at = |q: usize| {
+            let [a, b, c, d] = cell.coef[q];
+            a + b * fx + fy * (c + d * fx)
+        };
+        let reference = exp(at(1));
+        Some(Interpolated { count_per_m2: at(0), mean: [reference * at(2), reference * at(3), reference * at(4)] })
     }
 
-    fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[Node]> {
+    fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[GridCell]> {
         let side = TILE + 1;
-        (0..side * side)
+        let nodes: Vec<Node> = (0..side * side)
             .map(|i| {
                 let (gx, gy) = (tx * TILE + i % side, ty * TILE + i / side);
                 let a = gx as f64 / self.inv_step - self.extent;
@@ -197,6 +225,12 @@ impl NormalTable {
                     None => Node { count_per_m2: -1.0, ln_mean: f32::NEG_INFINITY, ratio: [0.0; 3] },
                 }
             })
+            .collect();
+        (0..TILE * TILE)
+            .map(|i| {
+                let at = (i / TILE) * side + i % TILE;
+                GridCell::new(&nodes[at], &nodes[at + 1], &nodes[at + side], &nodes[at + side + 1])
+            })
             .collect()
     }
 
@@ -204,6 +238,28 @@ impl NormalTable {
     pub fn nodes_built(&self) -> usize {
         self.tiles.iter().filter(|t| t.get().is_some()).count() * (TILE + 1) * (TILE + 1)
     }
+}
+
+/// `e^x` in single floats to about one ulp, the same on every machine (libm's `expf` may differ
+/// in the last bit between platforms, and the maps are compared to the byte). Cody-Waite
+/// reduction by `ln 2` and Cephes' minimax polynomial on `|r| <= ln 2 / 2`. Below `e^-87` (under
+/// the smallest normal float, and far under the smallest half) it gives 0.
+#[inline]
+fn exp(x: f32) -> f32 {
+    if !(x > -87.0) {
+        return 0.0;
+    }
+    let x = x.min(88.0);
+    // Round to nearest by the float's own rounding: no `round` call on baseline x86-64.
+    const SHIFT: f32 = 12_582_912.0; // 1.5 * 2^23
+    let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 5.000_000_1e-1;
+    let e = p * r * r + r + 1.0;
+    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
 
 #[cfg(test)]
@@ -245,12 +301,12 @@ mod tests {
                     area_m2: 1.0,
                     double_sided: false,
                 };
-                let (Some(exact), Some(got)) = (m.cell(&g), t.lookup(&m, n)) else { continue };
+                let (Some(exact), Some(got)) = (m.cell(&g), t.lookup(&m, n.as_vec3())) else { continue };
                 for (e, g) in exact.mean().iter().zip(got.mean) {
-                    worst = worst.max((g / e - 1.0).abs());
+                    worst = worst.max((g as f64 / e - 1.0).abs());
                 }
                 // The count only decides "certainly none": it must be within a factor of two.
-                let ratio = got.count_per_m2 / exact.expected_count;
+                let ratio = got.count_per_m2 as f64 / exact.expected_count;
                 assert!(ratio > 0.5 && ratio < 2.0, "count off by {ratio} at {n}");
             }
             worst
@@ -261,6 +317,21 @@ mod tests {
         assert!(fine < coarse / 3.0, "halving the step must cut the error about 4x: {coarse} -> {fine}");
     }
 
+    /// Within 2 ulp of the exact exponential from the smallest normal float to the largest,
+    /// and 0 below (NaN included).
+    #[test]
+    fn exp_is_within_two_ulp() {
+        let mut worst = 0.0f64;
+        for i in 1..=2_000_000 {
+            let x = -87.0 + 175.0 * i as f32 / 2e6;
+            let want = (x as f64).exp();
+            worst = worst.max((exp(x) as f64 - want).abs() / want);
+        }
+        assert!(worst < 2.0 * f32::EPSILON as f64, "{worst:e}");
+        assert_eq!((exp(-87.5), exp(f32::NEG_INFINITY), exp(f32::NAN)), (0.0, 0.0, 0.0));
+        assert_eq!(exp(0.0), 1.0);
+    }
+
     #[test]
     fn no_table_when_asked_for_exact_or_light_opposite_view() {
         let m = model(0.0);
@@ -268,7 +339,7 @@ mod tests {
         let m = model(1.0 / 16.0);
         assert!(NormalTable::new(&m, DVec3::Y, -DVec3::Y, 0.0047, false).is_none());
         let t = NormalTable::new(&m, DVec3::Y, DVec3::Y, 0.0047, false).unwrap();
-        assert!(t.lookup(&m, -DVec3::Y).is_none(), "a normal facing away is evaluated exactly");
+        assert!(t.lookup(&m, -glam::Vec3::Y).is_none(), "a normal facing away is evaluated exactly");
         assert_eq!(t.nodes_built(), 0);
     }
 }

@@ -26,7 +26,14 @@ pub fn stream_key(seed: u64, tag: u64, cell: u64) -> u64 {
 /// [`stream_key`] with the seed's hash `mix64(seed)` made once by a caller that draws many keys.
 #[inline]
 pub(crate) fn seeded_stream_key(seed_hash: u64, tag: u64, cell: u64) -> u64 {
-    mix64(mix64(seed_hash ^ tag) ^ cell)
+    mix64(tag_hash(seed_hash, tag) ^ cell)
+}
+
+/// The part of a stream key shared by every cell of one tag: `stream_key(seed, tag, cell)` is
+/// `mix64(tag_hash(mix64(seed), tag) ^ cell)`, for callers that key every texel of a layer.
+#[inline]
+pub fn tag_hash(seed_hash: u64, tag: u64) -> u64 {
+    mix64(seed_hash ^ tag)
 }
 
 /// The generator of one cell.
