@@ -107,11 +107,14 @@ pub struct Draw {
     pub half: bool,
 }
 
+/// Texels per batch of the table's first half (see `NormalTable::coordinates`).
+const BATCH: usize = 32;
+
 /// Rows of the atlas per parallel work item.
 const BAND_ROWS: usize = 8;
 
-/// Single-float planes reused from band to band and layer to layer (cleared each time: only
-/// texel and gutter pixels are written).
+/// Single-float planes of the mean quantities, reused from band to band and layer to layer
+/// (cleared each time: only texel and gutter pixels are written).
 #[derive(Debug, Default)]
 pub struct Scratch(Vec<Vec<f32>>);
 
@@ -168,8 +171,20 @@ pub fn bake_band(
     let size = set.rows.len() * w;
     let want_sparkles = quantities.iter().any(|q| !q.is_mean());
     let want_mean = quantities.iter().any(|q| q.is_mean());
-    if scratch.0.len() != quantities.len() || scratch.0.first().is_some_and(|p| p.len() != size) {
-        scratch.0 = quantities.iter().map(|_| vec![0.0f32; size]).collect();
+    // The means have a value at every texel: they are baked into single-float planes and
+    // converted at the end, vectorised. R, G, B and N are zero but where a texel sparkles: their
+    // few values are gathered and written into zeroed planes of the output's type.
+    let slots: Vec<Slot> = quantities
+        .iter()
+        .scan((0, 0), |(dense, sparse), q| {
+            let slot = if q.is_mean() { Slot::Dense(*dense) } else { Slot::Sparse(*sparse) };
+            *(if q.is_mean() { dense } else { sparse }) += 1;
+            Some(slot)
+        })
+        .collect();
+    let dense_count = quantities.iter().filter(|q| q.is_mean()).count();
+    if scratch.0.len() != dense_count || scratch.0.first().is_some_and(|p| p.len() != size) {
+        scratch.0 = (0..dense_count).map(|_| vec![0.0f32; size]).collect();
     } else {
         scratch.0.iter_mut().for_each(|p| p.fill(0.0));
     }
@@ -186,72 +201,137 @@ pub fn bake_band(
         }
     }
     let cells = set.cells();
-    // The planes of the mean quantities, and which channel each holds.
-    let mean_slots: Vec<(usize, usize)> =
-        quantities.iter().enumerate().filter(|(_, q)| q.is_mean()).map(|(k, q)| (k, *q as usize - 4)).collect();
-    let stats = bands
+    // The dense planes of the mean quantities, and which channel each holds.
+    let mean_slots: Vec<(usize, usize)> = quantities
+        .iter()
+        .zip(&slots)
+        .filter_map(|(q, slot)| match slot {
+            Slot::Dense(j) => Some((*j, *q as usize - 4)),
+            Slot::Sparse(_) => None,
+        })
+        .collect();
+    let results = bands
         .into_par_iter()
         .enumerate()
         .map(|(b, mut slices)| {
             let (lo, hi) = ((offset + b * band) as u32, (offset + (b + 1) * band) as u32);
             let first = cells.partition_point(|t| t.pixel < lo);
             let last = cells.partition_point(|t| t.pixel < hi);
-            let (mut sparkles, mut max_expected, mut clamped, mut central) = (0.0f64, 0.0f64, 0u64, 0u64);
+            let mut stats = BandStats::default();
+            let mut sparse: Vec<(u32, u8, f32)> = Vec::new();
             let mut memo = Memo::default();
-            let band = &cells[first..last];
-            for (i, t) in band.iter().enumerate() {
-                let at = (t.pixel - lo) as usize;
-                let table = table.filter(|_| !on_flat_run(cells, first + i, w));
-                if let Some((mean, expected)) = table.and_then(|tb| dark(model, tb, t, layer_hash, want_sparkles)) {
-                    max_expected = max_expected.max(expected);
-                    for &(k, c) in &mean_slots {
-                        clamped += u64::from(draw.half && mean[c] > HALF_MAX);
-                        slices[k][at] = mean[c];
+            // Texels in batches: first where each falls in the table (None: not under it).
+            let mut grid = [None; BATCH];
+            for (start, batch) in (first..last).step_by(BATCH).zip(cells[first..last].chunks(BATCH)) {
+                if let Some(tb) = table {
+                    for (k, (g, t)) in grid.iter_mut().zip(batch).enumerate() {
+                        *g = (!on_flat_run(cells, start + k, w)).then(|| tb.coordinates(t.normal)).flatten();
                     }
-                    continue;
                 }
-                let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut memo);
-                let Some((v, expected, clt)) = value else { continue }; // the planes start at zero
-                central += u64::from(clt);
-                sparkles += v[3] as f64;
-                max_expected = max_expected.max(expected);
-                for (slice, q) in slices.iter_mut().zip(quantities) {
-                    let x = v[*q as usize];
-                    clamped += u64::from(draw.half && x > HALF_MAX);
-                    slice[at] = x;
+                for (t, g) in batch.iter().zip(grid) {
+                    let at = (t.pixel - lo) as usize;
+                    let dark = table.zip(g).and_then(|(tb, g)| dark(model, tb, t, g, layer_hash, want_sparkles));
+                    if let Some((mean, expected)) = dark {
+                        stats.max_expected = stats.max_expected.max(expected);
+                        for &(j, c) in &mean_slots {
+                            stats.clamped += u64::from(draw.half && mean[c] > HALF_MAX);
+                            slices[j][at] = mean[c];
+                        }
+                        continue;
+                    }
+                    let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut memo);
+                    let Some((v, expected, clt)) = value else { continue }; // the planes start at zero
+                    stats.central += u64::from(clt);
+                    stats.sparkles += v[3] as f64;
+                    stats.max_expected = stats.max_expected.max(expected);
+                    for (slot, q) in slots.iter().zip(quantities) {
+                        let x = v[*q as usize];
+                        stats.clamped += u64::from(draw.half && x > HALF_MAX);
+                        match *slot {
+                            Slot::Dense(j) => slices[j][at] = x,
+                            Slot::Sparse(j) if x != 0.0 => sparse.push((t.pixel - offset as u32, j as u8, x)),
+                            Slot::Sparse(_) => {}
+                        }
+                    }
                 }
             }
-            (sparkles, max_expected, clamped, central)
+            (stats, sparse)
         })
         .collect::<Vec<_>>();
+    let mut sparse: Vec<Samples> =
+        (0..quantities.len() - dense_count).map(|_| Samples::zeros(size, draw.half)).collect();
+    for (_, writes) in &results {
+        for &(at, j, x) in writes {
+            sparse[j as usize].set(at as usize, x);
+        }
+    }
     // Gutter pixels repeat their cell; a cell outside the band's rows is evaluated again (its
     // stream is keyed by its pixel, so it draws the same).
     for &(pix, src) in &set.gutter {
         let at = pix as usize - offset;
         let t = &set.texels[src as usize];
         if set.core.contains(&(src as usize)) {
+            let from = t.pixel as usize - offset;
             for plane in planes.iter_mut() {
-                plane[at] = plane[t.pixel as usize - offset];
+                plane[at] = plane[from];
+            }
+            for plane in sparse.iter_mut() {
+                let x = plane.get(from);
+                if x != 0.0 {
+                    plane.set(at, x);
+                }
             }
         } else {
             let table = table.filter(|_| !on_flat_run(&set.texels, src as usize, w));
-            let v = match table.and_then(|tb| dark(model, tb, t, layer_hash, want_sparkles)) {
+            let grid = table.and_then(|tb| Some((tb, tb.coordinates(t.normal)?)));
+            let v = match grid.and_then(|(tb, g)| dark(model, tb, t, g, layer_hash, want_sparkles)) {
                 Some((mean, _)) => [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],
                 None => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut Memo::default())
                     .map_or([0.0; 7], |v| v.0),
             };
-            for (plane, q) in planes.iter_mut().zip(quantities) {
-                plane[at] = v[*q as usize];
+            for (slot, q) in slots.iter().zip(quantities) {
+                match *slot {
+                    Slot::Dense(j) => planes[j][at] = v[*q as usize],
+                    Slot::Sparse(j) => sparse[j].set(at, v[*q as usize]),
+                }
             }
         }
     }
+    let mut sparse = sparse.into_iter();
+    let planes = quantities
+        .iter()
+        .zip(&slots)
+        .map(|(q, slot)| {
+            let values = match *slot {
+                Slot::Dense(j) => Samples::from_f32(&planes[j], draw.half),
+                Slot::Sparse(_) => sparse.next().expect("one plane per sparse quantity"),
+            };
+            (*q, values)
+        })
+        .collect();
     LayerMaps {
-        planes: quantities.iter().copied().zip(planes.iter().map(|p| Samples::from_f32(p, draw.half))).collect(),
-        sparkles: stats.iter().map(|s| s.0).sum(),
-        max_expected: stats.iter().map(|s| s.1).fold(0.0, f64::max),
-        clamped: stats.iter().map(|s| s.2).sum(),
-        central_limit: stats.iter().map(|s| s.3).sum(),
+        planes,
+        sparkles: results.iter().map(|r| r.0.sparkles).sum(),
+        max_expected: results.iter().map(|r| r.0.max_expected).fold(0.0, f64::max),
+        clamped: results.iter().map(|r| r.0.clamped).sum(),
+        central_limit: results.iter().map(|r| r.0.central).sum(),
     }
+}
+
+/// Where a quantity is baked: the `j`-th single-float plane, or the `j`-th plane of few values.
+#[derive(Debug, Clone, Copy)]
+enum Slot {
+    Dense(usize),
+    Sparse(usize),
+}
+
+/// What a piece of a band counts as it bakes.
+#[derive(Debug, Default)]
+struct BandStats {
+    sparkles: f64,
+    max_expected: f64,
+    clamped: u64,
+    central: u64,
 }
 
 /// Whether texel `i` shares its normal with the texel beside it in its row: it lies on a flat
@@ -278,14 +358,21 @@ struct Memo {
     plan: CoherentPlan,
 }
 
-/// For a texel under the layer's table that certainly draws nothing (its hashed uniform `u`
+/// For a texel under the layer's table at `grid` that certainly draws nothing (its hashed uniform `u`
 /// is at least twice the interpolated `<N>`: see `sparkle::NormalTable`), its interpolated mean
 /// per channel and `<N>`; `None` when it must be evaluated exactly. Decided before the memo, so
 /// that a texel's values never depend on which texel came before it.
 /// `layer_hash` is the layer's [`tag_hash`], so that the texel's key is one mix away.
 #[inline(always)]
-fn dark(model: &Model, table: &NormalTable, t: &Texel, layer_hash: u64, want_sparkles: bool) -> Option<([f32; 3], f64)> {
-    let look = table.lookup(model, t.normal)?;
+fn dark(
+    model: &Model,
+    table: &NormalTable,
+    t: &Texel,
+    grid: (f32, f32),
+    layer_hash: u64,
+    want_sparkles: bool,
+) -> Option<([f32; 3], f64)> {
+    let look = table.at(model, grid)?;
     let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
     let none = !want_sparkles
         || (2.0 * expected < model.settings.bernoulli_below

@@ -458,7 +458,7 @@ fn shard_part(job: &BakeJob) -> (Vec<usize>, Option<Range<u32>>) {
 
 /// Atlas rows per band of the pass: a multiple of the EXR block height, small enough that a
 /// band's texels and planes stay in cache.
-const PASS_ROWS: u32 = 64;
+const PASS_ROWS: u32 = 32;
 
 /// The bands of the pass: rows cut every [`PASS_ROWS`] and at the ends of a shard's rows.
 fn pass_bands(resolution: u32, shard_rows: Option<&Range<u32>>) -> Vec<Range<u32>> {
@@ -758,9 +758,11 @@ fn pass(
             cpu: [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()],
         })
     };
-    // A window of bands at a time: enough to keep every thread busy, few enough that the
-    // uncompressed bands in flight stay small.
-    let window = 2 * rayon::current_num_threads();
+    // A window of bands at a time, for progress: each thread bakes one band at a time whatever
+    // the window, so memory does not grow with it, but every window ends waiting for its
+    // slowest band; eight bands a thread keep that wait under a few percent (4096² panel:
+    // 2 a thread cost 4 % more time, 8 and 32 the same).
+    let window = 8 * rayon::current_num_threads();
     for group in bands.chunks(window) {
         let outs: Vec<Result<BandOut, BakeError>> =
             group.par_iter().map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files)).collect();

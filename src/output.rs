@@ -127,6 +127,15 @@ impl Samples {
         }
     }
 
+    /// Sets sample `i` to `x`, rounded to a half float (clamped to [`HALF_MAX`]) when half.
+    #[inline]
+    pub fn set(&mut self, i: usize, x: f32) {
+        match self {
+            Samples::F16(v) => v[i] = f16::from_bits(f16_bits(x)),
+            Samples::F32(v) => v[i] = x,
+        }
+    }
+
     pub fn to_f32(&self) -> Vec<f32> {
         match self {
             Samples::F16(v) => v.iter().map(|x| x.to_f32()).collect(),
@@ -258,8 +267,8 @@ impl ExrWriter {
         let sample = if self.half { 2 } else { 4 };
         let line_bytes = self.order.len() * self.width * sample;
         // Lines `ys` in the block layout: per line, per channel in EXR order, its samples.
-        let bytes = |ys: std::ops::Range<usize>| -> Vec<u8> {
-            let mut data = vec![0u8; ys.len() * line_bytes];
+        let fill = |ys: std::ops::Range<usize>, data: &mut Vec<u8>| {
+            data.resize(ys.len() * line_bytes, 0);
             let mut out = data.chunks_exact_mut(self.width * sample);
             for y in ys {
                 let (a, b) = ((y - y0) * self.width, (y - y0 + 1) * self.width);
@@ -276,15 +285,29 @@ impl ExrWriter {
                     }
                 }
             }
+        };
+        let bytes = |ys: std::ops::Range<usize>| {
+            let mut data = Vec::new();
+            fill(ys, &mut data);
             data
         };
+        thread_local! {
+            /// A block's bytes before compression, kept from block to block: every byte is
+            /// written, so it is never cleared.
+            static BLOCK: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+        }
         let blocks = y0 / BLOCK_LINES..(y0 + n).div_ceil(BLOCK_LINES);
         let whole = |b: usize| b * BLOCK_LINES >= y0 && ((b + 1) * BLOCK_LINES).min(self.height) <= y0 + n;
         let chunks = blocks
             .clone()
             .into_par_iter()
             .filter(|&b| whole(b))
-            .map(|b| self.compress(b, bytes(self.lines(b))).map(|c| (b, c)))
+            .map(|b| {
+                BLOCK.with_borrow_mut(|data| {
+                    fill(self.lines(b), data);
+                    self.compress(b, data).map(|c| (b, c))
+                })
+            })
             .collect::<Result<Vec<_>, String>>()?;
         let lines = blocks.filter(|&b| !whole(b)).flat_map(|b| self.lines(b)).filter(|y| (y0..y0 + n).contains(y));
         Ok(EncodedRows { chunks, lines: lines.map(|y| (y, bytes(y..y + 1))).collect() })
@@ -301,8 +324,8 @@ impl ExrWriter {
             let lines = self.pending.entry(b).or_insert_with(|| vec![None; count]);
             lines[y - b * BLOCK_LINES] = Some(bytes);
             if lines.iter().all(Option::is_some) {
-                let data = self.pending.remove(&b).into_iter().flatten().flatten().flatten().collect();
-                self.chunks[b] = Some(self.compress(b, data)?);
+                let data: Vec<u8> = self.pending.remove(&b).into_iter().flatten().flatten().flatten().collect();
+                self.chunks[b] = Some(self.compress(b, &data)?);
             }
         }
         Ok(())
@@ -332,7 +355,7 @@ impl ExrWriter {
         block * BLOCK_LINES..((block + 1) * BLOCK_LINES).min(self.height)
     }
 
-    fn compress(&self, block: usize, data: Vec<u8>) -> Result<exr::block::chunk::Chunk, String> {
+    fn compress(&self, block: usize, data: &[u8]) -> Result<exr::block::chunk::Chunk, String> {
         use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
         let lines = self.lines(block);
         let chunk = |compressed_pixels_le| Chunk {
@@ -348,11 +371,11 @@ impl ExrWriter {
             let zero = &self.zero[usize::from(lines.len() < BLOCK_LINES)];
             let template = match zero.get() {
                 Some(c) => c.clone(),
-                None => zero.get_or_init(|| chunk(zip_block(&data).expect("a zero block compresses"))).clone(),
+                None => zero.get_or_init(|| chunk(zip_block(data).expect("a zero block compresses"))).clone(),
             };
             return Ok(at_block(template, lines.start));
         }
-        zip_block(&data).map(chunk)
+        zip_block(data).map(chunk)
     }
 }
 

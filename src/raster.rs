@@ -215,24 +215,26 @@ impl Rasterizer {
             |((owner, r), (offset, slots))| {
                 let mut slots = slots.iter_mut().zip(offset..);
                 let subsamples = &subsamples[(r.start - ya) * w..(r.end - ya) * w];
-                for (row, (owner, subsamples)) in owner.chunks_exact_mut(w).zip(subsamples.chunks_exact(w)).enumerate() {
+                for (row, (owner, subsamples)) in owner.chunks_exact_mut(w).zip(subsamples.chunks_exact(w)).enumerate()
+                {
                     let y = r.start + row;
+                    let (mut current, mut line) = (EMPTY, RowLine::default());
                     for (x, ti) in owner.iter_mut().enumerate() {
                         if *ti == EMPTY {
                             continue;
                         }
                         let t = &self.tris[*ti as usize];
+                        if *ti != current {
+                            (current, line) = (*ti, t.row_line(y));
+                        }
                         let (slot, index) = slots.next().expect("pass 1 counted this texel");
                         *ti = index;
-                        let centre = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
-                        let bary = [0, 1, 2].map(|k| t.edges[k].eval(centre) * t.inv_area2);
-                        let [wa, wb, wc] = t.positions;
-                        let [na, nb, nc] = t.normals;
-                        let normal = (na * bary[0] + nb * bary[1] + nc * bary[2]).normalize_or_zero();
+                        let dx = x as f32 + 0.5 - line.origin;
+                        let normal = (line.normal + line.d_normal * dx).normalize_or_zero();
                         *slot = Texel {
                             pixel: (y * w + x) as u32,
-                            position: wa * bary[0] + wb * bary[1] + wc * bary[2],
-                            normal: if normal == Vec3::ZERO { (wb - wa).cross(wc - wa).normalize() } else { normal },
+                            position: line.position + line.d_position * dx,
+                            normal: if normal == Vec3::ZERO { t.face_normal() } else { normal },
                             area_m2: t.texel_area,
                             coverage: (subsamples[x] as f32 / (SUB * SUB) as f32).min(1.0),
                         };
@@ -252,7 +254,43 @@ impl Rasterizer {
     }
 }
 
+/// The surface along the centre line of one atlas row across one triangle, as affine functions
+/// of `x - origin` (pixels): texel by texel two multiply-adds per component instead of three edge
+/// functions. The origin is a vertex of the triangle, so the terms stay of the size of the
+/// triangle and the rounding of the texel's own.
+#[derive(Default)]
+struct RowLine {
+    origin: f32,
+    position: Vec3,
+    d_position: Vec3,
+    /// Interpolated, not yet unit, shading normal.
+    normal: Vec3,
+    d_normal: Vec3,
+}
+
 impl Prepared {
+    fn row_line(&self, y: usize) -> RowLine {
+        let (yc, origin) = (y as f32 + 0.5, self.edges[0].a.x);
+        // e(origin + dx, yc) = d.x (yc - a.y) - d.y (origin - a.x) - d.y dx; over twice the
+        // area, the barycentric of the vertex opposite the edge.
+        let at = self.edges.each_ref().map(|e| (e.d.x * (yc - e.a.y) - e.d.y * (origin - e.a.x)) * self.inv_area2);
+        let slope = self.edges.each_ref().map(|e| -e.d.y * self.inv_area2);
+        let mix = |v: &[Vec3; 3], b: [f32; 3]| v[0] * b[0] + v[1] * b[1] + v[2] * b[2];
+        RowLine {
+            origin,
+            position: mix(&self.positions, at),
+            d_position: mix(&self.positions, slope),
+            normal: mix(&self.normals, at),
+            d_normal: mix(&self.normals, slope),
+        }
+    }
+
+    /// Unit normal of the triangle's plane, for a texel whose shading normals cancel.
+    fn face_normal(&self) -> Vec3 {
+        let [wa, wb, wc] = self.positions;
+        (wb - wa).cross(wc - wa).normalize()
+    }
+
     /// The texel columns `x0..x1` whose squares in the row `y..y + 1` can meet the triangle:
     /// the x-extent of the triangle clipped to the row, widened to whole texels. Every texel
     /// left out of it is wholly outside, so skipping it changes nothing.
@@ -346,19 +384,44 @@ fn dilate(owner: &mut [u32], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> 
     };
     for ring_index in 0..rings {
         let candidates: Vec<u32> = if ring_index == 0 {
-            // The first ring borders every chart: scan the rows in parallel, in pixel order, each
-            // empty pixel against the 3x3 block around it (no division per neighbour).
+            // The first ring borders every chart: scan the rows in parallel, in pixel order. An
+            // empty pixel is next to the region when the owned pixels of its three rows, widened
+            // by a column each way, reach it: whole-row passes that vectorise.
             let owner_ref = &*owner;
             (0..h)
                 .into_par_iter()
                 .flat_map_iter(|y| {
-                    let rows = [y.checked_sub(1), Some(y), (y + 1 < h).then_some(y + 1)];
-                    (0..w).filter_map(move |x| {
-                        let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
-                        let next = owner_ref[y * w + x] == EMPTY
-                            && rows.iter().flatten().any(|&r| owner_ref[r * w + x0..=r * w + x1].iter().any(|&o| o != EMPTY));
-                        next.then_some((y * w + x) as u32)
-                    })
+                    let mut near = vec![0u8; w];
+                    for r in [y.checked_sub(1), Some(y), (y + 1 < h).then_some(y + 1)].into_iter().flatten() {
+                        for (n, &o) in near.iter_mut().zip(&owner_ref[r * w..(r + 1) * w]) {
+                            *n |= u8::from(o != EMPTY);
+                        }
+                    }
+                    let mut wide = near.clone();
+                    for (d, &n) in wide[1..].iter_mut().zip(&near) {
+                        *d |= n;
+                    }
+                    for (d, &n) in wide.iter_mut().zip(&near[1..]) {
+                        *d |= n;
+                    }
+                    let row = &owner_ref[y * w..(y + 1) * w];
+                    for (d, &o) in wide.iter_mut().zip(row) {
+                        *d &= u8::from(o == EMPTY);
+                    }
+                    // Mostly zeros: skip them eight at a time.
+                    let mut hits = Vec::new();
+                    for (k, chunk) in wide.chunks(8).enumerate() {
+                        if chunk.iter().any(|&c| c != 0) {
+                            hits.extend(
+                                chunk
+                                    .iter()
+                                    .enumerate()
+                                    .filter(|(_, c)| **c != 0)
+                                    .map(|(i, _)| (y * w + k * 8 + i) as u32),
+                            );
+                        }
+                    }
+                    hits.into_iter()
                 })
                 .collect()
         } else {
@@ -470,6 +533,39 @@ mod tests {
             triangles: vec![[0, 1, 2], [0, 2, 3]],
             source: UvSource::Existing,
         }
+    }
+
+    /// Each texel's position and normal are the barycentric interpolation at its centre, by the
+    /// textbook formula in double precision, on a skewed triangle far from the UV origin with
+    /// three different normals (clockwise in UV, so it is reordered).
+    #[test]
+    fn texels_interpolate_the_vertices_at_their_centres() {
+        let normals =
+            [Vec3::new(0.3, 1.0, 0.0), Vec3::new(-0.5, 0.8, 0.2), Vec3::new(0.1, 0.7, -0.6)].map(|n| n.normalize());
+        let mesh = UvMesh {
+            positions: vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(1.3, 2.1, 3.0), Vec3::new(1.1, 2.0, 3.4)],
+            normals: normals.to_vec(),
+            uvs: vec![Vec2::new(0.62, 0.91), Vec2::new(0.97, 0.55), Vec2::new(0.70, 0.52)],
+            triangles: vec![[0, 1, 2]],
+            source: UvSource::Existing,
+        };
+        let set = rasterize(&mesh, 512, 0);
+        assert!(set.texels.len() > 10_000, "{}", set.texels.len());
+        let p = mesh.uvs.iter().map(|uv| (*uv * 512.0).as_dvec2()).collect::<Vec<_>>();
+        let cross = |a: glam::DVec2, b: glam::DVec2| a.x * b.y - a.y * b.x;
+        let area2 = cross(p[1] - p[0], p[2] - p[0]);
+        let mut worst = (0.0f64, 0.0f64);
+        for t in &set.texels {
+            let c = glam::DVec2::new((t.pixel % 512) as f64 + 0.5, (t.pixel / 512) as f64 + 0.5);
+            let b =
+                [cross(p[1] - c, p[2] - c), cross(p[2] - c, p[0] - c), cross(p[0] - c, p[1] - c)].map(|e| e / area2);
+            assert!(b.iter().all(|&b| b >= -1e-9), "texel centre outside the triangle: {b:?}");
+            let at = |v: &[Vec3]| (0..3).map(|k| v[k].as_dvec3() * b[k]).sum::<glam::DVec3>();
+            worst.0 = worst.0.max((t.position.as_dvec3() - at(&mesh.positions)).length());
+            worst.1 = worst.1.max((t.normal.as_dvec3() - at(&mesh.normals).normalize()).length());
+        }
+        // Single floats: about 1e-7 of the coordinates (metres) and of a unit normal.
+        assert!(worst.0 < 2e-6 && worst.1 < 2e-6, "{worst:?}");
     }
 
     #[test]

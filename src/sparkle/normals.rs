@@ -62,7 +62,15 @@ impl GridCell {
     fn new(n00: &Node, n10: &Node, n01: &Node, n11: &Node) -> Self {
         let valid = |n: &Node| n.count_per_m2 >= 0.0 && n.ln_mean > f32::NEG_INFINITY;
         let smooth = valid(n00) && valid(n10) && valid(n01) && valid(n11);
-        let field = |n: &Node, q: usize| if q == 0 { n.count_per_m2 } else if q == 1 { n.ln_mean } else { n.ratio[q - 2] };
+        let field = |n: &Node, q: usize| {
+            if q == 0 {
+                n.count_per_m2
+            } else if q == 1 {
+                n.ln_mean
+            } else {
+                n.ratio[q - 2]
+            }
+        };
         let coef = std::array::from_fn(|q| {
             let (a, b, c, d) = (field(n00, q), field(n10, q), field(n01, q), field(n11, q));
             if smooth { [a, b - a, c - a, d - b - c + a] } else { [0.0; 4] }
@@ -159,6 +167,15 @@ impl NormalTable {
     /// floats: it runs for every texel, and its inputs and outputs are single floats.
     #[inline(always)]
     pub fn lookup(&self, model: &Model, normal: glam::Vec3) -> Option<Interpolated> {
+        self.at(model, self.coordinates(normal)?)
+    }
+
+    /// The first half of [`NormalTable::lookup`]: where a normal falls in the grid, in cells, or
+    /// `None` outside it. Apart so that a caller can run it for a batch of texels first: the two
+    /// halves are each a long chain of dependent operations, and short loops of independent
+    /// ones keep the processor busy.
+    #[inline(always)]
+    pub fn coordinates(&self, normal: glam::Vec3) -> Option<(f32, f32)> {
         let [centre, t1, t2] = self.frame32;
         let c = normal.dot(centre);
         if !(c > self.cos_max32) {
@@ -168,9 +185,13 @@ impl NormalTable {
         let x = normal.dot(t1) * k + self.offset32;
         let y = normal.dot(t2) * k + self.offset32;
         let cells = self.cells as f32;
-        if !(x >= 0.0 && y >= 0.0 && x < cells && y < cells) {
-            return None;
-        }
+        (x >= 0.0 && y >= 0.0 && x < cells && y < cells).then_some((x, y))
+    }
+
+    /// The second half of [`NormalTable::lookup`], at grid coordinates from
+    /// [`NormalTable::coordinates`].
+    #[inline(always)]
+    pub fn at(&self, model: &Model, (x, y): (f32, f32)) -> Option<Interpolated> {
         // Both are in [0, cells) with cells <= 2^14: the 32-bit conversion is exact and cheap.
         let (cx, cy) = ((x as i32 as usize).min(self.cells - 1), (y as i32 as usize).min(self.cells - 1));
         let (fx, fy) = (x - cx as f32, y - cy as f32);
@@ -254,11 +275,12 @@ fn exp(x: f32) -> f32 {
     const SHIFT: f32 = 12_582_912.0; // 1.5 * 2^23
     let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
-    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 5.000_000_1e-1;
-    let e = p * r * r + r + 1.0;
+    // The polynomial by Estrin's scheme: a third of Horner's chain of dependent operations, which
+    // is the critical path of a texel's lookup.
+    let r2 = r * r;
+    let p = (5.000_000_1e-1 + 1.666_666_5e-1 * r)
+        + r2 * ((4.166_579_6e-2 + 8.333_452e-3 * r) + r2 * (1.398_199_9e-3 + 1.987_569_1e-4 * r));
+    let e = p * r2 + (r + 1.0);
     e * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
 
