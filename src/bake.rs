@@ -9,7 +9,7 @@ use crate::output::{HALF_MAX, Samples};
 use crate::raster::{Texel, TexelSet};
 use crate::sparkle::random::{key_uniform, mix64, tag_hash};
 use crate::sparkle::{
-    AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Model, NormalTable, stream_key,
+    AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp, stream_key,
 };
 
 /// The light of one layer.
@@ -221,16 +221,25 @@ pub fn bake_band(
             let mut sparse: Vec<(u32, u8, f32)> = Vec::new();
             let mut memo = Memo::default();
             // Texels in batches: first where each falls in the table (None: not under it).
-            let mut grid = [None; BATCH];
+            // Texels in batches, each step a loop of independent work: where each falls in the
+            // table, what the table holds there, and the exponential of its logarithm.
+            let (mut grid, mut looks, mut reference) = ([None; BATCH], [None; BATCH], [0.0f32; BATCH]);
             for (start, batch) in (first..last).step_by(BATCH).zip(cells[first..last].chunks(BATCH)) {
                 if let Some(tb) = table {
                     for (k, (g, t)) in grid.iter_mut().zip(batch).enumerate() {
                         *g = (!on_flat_run(cells, start + k, w)).then(|| tb.coordinates(t.normal)).flatten();
                     }
+                    for (look, g) in looks.iter_mut().zip(&grid[..batch.len()]) {
+                        *look = g.and_then(|g| tb.at(model, g));
+                    }
+                    for (r, look) in reference.iter_mut().zip(&looks) {
+                        *r = exp(look.map_or(f32::NEG_INFINITY, |l| l.ln_reference));
+                    }
                 }
-                for (t, g) in batch.iter().zip(grid) {
+                for (k, t) in batch.iter().enumerate() {
                     let at = (t.pixel - lo) as usize;
-                    let dark = table.zip(g).and_then(|(tb, g)| dark(model, tb, t, g, layer_hash, want_sparkles));
+                    let look = looks[k].filter(|_| table.is_some()).map(|l| (l, l.mean_from(reference[k])));
+                    let dark = look.and_then(|look| dark(model, t, look, layer_hash, want_sparkles));
                     if let Some((mean, expected)) = dark {
                         stats.max_expected = stats.max_expected.max(expected);
                         for &(j, c) in &mean_slots {
@@ -283,8 +292,8 @@ pub fn bake_band(
             }
         } else {
             let table = table.filter(|_| !on_flat_run(&set.texels, src as usize, w));
-            let grid = table.and_then(|tb| Some((tb, tb.coordinates(t.normal)?)));
-            let v = match grid.and_then(|(tb, g)| dark(model, tb, t, g, layer_hash, want_sparkles)) {
+            let look = table.and_then(|tb| tb.lookup(model, t.normal)).map(|l| (l, l.mean()));
+            let v = match look.and_then(|look| dark(model, t, look, layer_hash, want_sparkles)) {
                 Some((mean, _)) => [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],
                 None => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut Memo::default())
                     .map_or([0.0; 7], |v| v.0),
@@ -358,26 +367,25 @@ struct Memo {
     plan: CoherentPlan,
 }
 
-/// For a texel under the layer's table at `grid` that certainly draws nothing (its hashed uniform `u`
+/// For a texel under the layer's table that certainly draws nothing (its hashed uniform `u`
 /// is at least twice the interpolated `<N>`: see `sparkle::NormalTable`), its interpolated mean
-/// per channel and `<N>`; `None` when it must be evaluated exactly. Decided before the memo, so
-/// that a texel's values never depend on which texel came before it.
-/// `layer_hash` is the layer's [`tag_hash`], so that the texel's key is one mix away.
+/// per channel and `<N>`; `None` when it must be evaluated exactly. `look` is what the table
+/// holds at its normal, with its mean; `layer_hash` is the layer's [`tag_hash`], so that the
+/// texel's key is one mix away. Decided before the memo, so that a texel's values never depend
+/// on which texel came before it.
 #[inline(always)]
 fn dark(
     model: &Model,
-    table: &NormalTable,
     t: &Texel,
-    grid: (f32, f32),
+    (look, mean): (Interpolated, [f32; 3]),
     layer_hash: u64,
     want_sparkles: bool,
 ) -> Option<([f32; 3], f64)> {
-    let look = table.at(model, grid)?;
     let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
     let none = !want_sparkles
         || (2.0 * expected < model.settings.bernoulli_below
             && key_uniform(mix64(layer_hash ^ t.pixel as u64)) >= 2.0 * expected);
-    none.then_some((look.mean, expected))
+    none.then_some((mean, expected))
 }
 
 /// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the

@@ -21,7 +21,7 @@ use glam::DVec3;
 use crate::config::{Bounds, ParamError};
 use crate::paint::Paint;
 pub use coherent::{CoherentPlan, Cone, FlakeGrid};
-pub use normals::{Interpolated, NormalTable};
+pub use normals::{Interpolated, NormalTable, exp};
 use random::normal_cdf;
 pub use random::{CellRng, stream_key};
 pub use tables::{Evaluation, FlakeTables};

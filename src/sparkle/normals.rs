@@ -84,8 +84,25 @@ impl GridCell {
 pub struct Interpolated {
     /// `<N> / A`, 1/m².
     pub count_per_m2: f32,
+    /// `ln` of the analytic mean of the reference channel, ln(1/sr).
+    pub ln_reference: f32,
+    /// The mean of each channel over the reference channel's.
+    pub ratio: [f32; 3],
+}
+
+impl Interpolated {
     /// Analytic mean of `L / E_perp` per channel, 1/sr.
-    pub mean: [f32; 3],
+    #[inline]
+    pub fn mean(&self) -> [f32; 3] {
+        self.mean_from(exp(self.ln_reference))
+    }
+
+    /// [`Interpolated::mean`] given `exp(ln_reference)`, for a caller that takes the
+    /// exponentials of a batch of texels in one loop.
+    #[inline]
+    pub fn mean_from(&self, reference: f32) -> [f32; 3] {
+        self.ratio.map(|r| reference * r)
+    }
 }
 
 /// The table of one layer's distant light and viewer.
@@ -206,8 +223,7 @@ impl NormalTable {
             let [a, b, c, d] = cell.coef[q];
             a + b * fx + fy * (c + d * fx)
         };
-        let reference = exp(at(1));
-        Some(Interpolated { count_per_m2: at(0), mean: [reference * at(2), reference * at(3), reference * at(4)] })
+        Some(Interpolated { count_per_m2: at(0), ln_reference: at(1), ratio: [at(2), at(3), at(4)] })
     }
 
     fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[GridCell]> {
@@ -266,7 +282,7 @@ impl NormalTable {
 /// reduction by `ln 2` and Cephes' minimax polynomial on `|r| <= ln 2 / 2`. Below `e^-87` (under
 /// the smallest normal float, and far under the smallest half) it gives 0.
 #[inline]
-fn exp(x: f32) -> f32 {
+pub fn exp(x: f32) -> f32 {
     if !(x > -87.0) {
         return 0.0;
     }
@@ -324,7 +340,7 @@ mod tests {
                     double_sided: false,
                 };
                 let (Some(exact), Some(got)) = (m.cell(&g), t.lookup(&m, n.as_vec3())) else { continue };
-                for (e, g) in exact.mean().iter().zip(got.mean) {
+                for (e, g) in exact.mean().iter().zip(got.mean()) {
                     worst = worst.max((g as f64 / e - 1.0).abs());
                 }
                 // The count only decides "certainly none": it must be within a factor of two.

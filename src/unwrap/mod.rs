@@ -1,6 +1,7 @@
 //! UVs for the atlas: the mesh's own `TEXCOORD_0` when usable, else an xatlas unwrap that fits
 //! one atlas of the requested resolution.
 
+mod lscm;
 mod xatlas;
 
 use std::fmt;
@@ -168,4 +169,29 @@ pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
         triangles,
         source: UvSource::Xatlas { charts: packed.charts, texels_per_m: (tpu * up) as f32 },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sample panel, curved and unwrapped as one chart, keeps its angles in the atlas: the
+    /// conformal map is wired into xatlas, solved, and consistently oriented.
+    #[test]
+    fn the_curved_panel_unwraps_conformally() {
+        let mesh = crate::mesh::load(std::path::Path::new("meshes/panel.glb")).unwrap();
+        let uv = unwrap(&mesh, 1024, 4).unwrap();
+        let (mut worst, mut sum, mut signs) = (0.0f32, 0.0f32, [0usize; 2]);
+        for t in &uv.triangles {
+            let [a, b, c] = t.map(|i| i as usize);
+            let (e1, e2) = (uv.positions[b] - uv.positions[a], uv.positions[c] - uv.positions[a]);
+            let (f1, f2) = (uv.uvs[b] - uv.uvs[a], uv.uvs[c] - uv.uvs[a]);
+            let d = (f1.angle_to(f2).abs() - e1.angle_between(e2)).abs();
+            (worst, sum) = (worst.max(d), sum + d);
+            signs[usize::from(f1.perp_dot(f2) > 0.0)] += 1;
+        }
+        let mean = sum / uv.triangles.len() as f32;
+        assert!(signs[0] == 0 || signs[1] == 0, "flipped triangles: {signs:?}");
+        assert!(mean < 1e-3 && worst < 1e-2, "mean {mean}, worst {worst}");
+    }
 }

@@ -129,6 +129,37 @@ unsafe extern "C" {
     fn xatlas_pack_charts(atlas: *mut Atlas, options: PackOptions, progress: ProgressFunc, user: *mut c_void);
 }
 
+/// xatlas's hook for the map of one chart (called from its worker threads): our own
+/// [`super::lscm::conformal_map`] in place of its single-float solver. Planar charts keep the
+/// orthogonal projection xatlas starts from, as xatlas's own does; so do single triangles,
+/// which xatlas maps itself before it would call this.
+unsafe extern "C" fn parameterize(
+    positions: *const f32,
+    texcoords: *mut f32,
+    vertex_count: u32,
+    indices: *const u32,
+    index_count: u32,
+    is_planar: bool,
+) {
+    if is_planar || positions.is_null() || texcoords.is_null() || indices.is_null() {
+        return;
+    }
+    let (n, m) = (vertex_count as usize, index_count as usize);
+    // SAFETY: xatlas passes its chart mesh's arrays: `vertex_count` positions of three floats
+    // and texcoords of two, and `index_count` indices, valid and unaliased for the call.
+    let (positions, texcoords, indices) = unsafe {
+        (
+            std::slice::from_raw_parts(positions, 3 * n),
+            std::slice::from_raw_parts_mut(texcoords, 2 * n),
+            std::slice::from_raw_parts(indices, m),
+        )
+    };
+    // A panic must not unwind into C++.
+    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        super::lscm::conformal_map(positions, texcoords, indices)
+    }));
+}
+
 /// One packed atlas, read back from xatlas into owned memory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Packed {
@@ -198,7 +229,7 @@ impl Charts {
         // SAFETY: the atlas holds one valid mesh; the options match the header by value.
         unsafe {
             xatlas_compute_charts(charts.0, ChartOptions::default(), None, std::ptr::null_mut());
-            xatlas_parameterize_charts(charts.0, None, None, std::ptr::null_mut());
+            xatlas_parameterize_charts(charts.0, Some(parameterize), None, std::ptr::null_mut());
         }
         Ok(charts)
     }
