@@ -388,31 +388,38 @@ const ZIP_LEVEL: i32 = 4;
 /// then zlib. A block that would not shrink is stored as it is, which readers recognise by its
 /// size. A pure function of the bytes: zlib-rs's output does not depend on the CPU.
 fn zip_block(data: &[u8]) -> Result<Vec<u8>, String> {
+    /// Space kept from block to block on each thread: the split bytes, their differences and
+    /// zlib's output (fresh megabyte buffers per block cost page faults and zeroing).
+    #[derive(Default)]
+    struct Space {
+        split: Vec<u8>,
+        predicted: Vec<u8>,
+        out: Vec<u8>,
+    }
+    thread_local! {
+        static SPACE: std::cell::RefCell<Space> = std::cell::RefCell::new(Space::default());
+    }
     let n = data.len();
     if n == 0 {
         return Ok(Vec::new());
     }
-    // Two simple passes that vectorise: split, then differences.
-    let mut split = Vec::with_capacity(n);
-    split.extend(data.chunks_exact(2).map(|pair| pair[0]));
-    if n % 2 == 1 {
-        split.push(data[n - 1]);
-    }
-    split.extend(data.chunks_exact(2).map(|pair| pair[1]));
-    let mut predicted = Vec::with_capacity(n);
-    predicted.push(split[0]);
-    predicted.extend(split[1..].iter().zip(&split).map(|(b, before)| b.wrapping_sub(*before).wrapping_add(128)));
-    thread_local! {
-        /// zlib's output space, kept from block to block (zeroing it per block costs as much
-        /// as the predictor).
-        static OUT: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
-    }
-    OUT.with_borrow_mut(|out| {
+    SPACE.with_borrow_mut(|Space { split, predicted, out }| {
+        // Two simple passes that vectorise: split, then differences.
+        split.clear();
+        split.extend(data.chunks_exact(2).map(|pair| pair[0]));
+        if n % 2 == 1 {
+            split.push(data[n - 1]);
+        }
+        split.extend(data.chunks_exact(2).map(|pair| pair[1]));
+        predicted.clear();
+        predicted.push(split[0]);
+        predicted
+            .extend(split[1..].iter().zip(split.iter()).map(|(b, before)| b.wrapping_sub(*before).wrapping_add(128)));
         let bound = zlib_rs::compress_bound(n);
         if out.len() < bound {
             out.resize(bound, 0);
         }
-        let (written, code) = zlib_rs::compress_slice(out, &predicted, zlib_rs::DeflateConfig::new(ZIP_LEVEL));
+        let (written, code) = zlib_rs::compress_slice(out, predicted, zlib_rs::DeflateConfig::new(ZIP_LEVEL));
         if code != zlib_rs::ReturnCode::Ok {
             return Err(format!("zlib failed to compress a block ({code:?})"));
         }
