@@ -264,35 +264,36 @@ impl ExrWriter {
         {
             return Err(format!("rows {y0}..{} do not fit the image", y0 + n));
         }
-        let sample = if self.half { 2 } else { 4 };
-        let line_bytes = self.order.len() * self.width * sample;
-        // Lines `ys` in the block layout: per line, per channel in EXR order, its samples.
-        let fill = |ys: std::ops::Range<usize>, data: &mut Vec<u8>| {
-            data.resize(ys.len() * line_bytes, 0);
-            let mut out = data.chunks_exact_mut(self.width * sample);
-            for y in ys {
-                let (a, b) = ((y - y0) * self.width, (y - y0 + 1) * self.width);
-                for &c in &self.order {
-                    let dst = out.next().expect("sized for every line and channel");
-                    match planes[c] {
-                        Samples::F16(v) => dst
-                            .chunks_exact_mut(2)
-                            .zip(&v[a..b])
-                            .for_each(|(d, x)| d.copy_from_slice(&x.to_bits().to_le_bytes())),
-                        Samples::F32(v) => {
-                            dst.chunks_exact_mut(4).zip(&v[a..b]).for_each(|(d, x)| d.copy_from_slice(&x.to_le_bytes()))
+        let half_line = self.order.len() * self.width * if self.half { 1 } else { 2 };
+        // OpenEXR's ZIP first splits a block's little-endian bytes into its even and its odd
+        // ones; the lines are written straight into those two halves. Line `y`'s share: per
+        // channel in EXR order, the even then the odd bytes of its samples.
+        let split_line = |y: usize, evens: &mut [u8], odds: &mut [u8]| {
+            let (a, b) = ((y - y0) * self.width, (y - y0 + 1) * self.width);
+            let mut at = 0;
+            for &c in &self.order {
+                match planes[c] {
+                    Samples::F16(v) => {
+                        let (e, o) = (&mut evens[at..at + self.width], &mut odds[at..at + self.width]);
+                        for ((e, o), x) in e.iter_mut().zip(o.iter_mut()).zip(&v[a..b]) {
+                            [*e, *o] = x.to_bits().to_le_bytes();
                         }
+                        at += self.width;
+                    }
+                    Samples::F32(v) => {
+                        let (e, o) = (&mut evens[at..at + 2 * self.width], &mut odds[at..at + 2 * self.width]);
+                        for ((e, o), x) in e.chunks_exact_mut(2).zip(o.chunks_exact_mut(2)).zip(&v[a..b]) {
+                            let [b0, b1, b2, b3] = x.to_le_bytes();
+                            e.copy_from_slice(&[b0, b2]);
+                            o.copy_from_slice(&[b1, b3]);
+                        }
+                        at += 2 * self.width;
                     }
                 }
             }
         };
-        let bytes = |ys: std::ops::Range<usize>| {
-            let mut data = Vec::new();
-            fill(ys, &mut data);
-            data
-        };
         thread_local! {
-            /// A block's bytes before compression, kept from block to block: every byte is
+            /// A block's split bytes before compression, kept from block to block: every byte is
             /// written, so it is never cleared.
             static BLOCK: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
         }
@@ -303,14 +304,26 @@ impl ExrWriter {
             .into_par_iter()
             .filter(|&b| whole(b))
             .map(|b| {
-                BLOCK.with_borrow_mut(|data| {
-                    fill(self.lines(b), data);
-                    self.compress(b, data).map(|c| (b, c))
+                BLOCK.with_borrow_mut(|split| {
+                    let lines = self.lines(b);
+                    split.resize(2 * lines.len() * half_line, 0);
+                    let (evens, odds) = split.split_at_mut(lines.len() * half_line);
+                    for (k, y) in lines.enumerate() {
+                        let at = k * half_line..(k + 1) * half_line;
+                        split_line(y, &mut evens[at.clone()], &mut odds[at]);
+                    }
+                    self.compress(b, split).map(|c| (b, c))
                 })
             })
             .collect::<Result<Vec<_>, String>>()?;
         let lines = blocks.filter(|&b| !whole(b)).flat_map(|b| self.lines(b)).filter(|y| (y0..y0 + n).contains(y));
-        Ok(EncodedRows { chunks, lines: lines.map(|y| (y, bytes(y..y + 1))).collect() })
+        let line = |y: usize| {
+            let mut halves = vec![0u8; 2 * half_line];
+            let (evens, odds) = halves.split_at_mut(half_line);
+            split_line(y, evens, odds);
+            (y, halves)
+        };
+        Ok(EncodedRows { chunks, lines: lines.map(line).collect() })
     }
 
     /// Keeps what [`ExrWriter::encode`] produced, compressing the blocks it completes.
@@ -318,14 +331,19 @@ impl ExrWriter {
         for (b, chunk) in rows.chunks {
             self.chunks[b] = Some(chunk);
         }
-        for (y, bytes) in rows.lines {
+        for (y, halves) in rows.lines {
             let b = y / BLOCK_LINES;
             let count = self.lines(b).len();
             let lines = self.pending.entry(b).or_insert_with(|| vec![None; count]);
-            lines[y - b * BLOCK_LINES] = Some(bytes);
+            lines[y - b * BLOCK_LINES] = Some(halves);
             if lines.iter().all(Option::is_some) {
-                let data: Vec<u8> = self.pending.remove(&b).into_iter().flatten().flatten().flatten().collect();
-                self.chunks[b] = Some(self.compress(b, &data)?);
+                // Every line's even bytes, then every line's odd ones.
+                let lines: Vec<Vec<u8>> = self.pending.remove(&b).into_iter().flatten().flatten().collect();
+                let half = |k: usize| {
+                    lines.iter().flat_map(move |l| l[k * l.len() / 2..(k + 1) * l.len() / 2].iter().copied())
+                };
+                let split: Vec<u8> = half(0).chain(half(1)).collect();
+                self.chunks[b] = Some(self.compress(b, &split)?);
             }
         }
         Ok(())
@@ -355,7 +373,8 @@ impl ExrWriter {
         block * BLOCK_LINES..((block + 1) * BLOCK_LINES).min(self.height)
     }
 
-    fn compress(&self, block: usize, data: &[u8]) -> Result<exr::block::chunk::Chunk, String> {
+    /// Compresses block `block` given as its split bytes (see [`ExrWriter::encode`]).
+    fn compress(&self, block: usize, split: &[u8]) -> Result<exr::block::chunk::Chunk, String> {
         use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
         let lines = self.lines(block);
         let chunk = |compressed_pixels_le| Chunk {
@@ -367,15 +386,15 @@ impl ExrWriter {
         };
         // Empty rows are common (shards, atlas margins): their block compresses to the same bytes
         // wherever it is, but for its position.
-        if data.iter().all(|&b| b == 0) {
+        if split.iter().fold(0u8, |any, &b| any | b) == 0 {
             let zero = &self.zero[usize::from(lines.len() < BLOCK_LINES)];
             let template = match zero.get() {
                 Some(c) => c.clone(),
-                None => zero.get_or_init(|| chunk(zip_block(data).expect("a zero block compresses"))).clone(),
+                None => zero.get_or_init(|| chunk(zip_split(split).expect("a zero block compresses"))).clone(),
             };
             return Ok(at_block(template, lines.start));
         }
-        zip_block(data).map(chunk)
+        zip_split(split).map(chunk)
     }
 }
 
@@ -383,38 +402,28 @@ impl ExrWriter {
 /// channels) about as tight as the exr crate's miniz at 4 (within 5 %), in a third of the time.
 const ZIP_LEVEL: i32 = 4;
 
-/// OpenEXR's ZIP compression of one block of little-endian bytes: the even and the odd bytes
-/// split into two halves, every byte replaced by its difference to the one before plus 128,
-/// then zlib. A block that would not shrink is stored as it is, which readers recognise by its
-/// size. A pure function of the bytes: zlib-rs's output does not depend on the CPU.
-fn zip_block(data: &[u8]) -> Result<Vec<u8>, String> {
-    /// Space kept from block to block on each thread: the split bytes, their differences and
-    /// zlib's output (fresh megabyte buffers per block cost page faults and zeroing).
+/// OpenEXR's ZIP compression of one block whose little-endian bytes were split into the even
+/// and the odd ones (`split`: all the even bytes, then all the odd): every byte replaced by its
+/// difference to the one before plus 128, then zlib. A block that would not shrink is stored as
+/// its bytes, which readers recognise by the size. A pure function of the bytes: zlib-rs's
+/// output does not depend on the CPU.
+fn zip_split(split: &[u8]) -> Result<Vec<u8>, String> {
+    /// Space kept from block to block on each thread: the differences and zlib's output
+    /// (fresh megabyte buffers per block cost page faults and zeroing).
     #[derive(Default)]
     struct Space {
-        split: Vec<u8>,
         predicted: Vec<u8>,
         out: Vec<u8>,
     }
     thread_local! {
         static SPACE: std::cell::RefCell<Space> = std::cell::RefCell::new(Space::default());
     }
-    let n = data.len();
-    if n == 0 {
-        return Ok(Vec::new());
-    }
-    SPACE.with_borrow_mut(|Space { split, predicted, out }| {
-        // Two simple passes that vectorise: split, then differences.
-        split.clear();
-        split.extend(data.chunks_exact(2).map(|pair| pair[0]));
-        if n % 2 == 1 {
-            split.push(data[n - 1]);
-        }
-        split.extend(data.chunks_exact(2).map(|pair| pair[1]));
+    let n = split.len();
+    let Some(&first) = split.first() else { return Ok(Vec::new()) };
+    SPACE.with_borrow_mut(|Space { predicted, out }| {
         predicted.clear();
-        predicted.push(split[0]);
-        predicted
-            .extend(split[1..].iter().zip(split.iter()).map(|(b, before)| b.wrapping_sub(*before).wrapping_add(128)));
+        predicted.push(first);
+        predicted.extend(split[1..].iter().zip(split).map(|(b, before)| b.wrapping_sub(*before).wrapping_add(128)));
         let bound = zlib_rs::compress_bound(n);
         if out.len() < bound {
             out.resize(bound, 0);
@@ -423,7 +432,17 @@ fn zip_block(data: &[u8]) -> Result<Vec<u8>, String> {
         if code != zlib_rs::ReturnCode::Ok {
             return Err(format!("zlib failed to compress a block ({code:?})"));
         }
-        Ok(if written.len() < n { written.to_vec() } else { data.to_vec() })
+        if written.len() < n {
+            return Ok(written.to_vec());
+        }
+        // Stored: the bytes interleaved again.
+        let (evens, odds) = split.split_at(n.div_ceil(2));
+        let mut raw = Vec::with_capacity(n);
+        for (k, e) in evens.iter().enumerate() {
+            raw.push(*e);
+            raw.extend(odds.get(k));
+        }
+        Ok(raw)
     })
 }
 
@@ -639,6 +658,12 @@ mod tests {
     /// moved to its rows, and of a block of noise that is stored raw because it would not shrink.
     #[test]
     fn rows_in_pieces_make_the_same_file() {
+        for half in [true, false] {
+            rows_in_pieces(half);
+        }
+    }
+
+    fn rows_in_pieces(half: bool) {
         let (w, h) = (37u32, 53u32);
         // Rows 16..48 are empty: two blocks from the one cached zero block, moved to their rows.
         // Rows 48.. are noise in every bit.
@@ -647,7 +672,7 @@ mod tests {
             48.. => f32::from_bits(crate::sparkle::random::mix64(i as u64 ^ k.to_bits() as u64) as u32 >> 2),
             _ => ((i as f32 * k).sin() * 4.0).max(0.0),
         };
-        let plane = |k: f32| Samples::from_f32(&(0..w * h).map(|i| value(i, k)).collect::<Vec<_>>(), true);
+        let plane = |k: f32| Samples::from_f32(&(0..w * h).map(|i| value(i, k)).collect::<Vec<_>>(), half);
         let planes = [plane(0.37), plane(1.1)];
         let names = ["mean.R".to_string(), "A".to_string()];
         let whole = encode_exr(
@@ -657,14 +682,14 @@ mod tests {
             "{}",
         )
         .unwrap();
-        let path = std::env::temp_dir().join(format!("sparklebake-pieces-{}.exr", std::process::id()));
+        let path = std::env::temp_dir().join(format!("sparklebake-pieces-{}-{half}.exr", std::process::id()));
         write_atomic(&path, &whole).unwrap();
         let back = read_exr(&path).unwrap();
         std::fs::remove_file(&path).ok();
         for (n, p) in names.iter().zip(&planes) {
-            assert!(back.samples(n) == Some(p), "{n} read back differs");
+            assert!(back.samples(n) == Some(p), "{n} read back differs (half {half})");
         }
-        let mut writer = ExrWriter::new(w, h, &names, true).unwrap();
+        let mut writer = ExrWriter::new(w, h, &names, half).unwrap();
         for rows in [40..53, 7..40, 0..7] {
             let range = rows.start as usize * w as usize..rows.end as usize * w as usize;
             let part: Vec<Samples> = planes.iter().map(|p| p.slice(range.clone())).collect();
@@ -673,7 +698,7 @@ mod tests {
             writer.add(encoded).unwrap();
         }
         assert!(writer.finish("{}").unwrap() == whole);
-        let mut missing = ExrWriter::new(w, h, &names, true).unwrap();
+        let mut missing = ExrWriter::new(w, h, &names, half).unwrap();
         let part: Vec<Samples> = planes.iter().map(|p| p.slice(0..(w * 20) as usize)).collect();
         let encoded = missing.encode(0, &part.iter().collect::<Vec<_>>()).unwrap();
         missing.add(encoded).unwrap();
@@ -684,8 +709,11 @@ mod tests {
     /// interleave, by the steps of OpenEXR's reader; one that would not shrink is kept raw.
     #[test]
     fn zip_blocks_undo_to_their_bytes() {
+        let split_of = |data: &[u8]| -> Vec<u8> {
+            data.iter().step_by(2).chain(data.iter().skip(1).step_by(2)).copied().collect()
+        };
         let smooth: Vec<u8> = (0..4001u32).map(|i| (i / 7 % 5) as u8 * 3).collect();
-        let packed = zip_block(&smooth).unwrap();
+        let packed = zip_split(&split_of(&smooth)).unwrap();
         assert!(packed.len() < smooth.len() / 4, "{}", packed.len());
         let mut split = vec![0u8; smooth.len()];
         let (got, code) = zlib_rs::decompress_slice(&mut split, &packed, zlib_rs::InflateConfig::default());
@@ -697,9 +725,11 @@ mod tests {
         let undone: Vec<u8> =
             (0..split.len()).map(|i| if i % 2 == 0 { split[i / 2] } else { split[half + i / 2] }).collect();
         assert!(undone == smooth);
-        let noise: Vec<u8> = (0..4000u64).map(|i| crate::sparkle::random::mix64(i) as u8).collect();
-        assert!(zip_block(&noise).unwrap() == noise);
-        assert!(zip_block(&[7]).unwrap() == [7] && zip_block(&[]).unwrap().is_empty());
+        for len in [4000, 4001] {
+            let noise: Vec<u8> = (0..len as u64).map(|i| crate::sparkle::random::mix64(i) as u8).collect();
+            assert!(zip_split(&split_of(&noise)).unwrap() == noise, "raw, {len} bytes");
+        }
+        assert!(zip_split(&[7]).unwrap() == [7] && zip_split(&[]).unwrap().is_empty());
     }
 
     #[test]

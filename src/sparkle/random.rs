@@ -144,7 +144,9 @@ pub fn poisson_inversion(lambda: f64, u: f64) -> u64 {
 /// pay for seeding a generator (most cells have no flake at all).
 #[inline]
 pub fn key_uniform(key: u64) -> f64 {
-    (mix64(key ^ 0x5851_f42d_4c95_7f2d) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    // Through i64: the 53-bit integer converts exactly either way, and the signed conversion is
+    // one instruction on x86-64 where the unsigned one is a branchy sequence (every texel pays it).
+    ((mix64(key ^ 0x5851_f42d_4c95_7f2d) >> 11) as i64) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
 /// `ln(k!)` for integer-valued `k >= 0` (Stirling series past a small table).
