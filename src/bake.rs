@@ -220,7 +220,6 @@ pub fn bake_band(
             let mut stats = BandStats::default();
             let mut sparse: Vec<(u32, u8, f32)> = Vec::new();
             let mut memo = Memo::default();
-            // Texels in batches: first where each falls in the table (None: not under it).
             // Texels in batches, each step a loop of independent work: where each falls in the
             // table, what the table holds there, and the exponential of its logarithm.
             let (mut grid, mut looks, mut reference) = ([None; BATCH], [None; BATCH], [0.0f32; BATCH]);
@@ -238,7 +237,8 @@ pub fn bake_band(
                 }
                 for (k, t) in batch.iter().enumerate() {
                     let at = (t.pixel - lo) as usize;
-                    let look = looks[k].filter(|_| table.is_some()).map(|l| (l, l.mean_from(reference[k])));
+                    // Set only under a table (and only for this batch's texels).
+                    let look = looks[k].map(|l| (l, l.mean_from(reference[k])));
                     let dark = look.and_then(|look| dark(model, t, look, layer_hash, want_sparkles));
                     if let Some((mean, expected)) = dark {
                         stats.max_expected = stats.max_expected.max(expected);

@@ -187,10 +187,9 @@ impl NormalTable {
         self.at(model, self.coordinates(normal)?)
     }
 
-    /// The first half of [`NormalTable::lookup`]: where a normal falls in the grid, in cells, or
-    /// `None` outside it. Apart so that a caller can run it for a batch of texels first: the two
-    /// halves are each a long chain of dependent operations, and short loops of independent
-    /// ones keep the processor busy.
+    /// The first step of [`NormalTable::lookup`]: where a normal falls in the grid, in cells, or
+    /// `None` outside it. A lookup is one long chain of dependent operations; in steps, a caller
+    /// can run each step over a batch of texels, whose chains are independent and overlap.
     #[inline(always)]
     pub fn coordinates(&self, normal: glam::Vec3) -> Option<(f32, f32)> {
         let [centre, t1, t2] = self.frame32;
@@ -205,8 +204,8 @@ impl NormalTable {
         (x >= 0.0 && y >= 0.0 && x < cells && y < cells).then_some((x, y))
     }
 
-    /// The second half of [`NormalTable::lookup`], at grid coordinates from
-    /// [`NormalTable::coordinates`].
+    /// The second step of [`NormalTable::lookup`], at grid coordinates from
+    /// [`NormalTable::coordinates`]; the third is [`Interpolated::mean`].
     #[inline(always)]
     pub fn at(&self, model: &Model, (x, y): (f32, f32)) -> Option<Interpolated> {
         // Both are in [0, cells) with cells <= 2^14: the 32-bit conversion is exact and cheap.
