@@ -271,54 +271,63 @@ fn bands_bake_the_same_values_as_the_whole_atlas() {
     use sparklebake::bake::{LayerSetup, Scratch, bake_band};
     use sparklebake::raster::Rasterizer;
     use sparklebake::sparkle::FlakeGrid;
-    // A sphere whose lower half is faceted: every triangle there has its own face normal.
-    let s = shapes::sphere(0.5, 16);
-    let (mut positions, mut normals, mut uvs, mut triangles) = (vec![], vec![], vec![], vec![]);
-    let suv = s.uvs.as_ref().unwrap();
-    for tri in &s.triangles {
-        let p = tri.map(|i| s.positions[i as usize]);
-        let face = (p[1] - p[0]).cross(p[2] - p[0]).normalize();
-        let faceted = p.iter().all(|q| q.y < 0.0);
-        for &i in tri {
-            triangles.push(positions.len() as u32);
-            positions.push(s.positions[i as usize]);
-            normals.push(if faceted { face } else { s.normals[i as usize] });
-            uvs.push(suv[i as usize] * 0.9 + glam::Vec2::splat(0.05));
-        }
-    }
-    let triangles: Vec<[u32; 3]> = triangles.chunks(3).map(|t| [t[0], t[1], t[2]]).collect();
-    let mesh = UvMesh { positions, normals, uvs, triangles, source: UvSource::Existing };
+    // A sphere whose lower half is faceted: every triangle there has its own face normal. With
+    // its UVs transposed, the seam (normals of every latitude, the highlight's among them) runs
+    // along the top and bottom rows, so gutter pixels of one band repeat smooth cells of the
+    // next, which take the table's batched path there and its one-texel path here.
+    // 2 cm across, so that texels of 0.4 mm hold few flakes: most certainly draw none and take
+    // the table's mean, the others are exact.
+    let s = shapes::sphere(0.01, 16);
     let model = Model::new(&paint::preset("silver").unwrap(), Settings::default()).unwrap();
-    let layer = Layer {
-        light: Light::Directional {
-            to_light: DVec3::new(0.3, 1.0, 0.2).normalize(),
-            radius: AngularRadius::from_deg(2.0, "test").unwrap(),
-        },
-        view: View::Distant(DVec3::new(-0.2, 1.0, 0.4).normalize()),
-    };
     let res = 150u32;
-    let whole = rasterize(&mesh, res, 4);
-    assert!(whole.gutter.len() > 500);
-    for flakes in [Flakes::Independent, Flakes::Coherent(FlakeGrid::for_light(2f64.to_radians(), 1.5))] {
-        let draw = Draw { seed: 5, flakes, double_sided: false, half: false };
-        let want = bake_layer(&model, &whole, &layer, 3, &Quantity::ALL, &draw, &mut Scratch::default());
-        assert!(want.sparkles > 20.0, "{flakes:?}: too few sparkles to compare ({})", want.sparkles);
-        let raster = Rasterizer::new(&mesh, res, 4);
-        let setup = LayerSetup::new(&model, &layer, 3, &Quantity::ALL, &draw);
-        for height in [5u32, 64] {
-            let mut scratch = Scratch::default();
-            for y0 in (0..res).step_by(height as usize) {
-                let rows = y0..(y0 + height).min(res);
-                let band = bake_band(&model, &raster.band(rows.clone()), &setup, &Quantity::ALL, &draw, &mut scratch);
-                let offset = (rows.start * res) as usize;
-                for ((q, got), (_, all)) in band.planes.iter().zip(&want.planes) {
-                    for i in 0..got.len() {
-                        assert_eq!(
-                            got.get(i).to_bits(),
-                            all.get(offset + i).to_bits(),
-                            "{flakes:?}, bands of {height}: {q:?} differs at pixel {}",
-                            offset + i
-                        );
+    for transposed in [false, true] {
+        let layer = Layer {
+            light: Light::Directional {
+                to_light: DVec3::new(0.3, 1.0, 0.2).normalize(),
+                radius: AngularRadius::from_deg(2.0, "test").unwrap(),
+            },
+            view: View::Distant(DVec3::new(-0.2, 1.0, 0.4).normalize()),
+        };
+        let (mut positions, mut normals, mut uvs, mut triangles) = (vec![], vec![], vec![], vec![]);
+        let suv = s.uvs.as_ref().unwrap();
+        for tri in &s.triangles {
+            let p = tri.map(|i| s.positions[i as usize]);
+            let face = (p[1] - p[0]).cross(p[2] - p[0]).normalize();
+            let faceted = p.iter().all(|q| q.y < 0.0);
+            for &i in tri {
+                triangles.push(positions.len() as u32);
+                positions.push(s.positions[i as usize]);
+                normals.push(if faceted { face } else { s.normals[i as usize] });
+                let uv = suv[i as usize] * 0.9 + glam::Vec2::splat(0.05);
+                uvs.push(if transposed { glam::Vec2::new(uv.y, uv.x) } else { uv });
+            }
+        }
+        let triangles: Vec<[u32; 3]> = triangles.chunks(3).map(|t| [t[0], t[1], t[2]]).collect();
+        let mesh = UvMesh { positions, normals, uvs, triangles, source: UvSource::Existing };
+        let whole = rasterize(&mesh, res, 4);
+        assert!(whole.gutter.len() > 500);
+        for flakes in [Flakes::Independent, Flakes::Coherent(FlakeGrid::for_light(2f64.to_radians(), 1.5))] {
+            let draw = Draw { seed: 5, flakes, double_sided: false, half: false };
+            let want = bake_layer(&model, &whole, &layer, 3, &Quantity::ALL, &draw, &mut Scratch::default());
+            assert!(want.sparkles > 20.0, "{flakes:?}: too few sparkles to compare ({})", want.sparkles);
+            let raster = Rasterizer::new(&mesh, res, 4);
+            let setup = LayerSetup::new(&model, &layer, 3, &Quantity::ALL, &draw);
+            for height in [5u32, 64] {
+                let mut scratch = Scratch::default();
+                for y0 in (0..res).step_by(height as usize) {
+                    let rows = y0..(y0 + height).min(res);
+                    let band =
+                        bake_band(&model, &raster.band(rows.clone()), &setup, &Quantity::ALL, &draw, &mut scratch);
+                    let offset = (rows.start * res) as usize;
+                    for ((q, got), (_, all)) in band.planes.iter().zip(&want.planes) {
+                        for i in 0..got.len() {
+                            assert_eq!(
+                                got.get(i).to_bits(),
+                                all.get(offset + i).to_bits(),
+                                "{flakes:?}, bands of {height}, transposed {transposed}: {q:?} differs at pixel {}",
+                                offset + i
+                            );
+                        }
                     }
                 }
             }
