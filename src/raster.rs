@@ -260,10 +260,12 @@ impl Rasterizer {
 /// triangle and the rounding of the texel's own.
 #[derive(Default)]
 struct RowLine {
+    /// Pixel column of the triangle's vertex the functions start from.
     origin: f32,
+    /// World position at `origin` on the row's centre line, m, and its change per pixel, m.
     position: Vec3,
     d_position: Vec3,
-    /// Interpolated, not yet unit, shading normal.
+    /// Interpolated, not yet unit, shading normal at `origin`, and its change per pixel.
     normal: Vec3,
     d_normal: Vec3,
 }
