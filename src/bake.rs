@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::output::{HALF_MAX, Samples};
 use crate::raster::{Texel, TexelSet};
-use crate::sparkle::random::{key_uniform, mix64, tag_hash};
+use crate::sparkle::random::{cell_key, key_uniform, tag_key};
 use crate::sparkle::{
     AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp, stream_key,
 };
@@ -107,7 +107,7 @@ pub struct Draw {
     pub half: bool,
 }
 
-/// Texels per batch of the table's first half (see `NormalTable::coordinates`).
+/// Texels per batch of the table's lookup steps (see `NormalTable::coordinates`).
 const BATCH: usize = 32;
 
 /// Rows of the atlas per parallel work item.
@@ -190,7 +190,7 @@ pub fn bake_band(
     }
     let planes = &mut scratch.0;
     let (layer, layer_index, table) = (&setup.layer, setup.index, setup.table.as_ref());
-    let layer_hash = tag_hash(mix64(draw.seed), layer_index);
+    let layer_key = tag_key(draw.seed, layer_index);
     // Texels are sorted by pixel, so a band of rows owns a contiguous run of texels and a
     // disjoint slice of every plane: bands bake in parallel without sharing anything.
     let band = BAND_ROWS * w;
@@ -239,7 +239,7 @@ pub fn bake_band(
                     let at = (t.pixel - lo) as usize;
                     // Set only under a table (and only for this batch's texels).
                     let look = looks[k].map(|l| (l, l.mean_from(reference[k])));
-                    let dark = look.and_then(|look| dark(model, t, look, layer_hash, want_sparkles));
+                    let dark = look.and_then(|look| dark(model, t, look, layer_key, want_sparkles));
                     if let Some((mean, expected)) = dark {
                         stats.max_expected = stats.max_expected.max(expected);
                         for &(j, c) in &mean_slots {
@@ -293,7 +293,7 @@ pub fn bake_band(
         } else {
             let table = table.filter(|_| !on_flat_run(&set.texels, src as usize, w));
             let look = table.and_then(|tb| tb.lookup(model, t.normal)).map(|l| (l, l.mean()));
-            let v = match look.and_then(|look| dark(model, t, look, layer_hash, want_sparkles)) {
+            let v = match look.and_then(|look| dark(model, t, look, layer_key, want_sparkles)) {
                 Some((mean, _)) => [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],
                 None => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut Memo::default())
                     .map_or([0.0; 7], |v| v.0),
@@ -370,7 +370,7 @@ struct Memo {
 /// For a texel under the layer's table that certainly draws nothing (its hashed uniform `u`
 /// is at least twice the interpolated `<N>`: see `sparkle::NormalTable`), its interpolated mean
 /// per channel and `<N>`; `None` when it must be evaluated exactly. `look` is what the table
-/// holds at its normal, with its mean; `layer_hash` is the layer's [`tag_hash`], so that the
+/// holds at its normal, with its mean; `layer_key` is the layer's [`tag_key`], so that the
 /// texel's key is one mix away. Decided before the memo, so that a texel's values never depend
 /// on which texel came before it.
 #[inline(always)]
@@ -378,13 +378,13 @@ fn dark(
     model: &Model,
     t: &Texel,
     (look, mean): (Interpolated, [f32; 3]),
-    layer_hash: u64,
+    layer_key: u64,
     want_sparkles: bool,
 ) -> Option<([f32; 3], f64)> {
     let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
     let none = !want_sparkles
         || (2.0 * expected < model.settings.bernoulli_below
-            && key_uniform(mix64(layer_hash ^ t.pixel as u64)) >= 2.0 * expected);
+            && key_uniform(cell_key(layer_key, t.pixel as u64)) >= 2.0 * expected);
     none.then_some((mean, expected))
 }
 

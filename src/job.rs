@@ -758,10 +758,10 @@ fn pass(
             cpu: [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()],
         })
     };
-    // A window of bands at a time, for progress: each thread bakes one band at a time whatever
-    // the window, so memory does not grow with it, but every window ends waiting for its
-    // slowest band; eight bands a thread keep that wait under a few percent (4096² panel:
-    // 2 a thread cost 4 % more time, 8 and 32 the same).
+    // A window of bands at a time, for progress. Every window ends waiting for its slowest
+    // band; eight bands a thread keep that wait small (4096² panel: 2 a thread took 4 % longer
+    // than 8 or 32), and memory grows little with the window, since a thread works on a band
+    // at a time but for what it steals while it waits (peak 78, 83 and 90 MB for 2, 8 and 32).
     let window = 8 * rayon::current_num_threads();
     for group in bands.chunks(window) {
         let outs: Vec<Result<BandOut, BakeError>> =

@@ -193,8 +193,8 @@ const BLOCK_LINES: usize = 16;
 /// An EXR written a band of rows at a time. [`ExrWriter::encode`] compresses the ZIP blocks
 /// (16 lines) that its rows cover on the caller's thread, so bands compress in parallel; the
 /// blocks are kept compressed until [`ExrWriter::finish`] writes the header with the metadata,
-/// which is known only at the end of a bake. The bytes are those of the `exr` crate writing the
-/// whole image at once.
+/// which is known only at the end of a bake. The bytes do not depend on how the rows were cut
+/// into bands, nor on the thread count.
 #[derive(Debug)]
 pub struct ExrWriter {
     width: usize,
@@ -216,6 +216,7 @@ pub struct ExrWriter {
 #[derive(Debug, Default)]
 pub struct EncodedRows {
     chunks: Vec<(usize, exr::block::chunk::Chunk)>,
+    /// Lines of blocks covered in part, each as its even then its odd bytes (see `encode`).
     lines: Vec<(usize, Vec<u8>)>,
 }
 

@@ -26,13 +26,24 @@ pub fn stream_key(seed: u64, tag: u64, cell: u64) -> u64 {
 /// [`stream_key`] with the seed's hash `mix64(seed)` made once by a caller that draws many keys.
 #[inline]
 pub(crate) fn seeded_stream_key(seed_hash: u64, tag: u64, cell: u64) -> u64 {
-    mix64(tag_hash(seed_hash, tag) ^ cell)
+    cell_key(tag_hash(seed_hash, tag), cell)
 }
 
-/// The part of a stream key shared by every cell of one tag: `stream_key(seed, tag, cell)` is
-/// `mix64(tag_hash(mix64(seed), tag) ^ cell)`, for callers that key every texel of a layer.
+/// The part of a stream key shared by every cell of one tag, made once by a caller that keys
+/// every texel of a layer: `stream_key(seed, tag, cell) == cell_key(tag_key(seed, tag), cell)`.
 #[inline]
-pub fn tag_hash(seed_hash: u64, tag: u64) -> u64 {
+pub fn tag_key(seed: u64, tag: u64) -> u64 {
+    tag_hash(mix64(seed), tag)
+}
+
+/// The key of `cell`'s stream under a [`tag_key`].
+#[inline]
+pub fn cell_key(tag_key: u64, cell: u64) -> u64 {
+    mix64(tag_key ^ cell)
+}
+
+#[inline]
+fn tag_hash(seed_hash: u64, tag: u64) -> u64 {
     mix64(seed_hash ^ tag)
 }
 
@@ -230,6 +241,17 @@ fn erf_small(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A layer's key made once and a cell's key from it are the cell's stream key, and keys
+    /// differ between tags and cells.
+    #[test]
+    fn tag_and_cell_keys_compose_to_the_stream_key() {
+        for (seed, tag, cell) in [(1u64, 0u64, 0u64), (1, 3, 77), (9, 3, 77), (u64::MAX, 1 << 40, 12345)] {
+            assert_eq!(cell_key(tag_key(seed, tag), cell), stream_key(seed, tag, cell));
+            assert_eq!(seeded_stream_key(mix64(seed), tag, cell), stream_key(seed, tag, cell));
+        }
+        assert_ne!(stream_key(1, 3, 77), stream_key(1, 77, 3));
+    }
 
     /// The shortcut for the uniforms below `1 - lambda` gives the counts of the full inversion.
     #[test]
