@@ -137,10 +137,9 @@ impl Samples {
     }
 
     pub fn to_f32(&self) -> Vec<f32> {
-        match self {
-            Samples::F16(v) => v.iter().map(|x| x.to_f32()).collect(),
-            Samples::F32(v) => v.clone(),
-        }
+        let mut out = vec![0.0; self.len()];
+        self.read_into(0, &mut out);
+        out
     }
 
     /// The values at `range`.
