@@ -100,32 +100,6 @@ fn floor() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// Unwrapping generated curved panels of more and more triangles (one chart each) at 2048:
-/// xatlas's chart growing, then our conformal map of the chart.
-fn unwrap_scaling() {
-    for n in [20u32, 50, 75] {
-        let s = sparklebake::shapes::panel(1.1, 0.7, 2.2, 3.5, n);
-        let mesh = sparklebake::mesh::Mesh {
-            positions: s.positions,
-            normals: s.normals,
-            uvs: None,
-            triangles: s.triangles,
-            stats: Default::default(),
-        };
-        let t0 = Instant::now();
-        let uv = sparklebake::unwrap::unwrap(&mesh, 2048, 4).expect("the panel unwraps");
-        let charts = match uv.source {
-            sparklebake::unwrap::UvSource::Xatlas { charts, .. } => charts,
-            _ => 0,
-        };
-        println!(
-            "unwrap: panel of {:>5} triangles: {:7.3} s ({charts} chart)",
-            mesh.triangles.len(),
-            t0.elapsed().as_secs_f64()
-        );
-    }
-}
-
 /// The throughput target: the 1 m plane at 2048x2048 with 16 layers, both flake modes.
 fn throughput() {
     for flakes in ["independent", "coherent"] {
@@ -146,14 +120,10 @@ fn throughput() {
 }
 
 fn main() {
-    // `cargo bench --bench bake -- panel` runs only the end-to-end panel against the floor,
-    // `-- unwrap` only the unwrap of growing meshes.
+    // `cargo bench --bench bake -- panel` runs only the end-to-end panel against the floor (the
+    // unwrap has a bench of its own: `cargo bench --bench unwrap`).
     if std::env::args().skip(1).any(|a| a == "panel") {
         floor();
-        return;
-    }
-    if std::env::args().skip(1).any(|a| a == "unwrap") {
-        unwrap_scaling();
         return;
     }
     let threads = rayon::current_num_threads();
@@ -174,6 +144,5 @@ fn main() {
     }
     coherence();
     throughput();
-    unwrap_scaling();
     floor();
 }

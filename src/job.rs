@@ -266,6 +266,8 @@ pub struct Summary {
     pub texel_mm: f64,
     pub layers: Vec<LayerStats>,
     pub stages: Vec<(&'static str, f64)>,
+    /// Which UVs were used (for a shard, `utilization` counts its rows only).
+    pub uv: UvReport,
     pub warnings: Vec<String>,
     pub files: Vec<PathBuf>,
 }
@@ -349,8 +351,49 @@ struct Prepared {
     model: Model,
     uv_mesh: UvMesh,
     raster: Rasterizer,
-    /// The UVs are the mesh's own: overlaps are reported.
-    existing_uvs: bool,
+    /// Why these UVs were used, for the summary and the sidecar.
+    uv_reason: String,
+}
+
+/// Which UVs a bake used and why, and how well they fill the atlas.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct UvReport {
+    /// `existing`, `unwrap` or `xatlas`.
+    pub source: &'static str,
+    /// The `TEXCOORD_n` set used, for existing UVs.
+    pub set: Option<u32>,
+    pub reason: String,
+    /// Charts of an unwrap, islands of existing UVs.
+    pub charts: u32,
+    /// Fraction of the atlas's texel centres that are cells.
+    pub utilization: f64,
+    /// Area-weighted standard deviation of log2 of the texel area over the faces.
+    pub density_spread: f64,
+}
+
+impl UvReport {
+    fn new(prepared: &Prepared, texels: usize, resolution: u32) -> Self {
+        let m = &prepared.uv_mesh;
+        UvReport {
+            source: m.source.name(),
+            set: (m.source == unwrap::UvSource::Existing).then_some(0),
+            reason: prepared.uv_reason.clone(),
+            charts: m.source.charts().unwrap_or_else(|| unwrap::islands(m)),
+            utilization: texels as f64 / (resolution as f64).powi(2),
+            density_spread: unwrap::density_spread(m),
+        }
+    }
+
+    fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "source": self.source,
+            "set": self.set,
+            "reason": self.reason,
+            "charts": self.charts,
+            "utilization": self.utilization,
+            "density_spread": self.density_spread,
+        })
+    }
 }
 
 /// Resolution at which `--uv auto` measures how much a mesh's own UVs overlap.
@@ -359,13 +402,13 @@ const OVERLAP_PROBE: u32 = 512;
 fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Prepared, BakeError> {
     // The model's tables do not depend on the mesh: they are built while it loads and unwraps.
     let (model, uv) = rayon::join(|| Model::new(&job.paint, job.settings), || load_and_unwrap(job, summary, clock));
-    let (model, (uv_mesh, existing_uvs)) = (model?, uv?);
+    let (model, (uv_mesh, uv_reason)) = (model?, uv?);
     let raster = Rasterizer::new(&uv_mesh, job.resolution, job.gutter);
-    Ok(Prepared { model, uv_mesh, raster, existing_uvs })
+    Ok(Prepared { model, uv_mesh, raster, uv_reason })
 }
 
-/// The mesh with the UVs the bake uses, and whether they are its own.
-fn load_and_unwrap(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<(UvMesh, bool), BakeError> {
+/// The mesh with the UVs the bake uses, and why those.
+fn load_and_unwrap(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<(UvMesh, String), BakeError> {
     let mesh = mesh::load(&job.mesh)?;
     if mesh.stats.degenerate_triangles > 0 {
         summary.warnings.push(format!("skipped {} degenerate triangles", mesh.stats.degenerate_triangles));
@@ -381,28 +424,32 @@ fn load_and_unwrap(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> R
     }
     clock.lap(summary, "load");
     let unwrap_err = |error| BakeError::Unwrap { path: job.mesh.clone(), error };
-    let xatlas = || unwrap::unwrap(&mesh, job.resolution, job.padding).map_err(unwrap_err);
-    let (uv_mesh, existing_uvs) = match job.uv {
-        UvMode::Xatlas => (xatlas()?, false),
+    let own = || unwrap::unwrap(&mesh, job.resolution, job.padding);
+    let chosen = match job.uv {
+        UvMode::Unwrap => (own(), "--uv unwrap".to_string()),
+        UvMode::Xatlas => {
+            (unwrap::xatlas(&mesh, job.resolution, job.padding).map_err(unwrap_err)?, "--uv xatlas".into())
+        }
         UvMode::Existing | UvMode::Auto => match unwrap::existing(&mesh) {
             Ok(m) => {
                 // Overlapping UVs cannot hold one sparkle per surface point; the overlap is a
                 // fraction of the atlas, which a coarse raster measures well enough.
                 let probe =
                     (job.uv == UvMode::Auto).then(|| raster::rasterize(&m, job.resolution.min(OVERLAP_PROBE), 0));
-                if probe.is_some_and(|p| p.overlapping * 200 > p.texels.len()) {
-                    summary.warnings.push("the mesh's UVs overlap; unwrapped with xatlas instead".into());
-                    (xatlas()?, false)
-                } else {
-                    (m, true)
+                match probe {
+                    Some(p) if p.overlapping * 200 > p.texels.len() => {
+                        let share = p.overlapping as f64 / p.texels.len().max(1) as f64;
+                        (own(), format!("TEXCOORD_0 overlaps itself ({:.1} % of its texels); unwrapped", 100.0 * share))
+                    }
+                    _ => (m, "TEXCOORD_0 lies in [0, 1] and does not overlap".into()),
                 }
             }
             Err(e) if job.uv == UvMode::Existing => return Err(unwrap_err(e)),
-            Err(_) => (xatlas()?, false),
+            Err(e) => (own(), format!("{}; unwrapped", e.short())),
         },
     };
     clock.lap(summary, "unwrap");
-    Ok((uv_mesh, existing_uvs))
+    Ok(chosen)
 }
 
 /// After the pass over the atlas: refuse an atlas without cells, warn about small texels and
@@ -418,10 +465,7 @@ fn check_cells(
         if job.shard.is_some() {
             return Ok(()); // a shard's rows may be empty; the whole bake is checked unsharded
         }
-        return Err(BakeError::Unwrap {
-            path: job.mesh.clone(),
-            error: UnwrapError::Xatlas("no texel centre is covered; raise --resolution".into()),
-        });
+        return Err(BakeError::Unwrap { path: job.mesh.clone(), error: UnwrapError::NoCells });
     }
     summary.texel_mm = (area_m2 / summary.texels as f64).sqrt() * 1e3;
     if summary.texel_mm * 1e-3 < 10.0 * job.paint.flake_diameter_m {
@@ -431,9 +475,9 @@ fn check_cells(
             10.0 * job.paint.flake_diameter_m * 1e3
         ));
     }
-    if prepared.existing_uvs && overlapping > 0 {
+    if prepared.uv_mesh.source == unwrap::UvSource::Existing && overlapping > 0 {
         summary.warnings.push(format!(
-            "{overlapping} texel centres are covered by overlapping UVs (the first triangle wins); use --uv xatlas for a unique atlas"
+            "{overlapping} texel centres are covered by overlapping UVs (the first triangle wins); use --uv unwrap for a unique atlas"
         ));
     }
     Ok(())
@@ -793,6 +837,7 @@ fn pass(
         }
     }
     check_cells(job, prepared, summary, area_m2, overlapping)?;
+    summary.uv = UvReport::new(prepared, summary.texels, job.resolution);
     // The three stages run fused on every thread: their wall time is split in proportion to
     // the CPU time each took.
     let wall = started.elapsed().as_secs_f64();
@@ -1024,6 +1069,7 @@ fn metadata(job: &BakeJob, summary: &Summary, only: Option<usize>) -> String {
         },
         "texels": summary.texels,
         "texel_mm": summary.texel_mm,
+        "uv": summary.uv.to_json(),
         "layers": layers,
         "scene": record(job),
     });

@@ -91,10 +91,11 @@ struct BakeArgs {
     /// Paint TOML file or preset (silver, fine-silver, coarse-silver, gold, pearl) [default: silver].
     #[arg(long)]
     paint: Option<String>,
-    /// Where the UVs come from: auto, existing or xatlas [default: auto].
+    /// Where the UVs come from: auto (the mesh's own TEXCOORD_0 when usable, else unwrap),
+    /// existing, unwrap (sparklebake's own) or xatlas [default: auto].
     #[arg(long)]
     uv: Option<String>,
-    /// Texels of padding between xatlas charts [default: 4].
+    /// Texels of padding between unwrapped charts [default: 4].
     #[arg(long)]
     padding: Option<u32>,
     /// Rings of gutter dilation around the charts, texels [default: 4].
@@ -325,12 +326,16 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
     report(&summary, perf);
     let stages: Vec<String> = summary.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
     println!(
-        "baked {} layer(s) of {} texels ({:.3} mm each, {} gutter) of {}: up to {:.3e} sparkles per texel, {} drawn; {}; wrote {}",
+        "baked {} layer(s) of {} texels ({:.3} mm each, {} gutter) of {}: uv {} ({}; {} charts, {:.0} % of the atlas); up to {:.3e} sparkles per texel, {} drawn; {}; wrote {}",
         summary.layers.len(),
         summary.texels,
         summary.texel_mm,
         summary.gutter_texels,
         job.mesh.display(),
+        summary.uv.source,
+        summary.uv.reason,
+        summary.uv.charts,
+        100.0 * summary.uv.utilization,
         summary.max_expected(),
         summary.sparkles(),
         stages.join(", "),

@@ -462,12 +462,18 @@ fn cross(a: Vec2, b: Vec2) -> f32 {
 }
 
 /// An edge function `e(p) = cross(b - a, p - a)`, positive inside a counter-clockwise triangle.
+/// It is evaluated from the edge's lesser endpoint and negated when that is `b`, so the two
+/// triangles of a shared edge get exactly opposite values, rounding included: a texel centre
+/// next to the edge goes to one of them, never to both or neither.
 struct Edge {
     a: Vec2,
     d: Vec2,
     /// Top-left rule: points exactly on a top or left edge are inside, on the others outside,
     /// so a texel centre on a shared edge belongs to exactly one triangle.
     inclusive: bool,
+    /// `a` and `d` from the lesser endpoint, and whether that is `b` (then `eval` negates).
+    from_lesser: (Vec2, Vec2),
+    reversed: bool,
 }
 
 impl Edge {
@@ -476,11 +482,14 @@ impl Edge {
         // In a y-down raster with counter-clockwise (positive area) order, left edges go down
         // (d.y > 0 in this orientation is "left") and top edges are horizontal going left.
         let inclusive = d.y < 0.0 || (d.y == 0.0 && d.x > 0.0);
-        Edge { a, d, inclusive }
+        let reversed = (b.x, b.y) < (a.x, a.y);
+        let from_lesser = if reversed { (b, a - b) } else { (a, d) };
+        Edge { a, d, inclusive, from_lesser, reversed }
     }
     #[inline]
     fn eval(&self, p: Vec2) -> f32 {
-        cross(self.d, p - self.a)
+        let e = cross(self.from_lesser.1, p - self.from_lesser.0);
+        if self.reversed { -e } else { e }
     }
     #[inline]
     fn inside(&self, p: Vec2) -> bool {

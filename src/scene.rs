@@ -264,8 +264,9 @@ impl Options {
         let uv = match self.uv.as_deref().unwrap_or("auto") {
             "auto" => UvMode::Auto,
             "existing" => UvMode::Existing,
+            "unwrap" => UvMode::Unwrap,
             "xatlas" => UvMode::Xatlas,
-            other => return Err(choice("--uv", other, &["auto", "existing", "xatlas"])),
+            other => return Err(choice("--uv", other, &["auto", "existing", "unwrap", "xatlas"])),
         };
         let depth_model = match self.model.as_deref().unwrap_or("masking") {
             "masking" => DepthModel::Masking,

@@ -129,6 +129,40 @@ unsafe extern "C" {
     fn xatlas_pack_charts(atlas: *mut Atlas, options: PackOptions, progress: ProgressFunc, user: *mut c_void);
 }
 
+#[cfg(unix)]
+unsafe extern "C" {
+    fn dup(fd: i32) -> i32;
+    fn dup2(from: i32, to: i32) -> i32;
+    fn close(fd: i32) -> i32;
+}
+
+/// Runs `f` with the process's stderr pointed at /dev/null: xatlas prints diagnostics such as
+/// "triangulation created non-manifold geometry" straight to it, beside our one-line errors.
+fn quiet<T>(f: impl FnOnce() -> T) -> T {
+    #[cfg(unix)]
+    {
+        use std::os::fd::AsRawFd;
+        let Ok(null) = std::fs::File::options().write(true).open("/dev/null") else { return f() };
+        // SAFETY: plain descriptor calls on stderr and a file we hold open; stderr is restored
+        // from the saved copy before returning, and the copy is closed.
+        let saved = unsafe { dup(2) };
+        if saved < 0 || unsafe { dup2(null.as_raw_fd(), 2) } < 0 {
+            if saved >= 0 {
+                unsafe { close(saved) };
+            }
+            return f();
+        }
+        let out = f();
+        unsafe {
+            dup2(saved, 2);
+            close(saved);
+        }
+        out
+    }
+    #[cfg(not(unix))]
+    f()
+}
+
 /// xatlas's hook for the map of one chart (called from its worker threads): our own
 /// [`super::lscm::conformal_map`] in place of its single-float solver. Planar charts keep the
 /// orthogonal projection xatlas starts from, as xatlas's own does; so do single triangles,
@@ -227,10 +261,10 @@ impl Charts {
             return Err(format!("xatlas rejected the mesh (AddMeshError {status})"));
         }
         // SAFETY: the atlas holds one valid mesh; the options match the header by value.
-        unsafe {
+        quiet(|| unsafe {
             xatlas_compute_charts(charts.0, ChartOptions::default(), None, std::ptr::null_mut());
             xatlas_parameterize_charts(charts.0, Some(parameterize), None, std::ptr::null_mut());
-        }
+        });
         Ok(charts)
     }
 
@@ -247,7 +281,7 @@ impl Charts {
             padding,
         };
         // SAFETY: charts were computed and parameterised in `new`.
-        unsafe { xatlas_pack_charts(self.0, pack, None, std::ptr::null_mut()) };
+        quiet(|| unsafe { xatlas_pack_charts(self.0, pack, None, std::ptr::null_mut()) });
         // SAFETY: after packing the atlas fields and its one output mesh are populated, and the
         // arrays have the lengths xatlas reports; everything is copied out before returning.
         unsafe {
