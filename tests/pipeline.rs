@@ -152,6 +152,84 @@ fn normal_table_keeps_the_exact_sparkles_and_bounds_the_mean_error() {
     assert!(worst > 0.0 && worst < bound, "mean error {worst:e} against the bound {bound:e}");
 }
 
+/// Drawn and analytic green energy summed over two regions of texels (`region` gives 0 or 1),
+/// with the variance of the drawn sum (each texel compound Poisson: `<N> E[L_k²]`) and the
+/// texel count: `(drawn, analytic, variance, texels)`.
+fn energies(
+    model: &Model,
+    set: &TexelSet,
+    layer: &Layer,
+    v: &PerTexel,
+    region: impl Fn(&sparklebake::raster::Texel) -> usize,
+) -> [(f64, f64, f64, f64); 2] {
+    let (Light::Directional { to_light, radius }, View::Distant(to_view)) = (layer.light, layer.view) else {
+        panic!("a distant light and view")
+    };
+    let mut regions = [(0.0, 0.0, 0.0, 0.0); 2];
+    for (i, t) in set.texels.iter().enumerate() {
+        let g = CellGeometry {
+            normal: t.normal.as_dvec3(),
+            to_light,
+            to_view,
+            light_radius: radius.rad(),
+            area_m2: t.area_m2 as f64,
+            double_sided: false,
+        };
+        let Some(cell) = model.cell(&g) else { continue };
+        let r = &mut regions[region(t)];
+        r.0 += v.luminance[i][1] as f64;
+        r.1 += cell.mean()[1];
+        r.2 += cell.mean()[1].powi(2) * model.second_moment_ratio(&cell)[1] / cell.expected_count;
+        r.3 += 1.0;
+    }
+    regions
+}
+
+/// The identity holds on meshes without UVs that sparklebake unwraps (a sphere cut into many
+/// projected charts, the curved panel as one stretched chart): the drawn energy over the whole
+/// atlas is the analytic energy within 4 standard errors, and the cells' areas add up to the
+/// mesh's area.
+#[test]
+fn unwrapped_meshes_keep_the_identity() {
+    let paint = paint::preset("silver").unwrap();
+    let model = Model::new(&paint, Settings::default()).unwrap();
+    let (light, view) = (DVec3::new(0.3, 0.5, 0.9).normalize(), DVec3::new(-0.2, 0.3, 0.9).normalize());
+    let layer = Layer {
+        light: Light::Directional { to_light: light, radius: AngularRadius::from_deg(2.0, "test").unwrap() },
+        view: View::Distant(view),
+    };
+    for (name, s) in [("sphere", shapes::sphere(0.5, 48)), ("panel", shapes::panel(1.1, 0.7, 2.2, 3.5, 20))] {
+        let mut mesh = sparklebake::mesh::Mesh {
+            positions: s.positions,
+            normals: s.normals,
+            uvs: None,
+            triangles: s.triangles,
+            stats: Default::default(),
+        };
+        // The sphere's poles have triangles of no area, which loading drops.
+        let p = mesh.positions.clone();
+        mesh.triangles.retain(|t| {
+            let [a, b, c] = t.map(|i| p[i as usize]);
+            (b - a).cross(c - a).length() > 1e-9
+        });
+        let area: f64 = mesh
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| p[i as usize].as_dvec3());
+                0.5 * (b - a).cross(c - a).length()
+            })
+            .sum();
+        let uv = sparklebake::unwrap::unwrap(&mesh, 384, 4);
+        let set = rasterize(&uv, 384, 0);
+        assert!((set.area_m2() / area - 1.0).abs() < 0.01, "{name}: cells hold {} of {area} m²", set.area_m2());
+        let v = bake_all(&model, &set, &layer, 11);
+        let [(drawn, analytic, var, _), _] = energies(&model, &set, &layer, &v, |_| 0);
+        let z = (drawn - analytic) / var.sqrt();
+        assert!(analytic > 0.0 && z.abs() < 4.0, "{name}: drawn {drawn} vs analytic {analytic} ({z:.2} se)");
+    }
+}
+
 #[test]
 fn sphere_mean_peaks_where_the_normal_is_the_half_vector() {
     let paint = paint::preset("silver").unwrap();
@@ -178,26 +256,9 @@ fn sphere_mean_peaks_where_the_normal_is_the_half_vector() {
         "mean peak is pulled towards the light"
     );
     // The sparkles follow the mean: inside and outside a 20 degree cone around the half vector
-    // the drawn energy matches the analytic energy within 4 standard errors, the variance of each
-    // texel being <N> E[L_k²] (compound Poisson).
+    // the drawn energy matches the analytic energy within 4 standard errors.
     let cos_cone = 20f64.to_radians().cos();
-    let mut regions = [(0.0, 0.0, 0.0, 0.0); 2]; // (drawn, analytic, variance, texels)
-    for (i, t) in set.texels.iter().enumerate() {
-        let g = CellGeometry {
-            normal: t.normal.as_dvec3(),
-            to_light: light,
-            to_view: view,
-            light_radius: 0.267f64.to_radians(),
-            area_m2: t.area_m2 as f64,
-            double_sided: false,
-        };
-        let Some(cell) = model.cell(&g) else { continue };
-        let r = &mut regions[usize::from(t.normal.as_dvec3().dot(half) < cos_cone)];
-        r.0 += v.luminance[i][1] as f64;
-        r.1 += cell.mean()[1];
-        r.2 += cell.mean()[1].powi(2) * model.second_moment_ratio(&cell)[1] / cell.expected_count;
-        r.3 += 1.0;
-    }
+    let regions = energies(&model, &set, &layer, &v, |t| usize::from(t.normal.as_dvec3().dot(half) < cos_cone));
     for (k, (drawn, analytic, var, _)) in regions.iter().enumerate() {
         let z = (drawn - analytic) / var.sqrt();
         assert!(*analytic > 0.0 && z.abs() < 4.0, "region {k}: drawn {drawn} vs analytic {analytic} ({z:.2} se)");
@@ -229,6 +290,16 @@ fn mesh_without_uvs_unwraps_bakes_and_round_trips() {
     let meta = exr.metadata.unwrap();
     assert!(meta.contains("\"paint\": \"silver\"") && meta.contains("\"seed\": 1"), "{meta}");
     assert!(dir.join("panel.png").is_file() && dir.join("panel.json").is_file());
+    // The sidecar and the summary say which UVs were used and why.
+    let sidecar: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("panel.json")).unwrap()).unwrap();
+    let uv = &sidecar["uv"];
+    assert_eq!(uv["source"], "unwrap", "{uv}");
+    assert!(uv["set"].is_null() && uv["reason"].as_str().unwrap().contains("no TEXCOORD_0"), "{uv}");
+    assert_eq!(uv["charts"], 1);
+    let utilization = uv["utilization"].as_f64().unwrap();
+    assert!((utilization - cells as f64 / (256.0 * 256.0)).abs() < 1e-9 && utilization > 0.85, "{uv}");
+    assert!(uv["density_spread"].as_f64().unwrap() < 0.25, "{uv}");
+    assert!(stdout.contains("uv unwrap (the mesh has no TEXCOORD_0; unwrapped; 1 charts"), "{stdout}");
     let again = dir.join("again.exr");
     run_ok(
         bin()
@@ -237,6 +308,8 @@ fn mesh_without_uvs_unwraps_bakes_and_round_trips() {
             .arg("--out")
             .arg(&again),
     );
+    let sidecar: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("again.json")).unwrap()).unwrap();
+    assert_eq!((&sidecar["uv"]["source"], &sidecar["uv"]["set"]), (&"existing".into(), &0.into()));
     let cells_again = read_exr(&again).unwrap().channel("A").unwrap().iter().filter(|&&a| a > 0.0).count();
     assert!((cells_again as f64 / cells as f64 - 1.0).abs() < 0.01, "{cells_again} vs {cells}");
     std::fs::remove_dir_all(&dir).ok();

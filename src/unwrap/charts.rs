@@ -173,8 +173,55 @@ fn grow(topo: &Topology, cos_cone: f64) -> Vec<Vec<u32>> {
         charts.push(faces);
     }
     smooth(topo, &mut chart_of, cos_cone);
-    // Smoothing can leave a chart in pieces: each connected piece is a chart (the packer keeps
-    // its padding between charts only).
+    // Smoothing can leave a chart in pieces. A piece that is not its chart's largest joins the
+    // neighbouring chart it borders most when it fits that chart's cone; whatever stays apart
+    // is a chart of its own (the packer keeps its padding between charts only).
+    let pieces = components(topo, &chart_of);
+    let mut largest: HashMap<u32, usize> = HashMap::new();
+    for (i, p) in pieces.iter().enumerate() {
+        let label = chart_of[p[0] as usize];
+        let e = largest.entry(label).or_insert(i);
+        if pieces[*e].len() < p.len() {
+            *e = i;
+        }
+    }
+    let mut sums: HashMap<u32, DVec3> = HashMap::new();
+    for (f, &c) in chart_of.iter().enumerate() {
+        *sums.entry(c).or_default() += topo.normals[f] * topo.areas[f];
+    }
+    for (i, piece) in pieces.iter().enumerate() {
+        let label = chart_of[piece[0] as usize];
+        if largest[&label] == i {
+            continue;
+        }
+        let mut borders: Vec<u32> = piece
+            .iter()
+            .flat_map(|&f| topo.adjacent[f as usize])
+            .filter(|&g| g != NONE && chart_of[g as usize] != label)
+            .map(|g| chart_of[g as usize])
+            .collect();
+        borders.sort_unstable();
+        let mut best: Option<(usize, u32)> = None;
+        for run in borders.chunk_by(|a, b| a == b) {
+            if best.is_none_or(|b| run.len() > b.0) {
+                best = Some((run.len(), run[0]));
+            }
+        }
+        if let Some((_, to)) = best {
+            let mean = sums[&to].normalize_or_zero();
+            if piece.iter().all(|&f| topo.normals[f as usize].dot(mean) >= cos_cone) {
+                for &f in piece {
+                    chart_of[f as usize] = to;
+                }
+            }
+        }
+    }
+    components(topo, &chart_of)
+}
+
+/// The connected pieces of faces of equal `chart_of`, each sorted, in order of their first face.
+fn components(topo: &Topology, chart_of: &[u32]) -> Vec<Vec<u32>> {
+    let n = chart_of.len();
     let mut out: Vec<Vec<u32>> = Vec::new();
     let mut done = vec![false; n];
     for seed in 0..n {

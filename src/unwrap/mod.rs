@@ -163,18 +163,22 @@ const FIRST_FILL: f64 = 0.7;
 /// Sample points of the search for folding charts over the whole surface.
 const FOLD_SAMPLES: f64 = 2.0e6;
 
-/// sparklebake's own unwrap into one atlas of `resolution` texels square with `padding` texels
-/// between charts: every face gets UVs (small pieces at least a texel per face), none overlaps,
-/// and the result is the same for any thread count. It cannot fail.
-pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> UvMesh {
-    let area: f64 = mesh
-        .triangles
+/// The mesh's world-space area, m².
+fn surface_area(mesh: &Mesh) -> f64 {
+    mesh.triangles
         .iter()
         .map(|t| {
             let [a, b, c] = t.map(|i| mesh.positions[i as usize].as_dvec3());
             0.5 * (b - a).cross(c - a).length()
         })
-        .sum();
+        .sum()
+}
+
+/// sparklebake's own unwrap into one atlas of `resolution` texels square with `padding` texels
+/// between charts: every face gets UVs (small pieces at least a texel per face), none overlaps,
+/// and the result is the same for any thread count. It cannot fail.
+pub fn unwrap(mesh: &Mesh, resolution: u32, padding: u32) -> UvMesh {
+    let area = surface_area(mesh);
     let r = resolution as f64;
     let guess = (FIRST_FILL * r * r / area.max(1e-30)).sqrt();
     // Folds are looked for at about the atlas's density, on at most FOLD_SAMPLES points: a fold
@@ -232,8 +236,17 @@ pub fn density_spread(mesh: &UvMesh) -> f64 {
     if w > 0.0 { (s2 / w - (s1 / w).powi(2)).max(0.0).sqrt() } else { 0.0 }
 }
 
-/// Islands of the UVs: groups of triangles joined by shared vertices.
+/// Islands of the UVs: groups of triangles joined by shared vertices, or by vertices with the
+/// same position and UV to the bit (glTF splits vertices at normal seams inside an island).
 pub fn islands(mesh: &UvMesh) -> u32 {
+    let mut roots = island_of_triangles(mesh);
+    roots.sort_unstable();
+    roots.dedup();
+    roots.len() as u32
+}
+
+/// Per triangle, an id of its island (see [`islands`]).
+pub fn island_of_triangles(mesh: &UvMesh) -> Vec<u32> {
     let mut parent: Vec<u32> = (0..mesh.uvs.len() as u32).collect();
     fn root(parent: &mut [u32], mut i: u32) -> u32 {
         while parent[i as usize] != i {
@@ -242,17 +255,21 @@ pub fn islands(mesh: &UvMesh) -> u32 {
         }
         i
     }
+    let join = |parent: &mut [u32], a: u32, b: u32| {
+        let (ra, rb) = (root(parent, a), root(parent, b));
+        parent[rb as usize] = ra;
+    };
     for t in &mesh.triangles {
-        let r = root(&mut parent, t[0]);
-        for &v in &t[1..] {
-            let q = root(&mut parent, v);
-            parent[q as usize] = r;
-        }
+        join(&mut parent, t[0], t[1]);
+        join(&mut parent, t[0], t[2]);
     }
-    let mut roots: Vec<u32> = mesh.triangles.iter().map(|t| root(&mut parent, t[0])).collect();
-    roots.sort_unstable();
-    roots.dedup();
-    roots.len() as u32
+    let mut first: std::collections::HashMap<([u32; 3], [u32; 2]), u32> = std::collections::HashMap::new();
+    for v in 0..mesh.uvs.len() {
+        let key = (mesh.positions[v].to_array().map(f32::to_bits), mesh.uvs[v].to_array().map(f32::to_bits));
+        let f = *first.entry(key).or_insert(v as u32);
+        join(&mut parent, f, v as u32);
+    }
+    mesh.triangles.iter().map(|t| root(&mut parent, t[0])).collect()
 }
 
 /// Largest atlas side that xatlas packs at full resolution.
@@ -264,14 +281,7 @@ pub fn xatlas(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
     let positions: Vec<[f32; 3]> = mesh.positions.iter().map(|p| p.to_array()).collect();
     let normals: Vec<[f32; 3]> = mesh.normals.iter().map(|n| n.to_array()).collect();
     let indices: Vec<u32> = mesh.triangles.iter().flatten().copied().collect();
-    let area: f64 = mesh
-        .triangles
-        .iter()
-        .map(|t| {
-            let [a, b, c] = t.map(|i| mesh.positions[i as usize].as_dvec3());
-            0.5 * (b - a).cross(c - a).length()
-        })
-        .sum();
+    let area = surface_area(mesh);
     // xatlas packs on a raster of the atlas, so its time grows with the resolution squared.
     // Large atlases are packed at PACK_MAX texels and scaled up: the layout is the same, and the
     // padding, rounded up at the small scale, is at least the one asked for at the large.
@@ -333,7 +343,6 @@ pub fn xatlas(mesh: &Mesh, resolution: u32, padding: u32) -> Result<UvMesh, Unwr
 mod tests {
     use super::*;
     use glam::Vec3;
-    use std::collections::HashMap;
 
     fn mesh_of(s: crate::shapes::Shape) -> Mesh {
         Mesh { positions: s.positions, normals: s.normals, uvs: None, triangles: s.triangles, ..Mesh::default() }
@@ -411,35 +420,8 @@ mod tests {
                 assert_eq!(mesh.positions[t[k] as usize], uv.positions[o[k] as usize], "a face keeps its corners");
             }
         }
-        // Padding: texels touched by a chart (sampled 8 x 8 per texel) are more than `padding`
-        // apart, in both axes, from those of any other chart. Charts are the islands of shared
-        // output vertices (each chart has its own).
-        let island = {
-            let mut parent: Vec<u32> = (0..uv.uvs.len() as u32).collect();
-            fn root(p: &mut [u32], mut i: u32) -> u32 {
-                while p[i as usize] != i {
-                    i = p[i as usize];
-                }
-                i
-            }
-            for t in &uv.triangles {
-                let r = root(&mut parent, t[0]);
-                for &v in &t[1..] {
-                    let q = root(&mut parent, v);
-                    parent[q as usize] = r;
-                }
-            }
-            // A chart's copies of one welded vertex (split normals) share its UV to the bit;
-            // two charts never share a UV.
-            let mut same: HashMap<([u32; 3], [u32; 2]), u32> = HashMap::new();
-            for v in 0..uv.uvs.len() {
-                let key = (uv.positions[v].to_array().map(f32::to_bits), uv.uvs[v].to_array().map(f32::to_bits));
-                let first = *same.entry(key).or_insert(v as u32);
-                let (a, b) = (root(&mut parent, first), root(&mut parent, v as u32));
-                parent[b as usize] = a;
-            }
-            uv.triangles.iter().map(|t| root(&mut parent, t[0])).collect::<Vec<u32>>()
-        };
+        // Charts are the islands of the output (each chart has vertices of its own).
+        let island = island_of_triangles(&uv);
         let mut island_faces = vec![0usize; uv.uvs.len()];
         for &i in &island {
             island_faces[i as usize] += 1;
@@ -465,6 +447,8 @@ mod tests {
         }
         let set = crate::raster::rasterize(&uv, resolution, 0);
         assert_eq!(set.overlapping, 0);
+        // Padding: texels touched by a chart (sampled 8 x 8 per texel) are more than `padding`
+        // apart, in both axes, from those of any other chart.
         let r = resolution as f32;
         let mut touched = vec![u32::MAX; (resolution * resolution) as usize];
         for (f, t) in uv.triangles.iter().enumerate() {

@@ -269,9 +269,14 @@ pub fn pack(charts: &[Chart], resolution: u32, padding: u32) -> Packing {
     let area: f64 = charts.iter().map(|c| c.area_m2).sum::<f64>().max(1e-30);
     let side = (grid as f64) * block;
     // Largest first, by the area of their boxes; ties by index.
-    let mut order: Vec<usize> = (0..charts.len()).collect();
-    let size_of = |c: usize| charts[c].size.x * charts[c].size.y;
-    order.sort_by(|&a, &b| size_of(b).total_cmp(&size_of(a)).then(a.cmp(&b)));
+    // Two orders, each packing tried in both, the lower kept: largest box first, and tallest
+    // first (charts lie with their long side along x).
+    let by = |key: &dyn Fn(usize) -> f64| {
+        let mut order: Vec<usize> = (0..charts.len()).collect();
+        order.sort_by(|&a, &b| key(b).total_cmp(&key(a)).then(a.cmp(&b)));
+        order
+    };
+    let orders = [by(&|c| charts[c].size.x * charts[c].size.y), by(&|c| charts[c].size.y)];
     let boost_at = |texels_per_m: f64, min_inradius_px: f64| -> Vec<f64> {
         charts
             .iter()
@@ -292,7 +297,14 @@ pub fn pack(charts: &[Chart], resolution: u32, padding: u32) -> Packing {
     let mut min_inradius_px = MIN_INRADIUS_PX;
     for round in 0..40 {
         let boost = boost_at(texels_per_m, min_inradius_px);
-        let outcome = attempt(charts, &order, texels_per_m, &boost, grid, block, pad);
+        let (a, b) = rayon::join(
+            || attempt(charts, &orders[0], texels_per_m, &boost, grid, block, pad),
+            || attempt(charts, &orders[1], texels_per_m, &boost, grid, block, pad),
+        );
+        let outcome = match (a, b) {
+            (Some(a), Some(b)) => Some(if b.1 < a.1 { b } else { a }),
+            (a, b) => a.or(b),
+        };
         let top = outcome.as_ref().map_or(i32::MAX, |o| o.1);
         if let Some((placements, top)) = outcome.filter(|o| o.1 <= grid as i32) {
             if texels_per_m > fits_at {
