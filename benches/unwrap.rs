@@ -9,7 +9,7 @@ use sparklebake::mesh::Mesh;
 use sparklebake::unwrap::{self, UvMesh};
 
 fn mesh(s: sparklebake::shapes::Shape) -> Mesh {
-    Mesh { positions: s.positions, normals: s.normals, uvs: None, triangles: s.triangles, stats: Default::default() }
+    Mesh { positions: s.positions, normals: s.normals, triangles: s.triangles, ..Default::default() }
 }
 
 fn line(name: &str, how: &str, resolution: u32, secs: f64, uv: &UvMesh) {

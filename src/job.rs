@@ -146,6 +146,10 @@ pub struct BakeJob {
     pub uv: UvMode,
     /// Texels between xatlas charts.
     pub padding: u32,
+    /// The `TEXCOORD_n` set to use (`None`: `--uv auto` tries 1, then 0; `--uv existing` 0).
+    pub uv_set: Option<u32>,
+    /// Metres per unit of the file (0.01 for a mesh authored in centimetres).
+    pub scale_m: f32,
     /// Rings of gutter dilation around the charts.
     pub gutter: u32,
     pub paint: Paint,
@@ -353,6 +357,8 @@ struct Prepared {
     raster: Rasterizer,
     /// Why these UVs were used, for the summary and the sidecar.
     uv_reason: String,
+    /// The largest side of the mesh's bounding box, m.
+    extent_m: f32,
 }
 
 /// Which UVs a bake used and why, and how well they fill the atlas.
@@ -376,7 +382,7 @@ impl UvReport {
         let m = &prepared.uv_mesh;
         UvReport {
             source: m.source.name(),
-            set: (m.source == unwrap::UvSource::Existing).then_some(0),
+            set: m.source.set(),
             reason: prepared.uv_reason.clone(),
             charts: m.source.charts().unwrap_or_else(|| unwrap::islands(m)),
             utilization: texels as f64 / (resolution as f64).powi(2),
@@ -402,14 +408,27 @@ const OVERLAP_PROBE: u32 = 512;
 fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<Prepared, BakeError> {
     // The model's tables do not depend on the mesh: they are built while it loads and unwraps.
     let (model, uv) = rayon::join(|| Model::new(&job.paint, job.settings), || load_and_unwrap(job, summary, clock));
-    let (model, (uv_mesh, uv_reason)) = (model?, uv?);
+    let (model, (uv_mesh, uv_reason, extent_m)) = (model?, uv?);
     let raster = Rasterizer::new(&uv_mesh, job.resolution, job.gutter);
-    Ok(Prepared { model, uv_mesh, raster, uv_reason })
+    Ok(Prepared { model, uv_mesh, raster, uv_reason, extent_m })
 }
 
-/// The mesh with the UVs the bake uses, and why those.
-fn load_and_unwrap(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> Result<(UvMesh, String), BakeError> {
-    let mesh = mesh::load(&job.mesh)?;
+/// The mesh with the UVs the bake uses, why those, and the mesh's extent (m).
+fn load_and_unwrap(
+    job: &BakeJob,
+    summary: &mut Summary,
+    clock: &mut Clock,
+) -> Result<(UvMesh, String, f32), BakeError> {
+    let mut mesh = mesh::load(&job.mesh)?;
+    if job.scale_m != 1.0 {
+        mesh.positions.iter_mut().for_each(|p| *p *= job.scale_m);
+    }
+    if mesh.stats.morph_targets > 0 || mesh.stats.skins > 0 {
+        summary.warnings.push(format!(
+            "baked the rest pose: {} primitives have morph targets and {} nodes a skin, which are not applied",
+            mesh.stats.morph_targets, mesh.stats.skins
+        ));
+    }
     if mesh.stats.degenerate_triangles > 0 {
         summary.warnings.push(format!("skipped {} degenerate triangles", mesh.stats.degenerate_triangles));
     }
@@ -430,27 +449,49 @@ fn load_and_unwrap(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -> R
         UvMode::Xatlas => {
             (unwrap::xatlas(&mesh, job.resolution, job.padding).map_err(unwrap_err)?, "--uv xatlas".into())
         }
-        UvMode::Existing | UvMode::Auto => match unwrap::existing(&mesh) {
-            Ok(m) => {
-                // Overlapping UVs cannot hold one sparkle per surface point; the overlap is a
-                // fraction of the atlas, which a coarse raster measures well enough.
-                let probe =
-                    (job.uv == UvMode::Auto).then(|| raster::rasterize(&m, job.resolution.min(OVERLAP_PROBE), 0));
-                match probe {
-                    Some(p) if p.overlapping * 200 > p.texels.len() => {
-                        let share = p.overlapping as f64 / p.texels.len().max(1) as f64;
-                        (own(), format!("TEXCOORD_0 overlaps itself ({:.1} % of its texels); unwrapped", 100.0 * share))
+        UvMode::Existing => {
+            let set = job.uv_set.unwrap_or(0);
+            let m = unwrap::existing(&mesh, set, job.resolution).map_err(unwrap_err)?;
+            (m, format!("--uv existing: TEXCOORD_{set}"))
+        }
+        UvMode::Auto => {
+            // Engines keep unique lightmap UVs in TEXCOORD_1: it is tried first. A set is taken
+            // when every primitive has it, it lies in [0, 1] and it does not overlap itself (a
+            // fraction of the atlas, which a coarse raster measures well enough).
+            let sets = job.uv_set.map_or(vec![1, 0], |s| vec![s]);
+            let mut why = Vec::new();
+            let mut found = None;
+            for set in sets {
+                match unwrap::existing(&mesh, set, job.resolution) {
+                    Ok(m) => {
+                        let p = raster::rasterize(&m, job.resolution.min(OVERLAP_PROBE), 0);
+                        if p.overlapping * 200 > p.texels.len() {
+                            let share = p.overlapping as f64 / p.texels.len().max(1) as f64;
+                            why.push(format!("TEXCOORD_{set} overlaps itself ({:.1} % of its texels)", 100.0 * share));
+                        } else {
+                            let reason = format!("TEXCOORD_{set} lies in [0, 1] and does not overlap");
+                            found = Some((m, reason));
+                            break;
+                        }
                     }
-                    _ => (m, "TEXCOORD_0 lies in [0, 1] and does not overlap".into()),
+                    Err(UnwrapError::NoUvs { set }) if set > 0 && job.uv_set.is_none() => {} // no lightmap set
+                    Err(e) => why.push(e.short()),
                 }
             }
-            Err(e) if job.uv == UvMode::Existing => return Err(unwrap_err(e)),
-            Err(e) => (own(), format!("{}; unwrapped", e.short())),
-        },
+            match found {
+                Some((m, reason)) if why.is_empty() => (m, reason),
+                Some((m, reason)) => (m, format!("{reason} ({})", why.join("; "))),
+                None => (own(), format!("{}; unwrapped", why.join("; "))),
+            }
+        }
     };
     clock.lap(summary, "unwrap");
-    Ok(chosen)
+    Ok((chosen.0, chosen.1, mesh.extent_m()))
 }
+
+/// Extents and texel sizes beyond which a mesh is likely not in metres.
+const MAX_EXTENT_M: f32 = 20.0;
+const MAX_TEXEL_MM: f64 = 20.0;
 
 /// After the pass over the atlas: refuse an atlas without cells, warn about small texels and
 /// overlapping UVs.
@@ -468,6 +509,13 @@ fn check_cells(
         return Err(BakeError::Unwrap { path: job.mesh.clone(), error: UnwrapError::NoCells });
     }
     summary.texel_mm = (area_m2 / summary.texels as f64).sqrt() * 1e3;
+    // glTF is in metres; a file authored in centimetres or inches bakes metre-sized texels.
+    if prepared.extent_m > MAX_EXTENT_M || summary.texel_mm > MAX_TEXEL_MM {
+        summary.warnings.push(format!(
+            "the mesh is {:.1} m across and its texels are {:.1} mm: glTF is in metres; if the file is in centimetres, give --scale 0.01",
+            prepared.extent_m, summary.texel_mm
+        ));
+    }
     if summary.texel_mm * 1e-3 < 10.0 * job.paint.flake_diameter_m {
         summary.warnings.push(format!(
             "texels are {:.3} mm, less than ten flake diameters ({:.3} mm): the model treats a cell as much larger than a flake; lower --resolution",
@@ -475,7 +523,7 @@ fn check_cells(
             10.0 * job.paint.flake_diameter_m * 1e3
         ));
     }
-    if prepared.uv_mesh.source == unwrap::UvSource::Existing && overlapping > 0 {
+    if prepared.uv_mesh.source.set().is_some() && overlapping > 0 {
         summary.warnings.push(format!(
             "{overlapping} texel centres are covered by overlapping UVs (the first triangle wins); use --uv unwrap for a unique atlas"
         ));

@@ -98,6 +98,13 @@ struct BakeArgs {
     /// Texels of padding between unwrapped charts [default: 4].
     #[arg(long)]
     padding: Option<u32>,
+    /// The TEXCOORD_n set to use: with --uv auto the only one tried (else 1, then 0), with
+    /// --uv existing the one required [default: 0 for existing].
+    #[arg(long)]
+    uv_set: Option<u32>,
+    /// Metres per unit of the file, e.g. 0.01 for a mesh authored in centimetres [default: 1].
+    #[arg(long, allow_negative_numbers = true)]
+    scale: Option<f64>,
     /// Rings of gutter dilation around the charts, texels [default: 4].
     #[arg(long)]
     gutter: Option<u32>,
@@ -268,6 +275,8 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
         paint: args.paint,
         uv: args.uv,
         padding: args.padding,
+        uv_set: args.uv_set,
+        scale: args.scale,
         gutter: args.gutter,
         seed: args.seed,
         model: args.model,

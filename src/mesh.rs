@@ -15,10 +15,33 @@ pub struct Mesh {
     pub positions: Vec<Vec3>,
     /// Unit shading normals, world space.
     pub normals: Vec<Vec3>,
-    /// `TEXCOORD_0`, when every primitive has it.
-    pub uvs: Option<Vec<Vec2>>,
+    /// `TEXCOORD_n` at index `n`, for every set some primitive has.
+    pub uv_sets: Vec<UvSet>,
     pub triangles: Vec<[u32; 3]>,
     pub stats: LoadStats,
+}
+
+/// One set of texture coordinates over the whole mesh.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct UvSet {
+    /// Per vertex (zero where a primitive lacks the set).
+    pub uvs: Vec<Vec2>,
+    /// The primitives without this set, as `mesh M (name) primitive P`.
+    pub missing: Vec<String>,
+}
+
+impl Mesh {
+    /// `TEXCOORD_set`, when every primitive has it.
+    pub fn uvs(&self, set: u32) -> Option<&[Vec2]> {
+        self.uv_sets.get(set as usize).filter(|s| s.missing.is_empty()).map(|s| &s.uvs[..])
+    }
+
+    /// The largest extent of the mesh's bounding box, m.
+    pub fn extent_m(&self) -> f32 {
+        let lo = self.positions.iter().fold(Vec3::splat(f32::INFINITY), |a, &p| a.min(p));
+        let hi = self.positions.iter().fold(Vec3::splat(f32::NEG_INFINITY), |a, &p| a.max(p));
+        (hi - lo).max_element().max(0.0)
+    }
 }
 
 /// What loading kept and what it left out.
@@ -31,6 +54,9 @@ pub struct LoadStats {
     pub degenerate_triangles: usize,
     /// Primitives whose normals were computed (area-weighted) because the file had none.
     pub computed_normals: usize,
+    /// Primitives with morph targets and nodes with skins: baked in the rest pose.
+    pub morph_targets: usize,
+    pub skins: usize,
 }
 
 /// Why a mesh could not be loaded.
@@ -72,26 +98,22 @@ pub fn load_slice(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
         reason: reason.to_lowercase().replace('\n', "; ").trim_end_matches([';', ' ']).to_string(),
     };
     let invalid = |what: String, hint| MeshError::Invalid { path: path.to_path_buf(), what, hint };
-    let gltf = guarded(|| gltf::Gltf::from_slice(bytes))
+    let gltf = guarded(|| gltf::Gltf::from_slice_without_validation(bytes))
         .map_err(|why| read(format!("the glTF parser failed on malformed data ({why})")))?
-        .map_err(|e| {
-            let text = e.to_string();
-            match text.to_lowercase().split_once("unsupported extension") {
-                Some(_) => invalid(
-                    format!(
-                        "the file requires a glTF extension sparklebake does not support ({})",
-                        text.trim_end_matches([';', ' '])
-                    ),
-                    "export without it (for compression: an uncompressed .glb)",
-                ),
-                None => read(text),
-            }
-        })?;
-    if let Some(ext) = gltf.document.extensions_required().next() {
+        .map_err(|e| read(e.to_string()))?;
+    // Required extensions come first: a compressed file is refused in one line that names the
+    // extension, before validation lists every accessor whose data it cannot see.
+    if let Some(ext) = gltf.document.extensions_required().find(|e| !READ_EXTENSIONS.contains(e)) {
         return Err(invalid(
-            format!("the file requires the glTF extension {ext}, which sparklebake does not support"),
-            "export without it (for compression: an uncompressed .glb)",
+            format!("requires the glTF extension {ext}, which sparklebake cannot decode"),
+            "re-export the mesh without compression (Blender: glTF export, Compression off)",
         ));
+    }
+    let errors = guarded(|| validation_errors(&gltf.document))
+        .map_err(|why| read(format!("the glTF parser failed on malformed data ({why})")))?;
+    if let Some(first) = errors.first() {
+        let more = if errors.len() > 1 { format!(" (and {} more)", errors.len() - 1) } else { String::new() };
+        return Err(read(format!("invalid glTF: {first}{more}")));
     }
     // Name a missing external buffer file, which the importer would not.
     for buffer in gltf.document.buffers() {
@@ -111,7 +133,8 @@ pub fn load_slice(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
     let Some(scene) = gltf.document.default_scene().or_else(|| gltf.document.scenes().next()) else {
         return Err(invalid("the file has no scene".into(), "export the mesh inside a scene"));
     };
-    let mut mesh = Mesh { uvs: Some(Vec::new()), ..Mesh::default() };
+    let mut mesh = Mesh::default();
+    let mut uv_parts: Vec<UvPart> = Vec::new();
     let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
     let mut visited = 0usize;
     while let Some((node, parent)) = stack.pop() {
@@ -127,12 +150,28 @@ pub fn load_slice(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
             ));
         }
         if let Some(m) = node.mesh() {
+            mesh.stats.skins += usize::from(node.skin().is_some());
             for prim in m.primitives() {
                 let what = format!("mesh {} ({}) primitive {}", m.index(), m.name().unwrap_or("unnamed"), prim.index());
-                add_primitive(&mut mesh, &prim, &buffers, world, &what).map_err(|(w, h)| invalid(w, h))?;
+                add_primitive(&mut mesh, &mut uv_parts, &prim, &buffers, world, &what)
+                    .map_err(|(w, h)| invalid(w, h))?;
             }
         }
         stack.extend(node.children().map(|c| (c, world)));
+    }
+    // Every set some primitive has, over every vertex: zeros where a primitive lacks it.
+    let sets = uv_parts.iter().flat_map(|p| p.sets.iter().map(|s| s.0 + 1)).max().unwrap_or(0);
+    mesh.uv_sets = (0..sets).map(|_| UvSet::default()).collect();
+    for part in uv_parts {
+        for (n, set) in mesh.uv_sets.iter_mut().enumerate() {
+            match part.sets.iter().find(|s| s.0 as usize == n) {
+                Some((_, uvs)) => set.uvs.extend(uvs),
+                None => {
+                    set.uvs.extend(std::iter::repeat_n(Vec2::ZERO, part.vertices));
+                    set.missing.push(part.name.clone());
+                }
+            }
+        }
     }
     if mesh.triangles.is_empty() {
         let what = format!(
@@ -145,6 +184,32 @@ pub fn load_slice(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
 }
 
 type Invalid = (String, &'static str);
+
+/// The texture coordinates one primitive brought: its name, its vertex count and its sets.
+struct UvPart {
+    name: String,
+    vertices: usize,
+    sets: Vec<(u32, Vec<Vec2>)>,
+}
+
+/// Extensions a file may require that the loader reads: quantized attributes.
+const READ_EXTENSIONS: &[&str] = &["KHR_mesh_quantization"];
+
+/// What the `gltf` crate's validator finds, less its refusal of the required extensions in
+/// [`READ_EXTENSIONS`] (it does not know them; this loader reads their data itself).
+fn validation_errors(document: &gltf::Document) -> Vec<String> {
+    use gltf::json::validation::Validate;
+    let root = document.as_json();
+    let mut errors = Vec::new();
+    root.validate(root, gltf::json::Path::new, &mut |path, error| {
+        let path = path().to_string();
+        let known = path.strip_prefix("extensionsRequired[").and_then(|i| i.split(']').next()?.parse::<usize>().ok());
+        if !known.is_some_and(|i| READ_EXTENSIONS.contains(&root.extensions_required[i].as_str())) {
+            errors.push(format!("{path}: {error}"));
+        }
+    });
+    errors
+}
 
 /// Runs `f`, turning a panic into an error with its message. The `gltf` crate panics on some
 /// malformed files (an attribute naming an accessor that does not exist, in its validation);
@@ -165,39 +230,100 @@ fn guarded<T>(f: impl FnOnce() -> T) -> Result<T, String> {
 
 /// Checks that an accessor's data lies inside its buffer, before the reader slices into it.
 fn check_accessor(a: &gltf::Accessor, buffers: &[gltf::buffer::Data]) -> Result<(), String> {
-    if a.sparse().is_some() {
-        return Err("is sparse, which is not supported; export without sparse accessors".into());
-    }
-    let Some(view) = a.view() else {
-        return Err("has no bufferView".into());
-    };
-    let data = buffers.get(view.buffer().index()).ok_or("refers to a missing buffer")?;
-    let view_end = view.offset().checked_add(view.length()).ok_or("has an overflowing bufferView")?;
-    if view_end > data.0.len() {
-        return Err(format!("has a bufferView ending at byte {view_end} of a {}-byte buffer", data.0.len()));
-    }
     // The reader computes `count - 1` and steps by the stride unchecked: both must be sane first.
     if a.count() == 0 {
         return Err("has count 0, and glTF requires at least 1".into());
     }
     let elem = a.size();
-    let stride = view.stride().unwrap_or(elem);
-    if stride < elem {
-        return Err(format!("has a byteStride of {stride} bytes, less than its {elem}-byte element"));
+    match a.view() {
+        Some(view) => {
+            let stride = view.stride().unwrap_or(elem);
+            if stride < elem {
+                return Err(format!("has a byteStride of {stride} bytes, less than its {elem}-byte element"));
+            }
+            let end = (a.count() - 1)
+                .checked_mul(stride)
+                .and_then(|x| x.checked_add(a.offset()))
+                .and_then(|x| x.checked_add(elem))
+                .ok_or("is too large")?;
+            view_bytes(&view, buffers, end)?;
+        }
+        None if a.sparse().is_none() => return Err("has no bufferView and is not sparse".into()),
+        None => {} // zeros, with the sparse values on top
     }
-    let end = (a.count() - 1)
-        .checked_mul(stride)
-        .and_then(|x| x.checked_add(a.offset()))
-        .and_then(|x| x.checked_add(elem))
-        .ok_or("is too large")?;
-    if end > view.length() {
-        return Err(format!("needs {end} bytes of a {}-byte bufferView", view.length()));
+    if let Some(sparse) = a.sparse() {
+        // The sparse reader takes values as long as indices come, and matches them in order:
+        // indices must rise, stay below the count, and have a value each.
+        let n = sparse.count();
+        if n == 0 || n > a.count() {
+            return Err(format!("has {n} sparse values for {} elements", a.count()));
+        }
+        let (indices, values) = (sparse.indices(), sparse.values());
+        let size = indices.index_type().size();
+        let bytes = view_bytes(&indices.view(), buffers, indices.offset() + n * size)?;
+        let bytes = &bytes[indices.offset()..];
+        let mut last: Option<usize> = None;
+        for k in 0..n {
+            let b = &bytes[k * size..(k + 1) * size];
+            let i = match size {
+                1 => b[0] as usize,
+                2 => u16::from_le_bytes([b[0], b[1]]) as usize,
+                _ => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize,
+            };
+            if i >= a.count() || last.is_some_and(|l| i <= l) {
+                return Err(format!("has sparse index {i} out of order or past its {} elements", a.count()));
+            }
+            last = Some(i);
+        }
+        view_bytes(&values.view(), buffers, values.offset() + n * elem)?;
     }
     Ok(())
 }
 
+/// The bytes of `view`, checked to lie in its buffer and to hold at least `need` bytes.
+fn view_bytes<'b>(
+    view: &gltf::buffer::View,
+    buffers: &'b [gltf::buffer::Data],
+    need: usize,
+) -> Result<&'b [u8], String> {
+    let data = buffers.get(view.buffer().index()).ok_or("refers to a missing buffer")?;
+    let view_end = view.offset().checked_add(view.length()).ok_or("has an overflowing bufferView")?;
+    if view_end > data.0.len() {
+        return Err(format!("has a bufferView ending at byte {view_end} of a {}-byte buffer", data.0.len()));
+    }
+    if need > view.length() {
+        return Err(format!("needs {need} bytes of a {}-byte bufferView", view.length()));
+    }
+    Ok(&data.0[view.offset()..view_end])
+}
+
+/// The values of a two- or three-component accessor as floats: single floats as they are,
+/// integers as glTF (and `KHR_mesh_quantization`) define them, normalized or not.
+macro_rules! read_floats {
+    ($accessor:expr, $buffers:expr, $n:literal) => {{
+        use gltf::accessor::{DataType, Iter};
+        let a: &gltf::Accessor = $accessor;
+        let get = |b: gltf::Buffer| $buffers.get(b.index()).map(|d: &gltf::buffer::Data| &d.0[..]);
+        let norm = a.normalized();
+        let out: Option<Vec<[f32; $n]>> = match a.data_type() {
+            DataType::F32 => Iter::<[f32; $n]>::new(a.clone(), get).map(|i| i.collect()),
+            DataType::I8 => Iter::<[i8; $n]>::new(a.clone(), get)
+                .map(|i| i.map(|v| v.map(|c| if norm { (c as f32 / 127.0).max(-1.0) } else { c as f32 })).collect()),
+            DataType::U8 => Iter::<[u8; $n]>::new(a.clone(), get)
+                .map(|i| i.map(|v| v.map(|c| if norm { c as f32 / 255.0 } else { c as f32 })).collect()),
+            DataType::I16 => Iter::<[i16; $n]>::new(a.clone(), get)
+                .map(|i| i.map(|v| v.map(|c| if norm { (c as f32 / 32767.0).max(-1.0) } else { c as f32 })).collect()),
+            DataType::U16 => Iter::<[u16; $n]>::new(a.clone(), get)
+                .map(|i| i.map(|v| v.map(|c| if norm { c as f32 / 65535.0 } else { c as f32 })).collect()),
+            DataType::U32 => None,
+        };
+        out
+    }};
+}
+
 fn add_primitive(
     mesh: &mut Mesh,
+    uv_parts: &mut Vec<UvPart>,
     prim: &gltf::Primitive,
     buffers: &[gltf::buffer::Data],
     world: Mat4,
@@ -209,6 +335,7 @@ fn add_primitive(
         mesh.stats.skipped_primitives += 1;
         return Ok(());
     }
+    mesh.stats.morph_targets += usize::from(prim.morph_targets().next().is_some());
     use gltf::Semantic;
     use gltf::accessor::{DataType, Dimensions};
     let named = prim.attributes().map(|(s, a)| (Some(s), a));
@@ -217,10 +344,13 @@ fn add_primitive(
         let (t, d) = (accessor.data_type(), accessor.dimensions());
         let typed = match &semantic {
             None => matches!(t, DataType::U8 | DataType::U16 | DataType::U32) && d == Dimensions::Scalar,
-            Some(Semantic::Positions | Semantic::Normals) => t == DataType::F32 && d == Dimensions::Vec3,
-            Some(Semantic::TexCoords(_)) => {
-                matches!(t, DataType::F32 | DataType::U8 | DataType::U16) && d == Dimensions::Vec2
+            // Integers only with KHR_mesh_quantization, which allows them normalized or not.
+            Some(Semantic::Positions) => t != DataType::U32 && d == Dimensions::Vec3,
+            Some(Semantic::Normals) => {
+                (t == DataType::F32 || (matches!(t, DataType::I8 | DataType::I16) && accessor.normalized()))
+                    && d == Dimensions::Vec3
             }
+            Some(Semantic::TexCoords(_)) => t != DataType::U32 && d == Dimensions::Vec2,
             Some(_) => true, // attributes sparklebake does not read
         };
         let name = semantic.as_ref().map_or("indices".to_string(), |s| format!("{s:?}"));
@@ -236,10 +366,14 @@ fn add_primitive(
         })?;
     }
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-    let Some(positions) = reader.read_positions() else {
+    let Some(positions) = prim.get(&Semantic::Positions) else {
         return Err((format!("{what} has no POSITION attribute"), "export positions"));
     };
-    let local: Vec<Vec3> = positions.map(Vec3::from).collect();
+    let local: Vec<Vec3> = read_floats!(&positions, buffers, 3)
+        .ok_or_else(|| (format!("{what}: POSITION cannot be read"), "fix or re-export the file"))?
+        .into_iter()
+        .map(Vec3::from)
+        .collect();
     if let Some(i) = local.iter().position(|p| !p.is_finite()) {
         return Err((
             format!("{what}: vertex {i} has a non-finite position"),
@@ -273,9 +407,9 @@ fn add_primitive(
     let flip = Mat3::from_mat4(world).determinant() < 0.0;
     let base = mesh.positions.len() as u32;
     let pos: Vec<Vec3> = local.iter().map(|&p| world.transform_point3(p)).collect();
-    let normals: Vec<Vec3> = match reader.read_normals() {
+    let normals: Vec<Vec3> = match prim.get(&Semantic::Normals).and_then(|a| read_floats!(&a, buffers, 3)) {
         Some(ns) => {
-            let ns: Vec<Vec3> = ns.map(|v| (normal_matrix * Vec3::from(v)).normalize_or_zero()).collect();
+            let ns: Vec<Vec3> = ns.into_iter().map(|v| (normal_matrix * Vec3::from(v)).normalize_or_zero()).collect();
             if ns.len() != pos.len() || ns.iter().any(|v| !v.is_finite()) {
                 return Err((format!("{what}: NORMAL does not match POSITION"), "fix the normals or remove them"));
             }
@@ -294,16 +428,22 @@ fn add_primitive(
             acc.into_iter().map(Vec3::normalize_or_zero).collect()
         }
     };
-    match (reader.read_tex_coords(0), mesh.uvs.as_mut()) {
-        (Some(tc), Some(uvs)) => {
-            let tc: Vec<Vec2> = tc.into_f32().map(Vec2::from).collect();
-            if tc.len() != pos.len() {
-                return Err((format!("{what}: TEXCOORD_0 does not match POSITION"), "fix the texture coordinates"));
+    let mut sets = Vec::new();
+    for (semantic, accessor) in prim.attributes() {
+        if let Semantic::TexCoords(n) = semantic {
+            let uvs: Vec<Vec2> = read_floats!(&accessor, buffers, 2)
+                .ok_or_else(|| (format!("{what}: TEXCOORD_{n} cannot be read"), "fix or re-export the file"))?
+                .into_iter()
+                .map(Vec2::from)
+                .collect();
+            if uvs.len() != pos.len() {
+                return Err((format!("{what}: TEXCOORD_{n} does not match POSITION"), "fix the texture coordinates"));
             }
-            uvs.extend(tc);
+            sets.push((n, uvs));
         }
-        _ => mesh.uvs = None,
     }
+    sets.sort_by_key(|s| s.0);
+    uv_parts.push(UvPart { name: what.to_string(), vertices: pos.len(), sets });
     // Vertices whose normal could not be formed (all adjacent triangles degenerate) take a
     // triangle's face normal below; none stays zero for a triangle that is kept.
     let mut normals = normals;

@@ -542,7 +542,7 @@ mod tests {
                 Vec2::new(uv_lo, uv_hi),
             ],
             triangles: vec![[0, 1, 2], [0, 2, 3]],
-            source: UvSource::Existing,
+            source: UvSource::Existing { set: 0 },
         }
     }
 
@@ -558,7 +558,7 @@ mod tests {
             normals: normals.to_vec(),
             uvs: vec![Vec2::new(0.62, 0.91), Vec2::new(0.97, 0.55), Vec2::new(0.70, 0.52)],
             triangles: vec![[0, 1, 2]],
-            source: UvSource::Existing,
+            source: UvSource::Existing { set: 0 },
         };
         let set = rasterize(&mesh, 512, 0);
         assert!(set.texels.len() > 10_000, "{}", set.texels.len());
@@ -620,7 +620,7 @@ mod tests {
             // Shrunk into the middle, so that the gutter has room on every side.
             uvs: s.uvs.unwrap().into_iter().map(|uv| uv * 0.8 + Vec2::splat(0.1)).collect(),
             triangles: s.triangles,
-            source: UvSource::Existing,
+            source: UvSource::Existing { set: 0 },
         };
         let whole = rasterize(&m, 100, 4);
         assert!(whole.gutter.len() > 100 && whole.texels.len() > 3000);

@@ -22,6 +22,8 @@ pub struct Options {
     pub paint: Option<String>,
     pub uv: Option<String>,
     pub padding: Option<u32>,
+    pub uv_set: Option<u32>,
+    pub scale: Option<f64>,
     pub gutter: Option<u32>,
     pub seed: Option<u64>,
     pub model: Option<String>,
@@ -72,6 +74,8 @@ impl Options {
             paint,
             uv,
             padding,
+            uv_set,
+            scale,
             gutter,
             seed,
             model,
@@ -149,6 +153,8 @@ impl Options {
             paint: s.string("paint")?,
             uv: s.string("uv")?,
             padding: int(&mut s, "padding", 256.0)?.map(|x| x as u32),
+            uv_set: int(&mut s, "uv_set", 31.0)?.map(|x| x as u32),
+            scale: num(&mut s, "scale", Bounds::positive(1e6))?,
             gutter: int(&mut s, "gutter", 256.0)?.map(|x| x as u32),
             seed: int(&mut s, "seed", 9.007_199_254_740_992e15)?,
             model: s.string("model")?,
@@ -217,6 +223,8 @@ impl Options {
         put(&mut t, "paint", self.paint.clone());
         put(&mut t, "uv", self.uv.clone());
         put(&mut t, "padding", self.padding.map(i64::from));
+        put(&mut t, "uv_set", self.uv_set.map(i64::from));
+        put(&mut t, "scale", self.scale);
         put(&mut t, "gutter", self.gutter.map(i64::from));
         put(&mut t, "seed", self.seed.map(|s| s as i64));
         put(&mut t, "model", self.model.clone());
@@ -261,6 +269,12 @@ impl Options {
         let resolution = self.resolution.unwrap_or(1024);
         Bounds::closed(1.0, MAX_RESOLUTION as f64).check("--resolution", "", resolution as f64)?;
         let paint = paint::resolve(self.paint.as_deref().unwrap_or("silver"))?;
+        if let Some(scale) = self.scale {
+            Bounds::positive(1e6).check("--scale", "", scale)?;
+        }
+        if let Some(set) = self.uv_set {
+            Bounds::closed(0.0, 31.0).check("--uv-set", "", set as f64)?;
+        }
         let uv = match self.uv.as_deref().unwrap_or("auto") {
             "auto" => UvMode::Auto,
             "existing" => UvMode::Existing,
@@ -381,6 +395,8 @@ impl Options {
             resolution,
             uv,
             padding: self.padding.unwrap_or(4),
+            uv_set: self.uv_set,
+            scale_m: self.scale.unwrap_or(1.0) as f32,
             gutter: self.gutter.unwrap_or(4),
             paint,
             settings,

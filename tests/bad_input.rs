@@ -48,7 +48,12 @@ fn broken_meshes_are_refused_with_their_reason() {
         ("index_out_of_range.gltf", "index 9 is out of range"),
         ("lines_only.gltf", "no triangles to bake"),
         ("degenerate_only.gltf", "2 degenerate triangles"),
-        ("draco_required.gltf", "extension"),
+        (
+            "draco_required.gltf",
+            "requires the glTF extension KHR_draco_mesh_compression, which sparklebake cannot decode",
+        ),
+        ("meshopt_required.gltf", "requires the glTF extension EXT_meshopt_compression"),
+        ("sparse_count_too_large.gltf", "has 30 sparse values for 25 elements"),
         ("accessor_past_buffer.gltf", "needs 4800 bytes"),
         // Regression: found by tests/mutations.rs; the gltf crate's validation panicked on it.
         ("attribute_names_missing_accessor.gltf", "malformed"),
@@ -62,6 +67,8 @@ fn broken_meshes_are_refused_with_their_reason() {
         let path = format!("tests/bad_inputs/{file}");
         let err = fails_cleanly(&["--mesh", &path, "--resolution", "32"], &dir);
         assert!(err.contains(&path) && err.contains(says), "{file}: {err}");
+        // One short line: about 200 characters besides the path.
+        assert!(err.trim().len() - path.len() <= 210, "{file}: {} characters: {err}", err.trim().len());
     }
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -99,8 +106,12 @@ fn refused_with(cases: &[(&[&str], &str)], dir: &Path) {
 #[test]
 fn bad_flags_are_refused() {
     let dir = scratch("bad-flags");
-    let cases: [(&[&str], &str); 12] = [
+    let cases: [(&[&str], &str); 16] = [
         (&["--resolution", "0"], "--resolution"),
+        (&["--scale", "0"], "--scale"),
+        (&["--scale", "-0.01"], "--scale"),
+        (&["--uv-set", "40"], "--uv-set"),
+        (&["--uv", "existing", "--uv-set", "1"], "the mesh has no TEXCOORD_1"),
         (&["--resolution", "99999"], "--resolution"),
         (&["--light-radius-deg", "0"], "radius 0 makes no sparkles"),
         (&["--light-radius-deg", "nan"], "--light-radius-deg"),

@@ -116,6 +116,16 @@ fn every_glb_passes_the_khronos_validator_and_its_uvs_address_the_atlas() {
     let dir = scratch("clients-glb");
     let (_, mut glbs) = bake_all_layouts(&dir);
     glbs.extend(["meshes/plane.glb", "meshes/sphere.glb", "meshes/panel.glb"].map(PathBuf::from));
+    // The glTF corpus of tests/gltf_corpus.rs: the inputs are valid glTF (sparse, quantized,
+    // morph targets), and so is what the baker writes from each.
+    let mut corpus: Vec<PathBuf> = std::fs::read_dir("tests/gltf").unwrap().map(|e| e.unwrap().path()).collect();
+    corpus.sort();
+    for input in &corpus {
+        let out = dir.join("corpus").join(input.file_stem().unwrap()).with_extension("exr");
+        run_ok(bin().args(["bake", "--resolution", "32", "--mesh"]).arg(input).arg("--out").arg(&out));
+        glbs.push(out.with_extension("glb"));
+    }
+    glbs.extend(corpus);
     let out = Command::new("node").arg("tests/clients/validate_gltf.mjs").args(&glbs).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "validator errors:\n{stdout}{}", String::from_utf8_lossy(&out.stderr));
@@ -123,7 +133,7 @@ fn every_glb_passes_the_khronos_validator_and_its_uvs_address_the_atlas() {
     // The UVs the validator accepted address the atlas: inside [0, 1] and covering texels.
     for glb in glbs.iter().filter(|p| p.starts_with(&dir)) {
         let mesh = sparklebake::mesh::load(glb).unwrap();
-        let uvs = mesh.uvs.expect("baked meshes carry TEXCOORD_0");
+        let uvs = mesh.uvs(0).expect("baked meshes carry TEXCOORD_0").to_vec();
         assert!(uvs.iter().all(|uv| (0.0..=1.0).contains(&uv.x) && (0.0..=1.0).contains(&uv.y)), "{}", glb.display());
     }
     std::fs::remove_dir_all(&dir).ok();

@@ -25,7 +25,7 @@ fn sample_meshes_are_reproducible() {
         );
         // And the loader reads back what was made.
         let mesh = sparklebake::mesh::load(path.as_ref()).unwrap();
-        assert_eq!(mesh.uvs.is_some(), s.uvs.is_some());
+        assert_eq!(mesh.uvs(0).is_some(), s.uvs.is_some());
         assert!(mesh.triangles.len() <= s.triangles.len() && mesh.triangles.len() + 2 * 48 >= s.triangles.len());
     }
     assert!(!update, "UPDATE_MESHES: rewrote meshes/; run again without it");

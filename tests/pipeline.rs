@@ -44,7 +44,7 @@ fn uv_mesh(s: shapes::Shape, rotation: Quat) -> UvMesh {
         normals: s.normals.iter().map(|&n| rotation * n).collect(),
         uvs: s.uvs.unwrap(),
         triangles: s.triangles,
-        source: UvSource::Existing,
+        source: UvSource::Existing { set: 0 },
     }
 }
 
@@ -202,9 +202,8 @@ fn unwrapped_meshes_keep_the_identity() {
         let mut mesh = sparklebake::mesh::Mesh {
             positions: s.positions,
             normals: s.normals,
-            uvs: None,
             triangles: s.triangles,
-            stats: Default::default(),
+            ..Default::default()
         };
         // The sphere's poles have triangles of no area, which loading drops.
         let p = mesh.positions.clone();
@@ -274,10 +273,10 @@ fn mesh_without_uvs_unwraps_bakes_and_round_trips() {
     let stdout = run_ok(bin().args(["bake", "--mesh", "meshes/panel.glb", "--resolution", "256", "--out"]).arg(&out));
     assert!(stdout.contains("baked"), "{stdout}");
     let input = sparklebake::mesh::load(Path::new("meshes/panel.glb")).unwrap();
-    assert!(input.uvs.is_none());
+    assert!(input.uv_sets.is_empty());
     let baked = sparklebake::mesh::load(&dir.join("panel.glb")).unwrap();
     assert_eq!(baked.triangles.len(), input.triangles.len());
-    let uvs = baked.uvs.expect("the written mesh has TEXCOORD_0");
+    let uvs = baked.uvs(0).expect("the written mesh has TEXCOORD_0");
     assert!(uvs.iter().all(|uv| uv.x >= 0.0 && uv.x <= 1.0 && uv.y >= 0.0 && uv.y <= 1.0));
     // The written UVs address the atlas: re-baking with them covers as many texels.
     let exr = read_exr(&out).unwrap();
@@ -376,7 +375,7 @@ fn bands_bake_the_same_values_as_the_whole_atlas() {
             }
         }
         let triangles: Vec<[u32; 3]> = triangles.chunks(3).map(|t| [t[0], t[1], t[2]]).collect();
-        let mesh = UvMesh { positions, normals, uvs, triangles, source: UvSource::Existing };
+        let mesh = UvMesh { positions, normals, uvs, triangles, source: UvSource::Existing { set: 0 } };
         let whole = rasterize(&mesh, res, 4);
         assert!(whole.gutter.len() > 500);
         for flakes in [Flakes::Independent, Flakes::Coherent(FlakeGrid::for_light(2f64.to_radians(), 1.5))] {

@@ -51,34 +51,37 @@ pub struct UvMesh {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum UvSource {
-    Existing,
+    /// The mesh's own `TEXCOORD_set`.
+    Existing { set: u32 },
     /// Unwrapped by sparklebake into `charts` charts at `texels_per_m` texels per metre (small
     /// charts enlarged beyond it so that each face holds a texel).
-    Unwrap {
-        charts: u32,
-        texels_per_m: f32,
-    },
+    Unwrap { charts: u32, texels_per_m: f32 },
     /// Unwrapped by xatlas into `charts` charts at `texels_per_m` texels per metre.
-    Xatlas {
-        charts: u32,
-        texels_per_m: f32,
-    },
+    Xatlas { charts: u32, texels_per_m: f32 },
 }
 
 impl UvSource {
     /// The sidecar's name of the source.
     pub fn name(self) -> &'static str {
         match self {
-            UvSource::Existing => "existing",
+            UvSource::Existing { .. } => "existing",
             UvSource::Unwrap { .. } => "unwrap",
             UvSource::Xatlas { .. } => "xatlas",
+        }
+    }
+
+    /// The `TEXCOORD_n` set of the mesh's own UVs.
+    pub fn set(self) -> Option<u32> {
+        match self {
+            UvSource::Existing { set } => Some(set),
+            _ => None,
         }
     }
 
     /// Charts of an unwrap (`None` for the mesh's own UVs).
     pub fn charts(self) -> Option<u32> {
         match self {
-            UvSource::Existing => None,
+            UvSource::Existing { .. } => None,
             UvSource::Unwrap { charts, .. } | UvSource::Xatlas { charts, .. } => Some(charts),
         }
     }
@@ -87,10 +90,12 @@ impl UvSource {
 /// Why UVs could not be had.
 #[derive(Debug, Clone, PartialEq)]
 pub enum UnwrapError {
-    /// `--uv existing` on a mesh without `TEXCOORD_0`.
-    NoUvs,
-    /// Existing UVs that leave [0, 1] or are not finite.
-    UvsOutOfRange { vertex: usize, uv: [f32; 2] },
+    /// `--uv existing` on a mesh without `TEXCOORD_set`.
+    NoUvs { set: u32 },
+    /// `TEXCOORD_set` on some primitives only; `missing` names the others.
+    PartialUvs { set: u32, missing: Vec<String> },
+    /// Existing UVs that leave [0, 1] by more than half a texel, or are not finite.
+    UvsOutOfRange { set: u32, vertex: usize, uv: [f32; 2] },
     /// xatlas failed or could not fit the mesh into one atlas.
     Xatlas(String),
     /// The atlas holds no texel centre of the mesh.
@@ -101,9 +106,14 @@ impl UnwrapError {
     /// Why existing UVs were not used, without the hint (`--uv auto` unwraps instead).
     pub fn short(&self) -> String {
         match self {
-            UnwrapError::NoUvs => "the mesh has no TEXCOORD_0".into(),
-            UnwrapError::UvsOutOfRange { vertex, uv } => {
-                format!("TEXCOORD_0 of vertex {vertex} is {uv:?}, outside [0, 1]")
+            UnwrapError::NoUvs { set } => format!("the mesh has no TEXCOORD_{set}"),
+            UnwrapError::PartialUvs { set, missing } => {
+                let names: Vec<&str> = missing.iter().take(3).map(String::as_str).collect();
+                let more = if missing.len() > 3 { format!(" and {} more", missing.len() - 3) } else { String::new() };
+                format!("TEXCOORD_{set} is missing from {}{more}", names.join(", "))
+            }
+            UnwrapError::UvsOutOfRange { set, vertex, uv } => {
+                format!("TEXCOORD_{set} of vertex {vertex} is {uv:?}, outside [0, 1]")
             }
             other => other.to_string(),
         }
@@ -113,10 +123,13 @@ impl UnwrapError {
 impl fmt::Display for UnwrapError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            UnwrapError::NoUvs => write!(f, "the mesh has no TEXCOORD_0; use --uv auto or --uv unwrap to unwrap it"),
-            UnwrapError::UvsOutOfRange { vertex, uv } => write!(
+            UnwrapError::NoUvs { .. } | UnwrapError::PartialUvs { .. } => {
+                write!(f, "{}; use --uv auto or --uv unwrap to unwrap it, or --uv-set for another set", self.short())
+            }
+            UnwrapError::UvsOutOfRange { .. } => write!(
                 f,
-                "TEXCOORD_0 of vertex {vertex} is {uv:?}, outside [0, 1] (tiling UVs cannot address one atlas); use --uv unwrap"
+                "{} (tiling UVs cannot address one atlas); use --uv unwrap, or --uv-set for another set",
+                self.short()
             ),
             UnwrapError::Xatlas(why) => write!(f, "xatlas unwrap failed: {why}; use --uv unwrap"),
             UnwrapError::NoCells => {
@@ -128,22 +141,29 @@ impl fmt::Display for UnwrapError {
 
 impl std::error::Error for UnwrapError {}
 
-/// The mesh with its own UVs, checked to lie in [0, 1].
-pub fn existing(mesh: &Mesh) -> Result<UvMesh, UnwrapError> {
-    let uvs = mesh.uvs.as_ref().ok_or(UnwrapError::NoUvs)?;
+/// The mesh with its own `TEXCOORD_set`, checked to lie in [0, 1] within half a texel of a
+/// `resolution` atlas (and clamped to it).
+pub fn existing(mesh: &Mesh, set: u32, resolution: u32) -> Result<UvMesh, UnwrapError> {
+    let Some(uv_set) = mesh.uv_sets.get(set as usize) else {
+        return Err(UnwrapError::NoUvs { set });
+    };
+    if !uv_set.missing.is_empty() {
+        return Err(UnwrapError::PartialUvs { set, missing: uv_set.missing.clone() });
+    }
+    let uvs = &uv_set.uvs;
     let used = used_vertices(mesh);
-    let eps = 1e-4;
+    let eps = 0.5 / resolution as f32;
     if let Some((vertex, uv)) = uvs.iter().enumerate().find(|(i, uv)| {
         used[*i] && !(uv.is_finite() && uv.cmpge(Vec2::splat(-eps)).all() && uv.cmple(Vec2::splat(1.0 + eps)).all())
     }) {
-        return Err(UnwrapError::UvsOutOfRange { vertex, uv: uv.to_array() });
+        return Err(UnwrapError::UvsOutOfRange { set, vertex, uv: uv.to_array() });
     }
     Ok(UvMesh {
         positions: mesh.positions.clone(),
         normals: mesh.normals.clone(),
         uvs: uvs.iter().map(|uv| uv.clamp(Vec2::ZERO, Vec2::ONE)).collect(),
         triangles: mesh.triangles.clone(),
-        source: UvSource::Existing,
+        source: UvSource::Existing { set },
     })
 }
 
@@ -345,7 +365,7 @@ mod tests {
     use glam::Vec3;
 
     fn mesh_of(s: crate::shapes::Shape) -> Mesh {
-        Mesh { positions: s.positions, normals: s.normals, uvs: None, triangles: s.triangles, ..Mesh::default() }
+        Mesh { positions: s.positions, normals: s.normals, triangles: s.triangles, ..Mesh::default() }
     }
 
     /// Appends `other`, moved by `offset` and scaled by `scale`.

@@ -180,7 +180,7 @@ pub fn preview(exr: &Path, layer: usize, size: u32, png: &Path) -> Result<(), Vi
     };
     let (light, view) = (vec(layer_dir(l, "light_dir", "light_pos")), vec(layer_dir(l, "view_dir", "camera")));
     let mesh = crate::mesh::load_slice(&bake.glb, &exr.with_extension("glb")).map_err(|e| input(exr, e.to_string()))?;
-    let uvs = mesh.uvs.clone().ok_or_else(|| input(exr, "the baked mesh has no UVs"))?;
+    let uvs = mesh.uvs(0).ok_or_else(|| input(exr, "the baked mesh has no UVs"))?.to_vec();
     // Camera frame as in the page: looking along -view, Y up, half-height = half the box diagonal.
     let up = if view.y.abs() > 0.999 { DVec3::NEG_Z } else { DVec3::Y };
     let x_axis = up.cross(view).normalize();
