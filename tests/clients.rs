@@ -3,8 +3,8 @@
 //! written, and every `.glb` passes the Khronos glTF validator with 0 errors.
 //!
 //! The clients are installed by `.ci/run` (`pip install OpenEXR numpy`, `npm ci` in
-//! `tests/clients`). Where they are missing the checks are skipped with a message, except under
-//! CI (`CI` set), where a missing client fails the test.
+//! `tests/clients`), so the tests are `#[ignore]`d: `.ci/run` runs them with
+//! `--include-ignored`, and a missing client fails them.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -14,14 +14,10 @@ mod cli;
 use cli::{bin, run_ok, scratch};
 use sparklebake::output::{Samples, read_exr};
 
-/// Whether a client is available; a missing one fails under CI.
-fn available(what: &str, probe: &mut Command) -> bool {
+/// A client must be there: these tests run only when asked for (`--include-ignored`).
+fn require(what: &str, probe: &mut Command) {
     let ok = probe.output().is_ok_and(|o| o.status.success());
-    if !ok {
-        assert!(std::env::var_os("CI").is_none(), "{what} is missing under CI; .ci/run installs it");
-        eprintln!("skipped: {what} not installed (see .ci/run)");
-    }
-    ok
+    assert!(ok, "{what} is missing; install it as .ci/run does");
 }
 
 /// Bakes every layout in half and single floats; returns the EXR and glb files written.
@@ -62,10 +58,9 @@ fn bake_all_layouts(dir: &Path) -> (Vec<PathBuf>, Vec<PathBuf>) {
 }
 
 #[test]
+#[ignore = "needs python3 with OpenEXR and numpy; .ci/run installs them"]
 fn every_layout_opens_in_the_reference_openexr_library() {
-    if !available("python3 with OpenEXR and numpy", Command::new("python3").args(["-c", "import OpenEXR, numpy"])) {
-        return;
-    }
+    require("python3 with OpenEXR and numpy", Command::new("python3").args(["-c", "import OpenEXR, numpy"]));
     let dir = scratch("clients-exr");
     let (exrs, _) = bake_all_layouts(&dir);
     assert!(exrs.len() >= 6 + 2 * 3, "{exrs:?}");
@@ -106,13 +101,12 @@ fn every_layout_opens_in_the_reference_openexr_library() {
 }
 
 #[test]
+#[ignore = "needs node with gltf-validator (npm ci in tests/clients); .ci/run installs it"]
 fn every_glb_passes_the_khronos_validator_and_its_uvs_address_the_atlas() {
-    if !available(
+    require(
         "node with gltf-validator",
         Command::new("node").args(["-e", "require.resolve('gltf-validator', {paths: ['tests/clients']})"]),
-    ) {
-        return;
-    }
+    );
     let dir = scratch("clients-glb");
     let (_, mut glbs) = bake_all_layouts(&dir);
     glbs.extend(["meshes/plane.glb", "meshes/sphere.glb", "meshes/panel.glb"].map(PathBuf::from));

@@ -1,8 +1,9 @@
 //! The viewer in a real browser: bake the sphere, write the three.js viewer, open it in headless
 //! Chromium (software WebGL) through a local server, take a screenshot, and check that sparkle
 //! pixels are present, clustered around the highlight the map predicts, and absent when the map
-//! is zeroed (the test for the test). Needs `chromium` (Debian) and `npm ci` in src/viewer;
-//! skipped with a message where they are missing, except under CI.
+//! is zeroed (the test for the test). Needs `chromium` (Debian) and `npm ci` in src/viewer, so
+//! it is `#[ignore]`d: `.ci/run` installs both and runs it with `--include-ignored`, where a
+//! missing client fails it.
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::TcpListener;
@@ -161,21 +162,12 @@ fn near_highlight(sparkles: &[(u32, u32)], w: f64, h: f64) -> usize {
         .count()
 }
 
-fn available() -> bool {
+#[test]
+#[ignore = "needs chromium and `npm ci` in src/viewer; .ci/run installs them"]
+fn viewer_shows_sparkles_where_the_map_says_and_none_when_it_is_zeroed() {
     let three = Path::new("src/viewer/node_modules/three/build/three.module.min.js").is_file();
     let chromium = Command::new("chromium").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !(three && chromium) {
-        assert!(std::env::var_os("CI").is_none(), "chromium or three.js missing under CI; .ci/run installs them");
-        eprintln!("skipped: needs chromium and `npm ci` in src/viewer");
-    }
-    three && chromium
-}
-
-#[test]
-fn viewer_shows_sparkles_where_the_map_says_and_none_when_it_is_zeroed() {
-    if !available() {
-        return;
-    }
+    assert!(three && chromium, "chromium or three.js is missing; install them as .ci/run does");
     let dir = scratch("viewer");
     let exr = dir.join("bake/s.exr");
     bake_sphere(&exr);
