@@ -604,7 +604,9 @@ pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
 /// Where a bake is, for a progress display.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Progress {
-    /// The per-mesh stages (load, unwrap) are done.
+    /// The per-mesh stages (load, unwrap) begin.
+    Preparing,
+    /// The per-mesh stages are done.
     Prepared,
     /// Rows `done` of `of` are baked (every layer of them).
     Rows { done: u32, of: u32 },
@@ -628,6 +630,7 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
     }
     let mut summary = Summary::default();
     let mut clock = Clock(Instant::now());
+    observe(Progress::Preparing);
     let prepared = prepare(job, &mut summary, &mut clock)?;
     observe(Progress::Prepared);
     let (layer_ids, rows) = shard_part(job);

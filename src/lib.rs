@@ -12,6 +12,7 @@ pub mod job;
 pub mod mesh;
 pub mod output;
 pub mod paint;
+pub mod progress;
 pub mod raster;
 pub mod report;
 pub mod scene;

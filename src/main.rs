@@ -61,7 +61,7 @@ struct ViewerArgs {
     /// Folder for index.html and what it loads.
     #[arg(long, default_value = "out/viewer")]
     out: PathBuf,
-    /// The three.js package folder [default: src/viewer/node_modules/three of the source tree].
+    /// A three.js package folder to copy from instead of the built-in three.js 0.170.0.
     #[arg(long)]
     three: Option<PathBuf>,
 }
@@ -187,6 +187,9 @@ struct BakeArgs {
     /// Print the time of each stage.
     #[arg(long)]
     perf: bool,
+    /// No progress bar (it is drawn only on a terminal, for bakes of more than a second).
+    #[arg(long)]
+    quiet: bool,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -312,25 +315,14 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
     let job = options.build()?;
     set_threads(options.threads.map(|t| t as usize))?;
     let perf = options.perf.unwrap_or(false);
-    // A progress line on stderr for long bakes, only when a person watches the terminal.
-    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let started = std::time::Instant::now();
-    let mut progress = |p: job::Progress| {
-        if tty && started.elapsed().as_secs_f64() > 0.5 {
-            match p {
-                job::Progress::Prepared => eprint!("\rprepared the atlas ({:.1} s)", started.elapsed().as_secs_f64()),
-                job::Progress::Rows { done, of } => {
-                    let filled = (done as usize * 30).checked_div(of as usize).unwrap_or(30);
-                    let bar = "#".repeat(filled) + &"-".repeat(30 - filled);
-                    eprint!("\r[{bar}] rows {done}/{of}, {:.1} s", started.elapsed().as_secs_f64());
-                }
-            }
-        }
+    let mut bar = sparklebake::progress::Reporter::stderr(args.quiet);
+    let mut progress = |p: job::Progress| match p {
+        job::Progress::Preparing => bar.stage("unwrap", None),
+        job::Progress::Prepared => bar.stage("bake", Some(job.resolution as u64)),
+        job::Progress::Rows { done, .. } => bar.set(done as u64),
     };
     let result = job::run_observed(&job, &mut progress);
-    if tty && started.elapsed().as_secs_f64() > 0.5 {
-        eprintln!();
-    }
+    bar.finish();
     let summary = result?;
     report(&summary, perf);
     let stages: Vec<String> = summary.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
@@ -511,19 +503,16 @@ fn main() -> ExitCode {
                 })
                 .map_err(Into::into)
         }
-        Command::Viewer(args) => {
-            let three = args.three.unwrap_or_else(sparklebake::viewer::default_three_dir);
-            sparklebake::viewer::write(&args.exr, &args.out, &three)
-                .map(|()| {
-                    println!(
-                        "wrote {}/index.html; serve the folder (e.g. python3 -m http.server -d {}) and open it",
-                        args.out.display(),
-                        args.out.display()
-                    );
-                    true
-                })
-                .map_err(Into::into)
-        }
+        Command::Viewer(args) => sparklebake::viewer::write(&args.exr, &args.out, args.three.as_deref())
+            .map(|()| {
+                println!(
+                    "wrote {}/index.html; serve the folder (e.g. python3 -m http.server -d {}) and open it",
+                    args.out.display(),
+                    args.out.display()
+                );
+                true
+            })
+            .map_err(Into::into),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,

@@ -83,10 +83,25 @@ impl fmt::Display for MeshError {
 
 impl std::error::Error for MeshError {}
 
-/// Loads every triangle of the default scene of a `.gltf` or `.glb` file.
+/// The sample meshes of `meshes/`, built into the binary: the default bake and the report use
+/// them from any folder.
+const SAMPLES: [(&str, &[u8]); 3] = [
+    ("meshes/panel.glb", include_bytes!("../meshes/panel.glb")),
+    ("meshes/sphere.glb", include_bytes!("../meshes/sphere.glb")),
+    ("meshes/plane.glb", include_bytes!("../meshes/plane.glb")),
+];
+
+/// Loads every triangle of the default scene of a `.gltf` or `.glb` file. A sample's path
+/// (`meshes/panel.glb`, `meshes/sphere.glb`, `meshes/plane.glb`) that is not on disk is the
+/// built-in sample.
 pub fn load(path: &Path) -> Result<Mesh, MeshError> {
-    let bytes = std::fs::read(path)
-        .map_err(|e| MeshError::Read { path: path.to_path_buf(), reason: e.to_string().to_lowercase() })?;
+    let bytes = match std::fs::read(path) {
+        Ok(bytes) => bytes,
+        Err(e) => match SAMPLES.iter().find(|(name, _)| Path::new(name) == path) {
+            Some((_, sample)) => sample.to_vec(),
+            None => return Err(MeshError::Read { path: path.to_path_buf(), reason: e.to_string().to_lowercase() }),
+        },
+    };
     load_slice(&bytes, path)
 }
 

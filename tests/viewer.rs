@@ -1,9 +1,9 @@
 //! The viewer in a real browser: bake the sphere, write the three.js viewer, open it in headless
 //! Chromium (software WebGL) through a local server, take a screenshot, and check that sparkle
 //! pixels are present, clustered around the highlight the map predicts, and absent when the map
-//! is zeroed (the test for the test). Needs `chromium` (Debian) and `npm ci` in src/viewer, so
-//! it is `#[ignore]`d: `.ci/run` installs both and runs it with `--include-ignored`, where a
-//! missing client fails it.
+//! is zeroed (the test for the test), with the three.js built into the binary. Needs `chromium`
+//! (Debian), so it is `#[ignore]`d: `.ci/run` installs it and runs it with `--include-ignored`,
+//! where a missing client fails it.
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::TcpListener;
@@ -162,12 +162,32 @@ fn near_highlight(sparkles: &[(u32, u32)], w: f64, h: f64) -> usize {
         .count()
 }
 
+/// The three.js built into the binary is, byte for byte, the version `package-lock.json` pins
+/// (as `npm ci` installs it).
 #[test]
-#[ignore = "needs chromium and `npm ci` in src/viewer; .ci/run installs them"]
+#[ignore = "needs `npm ci` in src/viewer; .ci/run runs it"]
+fn the_built_in_three_js_is_the_pinned_release() {
+    let lock: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string("src/viewer/package-lock.json").unwrap()).unwrap();
+    let pinned = lock["packages"]["node_modules/three"]["version"].as_str().unwrap().to_string();
+    let installed: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string("src/viewer/node_modules/three/package.json").expect("npm ci in src/viewer first"),
+    )
+    .unwrap();
+    assert_eq!(installed["version"].as_str(), Some(pinned.as_str()));
+    for (file, built_in) in sparklebake::viewer::THREE_FILES {
+        let npm = std::fs::read(Path::new("src/viewer/node_modules/three").join(file)).unwrap();
+        assert!(npm == built_in, "src/viewer/three/{file} is not three.js {pinned}'s");
+    }
+    let licence = std::fs::read("src/viewer/node_modules/three/LICENSE").unwrap();
+    assert_eq!(licence, std::fs::read("src/viewer/three/LICENSE").unwrap());
+}
+
+#[test]
+#[ignore = "needs chromium; .ci/run installs it"]
 fn viewer_shows_sparkles_where_the_map_says_and_none_when_it_is_zeroed() {
-    let three = Path::new("src/viewer/node_modules/three/build/three.module.min.js").is_file();
     let chromium = Command::new("chromium").arg("--version").output().is_ok_and(|o| o.status.success());
-    assert!(three && chromium, "chromium or three.js is missing; install them as .ci/run does");
+    assert!(chromium, "chromium is missing; install it as .ci/run does");
     let dir = scratch("viewer");
     let exr = dir.join("bake/s.exr");
     bake_sphere(&exr);

@@ -1,7 +1,8 @@
 //! `sparklebake viewer`: a self-contained folder that renders a bake with three.js, the sparkle
-//! map added to a standard PBR material as `E_perp * map`. three.js is installed from the npm
-//! registry into `src/viewer/node_modules` (`npm ci` in `src/viewer`) and copied into every folder;
-//! nothing is fetched at run time.
+//! map added to a standard PBR material as `E_perp * map`. The three.js files the page imports
+//! are committed in `src/viewer/three/` (with three.js's licence) and built into the binary, so
+//! an installed binary writes a working viewer anywhere; a test checks them against the version
+//! `src/viewer/package-lock.json` pins. Nothing is fetched at run time.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -11,14 +12,12 @@ use crate::output::{self, ExrImage, WriteError, f16_bits};
 /// The page, with its three.js import map and controls.
 const INDEX_HTML: &str = include_str!("index.html");
 
-/// The three.js files the page imports, relative to the `three` package.
-const THREE_FILES: [&str; 3] =
-    ["build/three.module.min.js", "examples/jsm/loaders/GLTFLoader.js", "examples/jsm/utils/BufferGeometryUtils.js"];
-
-/// Where `npm ci` in `src/viewer` puts three.js in this source tree.
-pub fn default_three_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("src/viewer/node_modules/three")
-}
+/// The three.js files the page imports, relative to the `three` package, as built in.
+pub const THREE_FILES: [(&str, &[u8]); 3] = [
+    ("build/three.module.min.js", include_bytes!("three/build/three.module.min.js")),
+    ("examples/jsm/loaders/GLTFLoader.js", include_bytes!("three/examples/jsm/loaders/GLTFLoader.js")),
+    ("examples/jsm/utils/BufferGeometryUtils.js", include_bytes!("three/examples/jsm/utils/BufferGeometryUtils.js")),
+];
 
 /// Why a viewer could not be written.
 #[derive(Debug)]
@@ -128,8 +127,9 @@ fn layer_dir(l: &serde_json::Value, key: &str, fallback: &str) -> Vec<serde_json
     l[key].as_array().or_else(|| l[fallback].as_array()).cloned().unwrap_or_default()
 }
 
-/// Writes the viewer of the bake whose EXR is `exr` (any layout) into `dir`.
-pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
+/// Writes the viewer of the bake whose EXR is `exr` (any layout) into `dir`, with the built-in
+/// three.js or the one of the `three` package folder given.
+pub fn write(exr: &Path, dir: &Path, three: Option<&Path>) -> Result<(), ViewerError> {
     let Bake { sidecar, glb, resolution: res, maps } = read_bake(exr)?;
     let layers = sidecar["layers"].as_array().expect("read_bake checked the layers");
     let bits: Vec<u16> = maps
@@ -155,11 +155,16 @@ pub fn write(exr: &Path, dir: &Path, three: &Path) -> Result<(), ViewerError> {
     output::write_atomic(&dir.join("viewer.json"), meta.to_string().as_bytes()).map_err(werr)?;
     let bytes: Vec<u8> = bits.iter().flat_map(|b| b.to_le_bytes()).collect();
     output::write_atomic(&dir.join("layers.bin"), &bytes).map_err(werr)?;
-    for f in THREE_FILES {
-        let src = three.join(f);
-        let js = std::fs::read(&src).map_err(|_| {
-            input(&src, "three.js is not installed; run `npm ci` in src/viewer of the source tree, or give --three DIR")
-        })?;
+    for (f, built_in) in THREE_FILES {
+        let js = match three {
+            None => built_in.to_vec(),
+            Some(three) => {
+                let src = three.join(f);
+                std::fs::read(&src).map_err(|_| {
+                    input(&src, "not a three.js package folder; leave out --three to use the built-in one")
+                })?
+            }
+        };
         output::write_atomic(&dir.join("three").join(f), &js).map_err(werr)?;
     }
     Ok(())
