@@ -360,6 +360,21 @@ fn morph() -> String {
     b.finish(meshes, json!([{"mesh": 0}]), &[])
 }
 
+/// The plain grid as a meshopt-compressed file that keeps uncompressed fallback data: every
+/// buffer view also names (nonsense) compressed data through `EXT_meshopt_compression`, which
+/// is used, not required; a reader without a decoder reads the fallback.
+fn meshopt_fallback() -> String {
+    let mut doc: Value = serde_json::from_str(&plain(1.0, &[])).unwrap();
+    for view in doc["bufferViews"].as_array_mut().unwrap() {
+        let len = view["byteLength"].as_u64().unwrap();
+        view["extensions"] = json!({"EXT_meshopt_compression": {
+            "buffer": 0, "byteOffset": 0, "byteLength": len.min(16), "byteStride": 4, "count": len / 4, "mode": "ATTRIBUTES"
+        }});
+    }
+    doc["extensionsUsed"] = json!(["EXT_meshopt_compression"]);
+    serde_json::to_string_pretty(&doc).unwrap() + "\n"
+}
+
 /// Every corpus file and what makes it.
 fn corpus() -> Vec<(&'static str, String)> {
     // TEXCOORD_0 that folds every quad onto one square: a texture atlas of repeated tiles.
@@ -376,6 +391,7 @@ fn corpus() -> Vec<(&'static str, String)> {
         ("partial_uvs.gltf", partial_uvs()),
         ("centimetres.gltf", plain(100.0, &[])),
         ("morph.gltf", morph()),
+        ("meshopt_fallback.gltf", meshopt_fallback()),
     ]
 }
 
@@ -443,6 +459,8 @@ fn each_file_bakes_like_its_plain_twin() {
     let (cm, says) = bake(&dir, "centimetres.gltf", "cm-scaled", &["--scale", "0.01"]);
     assert!(!says.contains("--scale 0.01"), "{says}");
     same_maps(&cm, &plain);
+    let (fallback, _) = bake(&dir, "meshopt_fallback.gltf", "fallback", &[]);
+    same_maps(&fallback, &plain);
     // Morph targets: the rest pose, said so.
     let (morph, says) = bake(&dir, "morph.gltf", "morph", &[]);
     assert!(says.contains("baked the rest pose: 1 primitives have morph targets"), "{says}");
