@@ -315,10 +315,8 @@ fn quantized_twin(short: bool) -> String {
     b.finish(meshes, json!([{"mesh": 0}]), &[])
 }
 
-/// The grid in two primitives (the first 8 and the last 24 triangles), only the first with UVs.
-fn partial_uvs() -> String {
-    let g = grid();
-    let mut b = Builder::default();
+/// The grid's positions, normals and UVs as single-float accessors.
+fn float_attributes(b: &mut Builder, g: &Grid) -> (usize, usize, usize) {
     let v = b.view(&le_all(&g.positions));
     let pos = b.accessor(Some(v), F32, false, 25, "VEC3");
     b.bounds(pos, &g.positions);
@@ -326,6 +324,14 @@ fn partial_uvs() -> String {
     let nrm = b.accessor(Some(v), F32, false, 25, "VEC3");
     let v = b.view(&le_all(&g.uvs_u8.iter().map(|&u| uv_f32(u)).collect::<Vec<_>>()));
     let uv = b.accessor(Some(v), F32, false, 25, "VEC2");
+    (pos, nrm, uv)
+}
+
+/// The grid in two primitives (the first 8 and the last 24 triangles), only the first with UVs.
+fn partial_uvs() -> String {
+    let g = grid();
+    let mut b = Builder::default();
+    let (pos, nrm, uv) = float_attributes(&mut b, &g);
     let v = b.view(&le_all(&g.indices[..24]));
     let first = b.accessor(Some(v), U16, false, 24, "SCALAR");
     let v = b.view(&le_all(&g.indices[24..]));
@@ -341,13 +347,7 @@ fn partial_uvs() -> String {
 fn morph() -> String {
     let g = grid();
     let mut b = Builder::default();
-    let v = b.view(&le_all(&g.positions));
-    let pos = b.accessor(Some(v), F32, false, 25, "VEC3");
-    b.bounds(pos, &g.positions);
-    let v = b.view(&le_all(&g.normals_i8.iter().map(|&n| normal_f32(n)).collect::<Vec<_>>()));
-    let nrm = b.accessor(Some(v), F32, false, 25, "VEC3");
-    let v = b.view(&le_all(&g.uvs_u8.iter().map(|&u| uv_f32(u)).collect::<Vec<_>>()));
-    let uv = b.accessor(Some(v), F32, false, 25, "VEC2");
+    let (pos, nrm, uv) = float_attributes(&mut b, &g);
     let lift = vec![[0.0f32, 0.1, 0.0]; 25];
     let v = b.view(&le_all(&lift));
     let target = b.accessor(Some(v), F32, false, 25, "VEC3");
