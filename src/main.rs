@@ -365,7 +365,11 @@ fn report(summary: &job::Summary, perf: bool) {
 }
 
 fn report_cmd(args: ReportArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let rows = sparklebake::report::run(args.quick, &args.out)?;
+    let mut bar = sparklebake::progress::Reporter::stderr(false);
+    bar.stage("report", None);
+    let rows = sparklebake::report::run(args.quick, &args.out);
+    bar.finish();
+    let rows = rows?;
     let non_finite: u64 = rows.iter().map(|r| r.non_finite).sum();
     println!(
         "wrote {} rows to {}/report.{{csv,md,png}}; non-finite values: {non_finite}",
@@ -376,7 +380,11 @@ fn report_cmd(args: ReportArgs) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn merge(args: MergeArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let summary = job::merge(&args.out, &args.shards)?;
+    let mut bar = sparklebake::progress::Reporter::stderr(false);
+    bar.stage("merge", None);
+    let summary = job::merge(&args.out, &args.shards);
+    bar.finish();
+    let summary = summary?;
     report(&summary, false);
     println!("merged {} shard(s) into {}", args.shards.len(), args.out.display());
     Ok(())

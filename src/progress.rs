@@ -3,20 +3,19 @@
 //! unwrap). A stage that ends within about a second draws nothing, and nothing is ever drawn when
 //! stderr is not a terminal or with `--quiet`; the summary line is printed either way.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// How long a bake runs before the bar appears.
 const DELAY: Duration = Duration::from_secs(1);
 
+/// Where a reporter draws, made when it first draws.
+pub type Target = Box<dyn FnOnce() -> ProgressDrawTarget + Send>;
+
 /// A progress display; stages follow one another on one line.
 pub struct Reporter {
     bar: ProgressBar,
-    /// Where to draw once the delay has passed (`None`: never, or already drawing).
-    target: Option<Box<dyn FnOnce() -> ProgressDrawTarget>>,
-    started: Instant,
-    delay: Duration,
 }
 
 /// Whether a reporter draws: on a terminal, unless asked to be quiet.
@@ -28,13 +27,23 @@ impl Reporter {
     /// On stderr when it is a terminal and `quiet` is off, after [`DELAY`]; else hidden.
     pub fn stderr(quiet: bool) -> Self {
         let on = draws(quiet, std::io::IsTerminal::is_terminal(&std::io::stderr()));
-        Self::new(on.then(|| Box::new(ProgressDrawTarget::stderr) as Box<dyn FnOnce() -> ProgressDrawTarget>), DELAY)
+        Self::new(on.then(|| Box::new(ProgressDrawTarget::stderr) as Target), DELAY)
     }
 
-    /// Draws to `target` (if any) once `delay` has passed.
-    pub fn new(target: Option<Box<dyn FnOnce() -> ProgressDrawTarget>>, delay: Duration) -> Self {
+    /// Draws to `target` (if any) once `delay` has passed, unless finished before.
+    pub fn new(target: Option<Target>, delay: Duration) -> Self {
         let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::hidden());
-        Reporter { bar, target, started: Instant::now(), delay }
+        if let Some(target) = target {
+            let bar = bar.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(delay);
+                if !bar.is_finished() {
+                    bar.set_draw_target(target());
+                    bar.enable_steady_tick(Duration::from_millis(120));
+                }
+            });
+        }
+        Reporter { bar }
     }
 
     /// A new stage of `total` steps (`None`: a spinner).
@@ -49,26 +58,16 @@ impl Reporter {
         self.bar.set_length(total.unwrap_or(0));
         self.bar.set_position(0);
         self.bar.set_message(name.to_string());
-        self.reveal();
     }
 
     /// `done` steps of the stage are done.
     pub fn set(&mut self, done: u64) {
         self.bar.set_position(done);
-        self.reveal();
     }
 
     /// Clears the line, so that what is printed next starts on a clean one.
     pub fn finish(&self) {
         self.bar.finish_and_clear();
-    }
-
-    fn reveal(&mut self) {
-        if self.target.is_some() && self.started.elapsed() >= self.delay {
-            let target = self.target.take().expect("checked")();
-            self.bar.set_draw_target(target);
-            self.bar.enable_steady_tick(Duration::from_millis(120));
-        }
     }
 }
 
@@ -119,7 +118,7 @@ mod tests {
         }
     }
 
-    fn on(screen: &Screen) -> Option<Box<dyn FnOnce() -> ProgressDrawTarget>> {
+    fn on(screen: &Screen) -> Option<Target> {
         let s = screen.clone();
         Some(Box::new(move || ProgressDrawTarget::term_like(Box::new(s))))
     }
@@ -130,11 +129,11 @@ mod tests {
         let mut r = Reporter::new(on(&screen), Duration::ZERO);
         r.stage("bake", Some(64));
         r.set(32);
-        std::thread::sleep(Duration::from_millis(150)); // the tick redraws
+        std::thread::sleep(Duration::from_millis(300)); // the delay thread, then the tick, draw
         let shown = screen.0.lock().unwrap().clone();
         assert!(shown.contains("bake") && shown.contains("32/64") && shown.contains("left"), "{shown:?}");
         r.stage("unwrap", None);
-        std::thread::sleep(Duration::from_millis(150));
+        std::thread::sleep(Duration::from_millis(300));
         assert!(screen.0.lock().unwrap().contains("unwrap"));
     }
 
