@@ -75,6 +75,13 @@ impl Profile {
         self.lo.len()
     }
 
+    /// The rows any column takes.
+    fn rows(&self) -> std::ops::Range<i32> {
+        let lo = self.lo.iter().zip(&self.hi).filter(|(l, h)| l < h).map(|(l, _)| *l).min().unwrap_or(0);
+        let hi = self.hi.iter().zip(&self.lo).filter(|(h, l)| l < h).map(|(h, _)| *h).max().unwrap_or(0);
+        lo..hi
+    }
+
     /// The footprint mirrored in x within its own box.
     fn mirrored(&self) -> Profile {
         Profile {
@@ -203,14 +210,93 @@ impl Skyline {
         best
     }
 
-    fn place(&mut self, p: &Profile, x: usize, y: i32) {
+    /// Places `p` at `(x, y)`; returns the empty cells it leaves under itself as rectangles.
+    fn place(&mut self, p: &Profile, x: usize, y: i32) -> Vec<Hole> {
+        let mut holes = Vec::new();
+        // Gaps per column, between the skyline and the footprint, cut into rectangles where
+        // their common rows would shrink the rectangle's area.
+        let mut open: Option<Hole> = None;
+        for c in 0..=p.width() {
+            let gap = (c < p.width() && p.lo[c] < p.hi[c]).then(|| (self.height[x + c], y + p.lo[c]));
+            let grown = match (open, gap) {
+                (Some(h), Some((lo, hi))) => {
+                    let (lo, hi) = (lo.max(h.y), hi.min(h.y + h.h));
+                    let g = Hole { x: h.x, y: lo, w: h.w + 1, h: hi - lo };
+                    (g.h >= HOLE_MIN && g.w * g.h >= h.w * h.h).then_some(g)
+                }
+                _ => None,
+            };
+            if grown.is_none() {
+                if let Some(h) = open.take().filter(|h| h.w >= HOLE_MIN && h.h >= HOLE_MIN) {
+                    holes.push(h);
+                }
+                open = gap.filter(|(lo, hi)| hi - lo >= HOLE_MIN).map(|(lo, hi)| Hole {
+                    x: (x + c) as i32,
+                    y: lo,
+                    w: 1,
+                    h: hi - lo,
+                });
+            } else {
+                open = grown;
+            }
+        }
         for c in 0..p.width() {
             if p.lo[c] < p.hi[c] {
                 self.height[x + c] = self.height[x + c].max(y + p.hi[c]);
                 self.top = self.top.max(self.height[x + c]);
             }
         }
+        holes
     }
+}
+
+/// Smallest side, cells, of a hole worth keeping.
+const HOLE_MIN: i32 = 3;
+
+/// An empty rectangle of cells under the skyline.
+#[derive(Debug, Clone, Copy)]
+struct Hole {
+    x: i32,
+    y: i32,
+    w: i32,
+    h: i32,
+}
+
+impl Hole {
+    /// What is left of the hole when a `w` x `h` box takes its lower left corner: the part to
+    /// its right and the part above it, cut along the longer leftover.
+    fn split(self, w: i32, h: i32) -> impl Iterator<Item = Hole> {
+        let (right, above) = if self.w - w > self.h - h {
+            (
+                Hole { x: self.x + w, y: self.y, w: self.w - w, h: self.h },
+                Hole { x: self.x, y: self.y + h, w, h: self.h - h },
+            )
+        } else {
+            (
+                Hole { x: self.x + w, y: self.y, w: self.w - w, h },
+                Hole { x: self.x, y: self.y + h, w: self.w, h: self.h - h },
+            )
+        };
+        [right, above].into_iter().filter(|r| r.w >= HOLE_MIN && r.h >= HOLE_MIN)
+    }
+}
+
+/// The hole and orientation that fit a chart's box with the least area to spare.
+fn fit_hole(holes: &[Hole], prints: &[Profile; 8]) -> Option<(usize, usize)> {
+    let mut best: Option<(i64, usize, usize)> = None;
+    for (o, p) in prints.iter().enumerate() {
+        let (w, rows) = (p.width() as i32, p.rows());
+        let h = rows.end - rows.start;
+        for (i, hole) in holes.iter().enumerate() {
+            if w <= hole.w && h <= hole.h {
+                let spare = hole.w as i64 * hole.h as i64 - w as i64 * h as i64;
+                if best.is_none_or(|b| spare < b.0) {
+                    best = Some((spare, i, o));
+                }
+            }
+        }
+    }
+    best.map(|(_, i, o)| (i, o))
 }
 
 /// One packing at `texels_per_m`: the placements and the highest row used (cells), or `None`
@@ -227,12 +313,30 @@ fn attempt(
     let prints: Vec<[Profile; 8]> =
         order.par_iter().map(|&c| footprints(&charts[c], texels_per_m * boost[c], block, pad)).collect();
     let mut sky = Skyline { height: vec![0; grid as usize], top: 0 };
+    let mut holes: Vec<Hole> = Vec::new();
     let mut placements = vec![None; charts.len()];
     for (&c, prints) in order.iter().zip(&prints) {
-        let fits: Vec<Option<(i32, i64, usize, i32)>> = prints.par_iter().map(|p| sky.fit(p)).collect();
-        let (o, (_, _, x, y)) =
-            fits.iter().enumerate().filter_map(|(r, f)| f.map(|f| (r, f))).min_by_key(|&(o, f)| (f.0, f.1, o))?;
-        sky.place(&prints[o], x, y);
+        // A chart that fits a hole under the skyline goes there; else onto the skyline, where
+        // the cells it leaves empty under itself become holes.
+        let (o, x, y) = match fit_hole(&holes, prints) {
+            Some((h, o)) => {
+                let hole = holes.swap_remove(h);
+                let p = &prints[o];
+                let (w, rows) = (p.width() as i32, p.rows());
+                holes.extend(hole.split(w, rows.end - rows.start));
+                (o, hole.x as usize, hole.y - rows.start)
+            }
+            None => {
+                let fits: Vec<Option<(i32, i64, usize, i32)>> = prints.par_iter().map(|p| sky.fit(p)).collect();
+                let (o, (_, _, x, y)) = fits
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(r, f)| f.map(|f| (r, f)))
+                    .min_by_key(|&(o, f)| (f.0, f.1, o))?;
+                holes.extend(sky.place(&prints[o], x, y));
+                (o, x, y)
+            }
+        };
         let (r, mirror) = (o % 4, o >= 4);
         let scale = texels_per_m * boost[c];
         let s = charts[c].size * scale;
