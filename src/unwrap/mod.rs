@@ -1,4 +1,4 @@
-//! UVs for the atlas: the mesh's own `TEXCOORD_0` when usable, else sparklebake's own unwrap
+//! UVs for the atlas: the mesh's own `TEXCOORD_n` when usable, else sparklebake's own unwrap
 //! (`charts`: segmentation and projection, `pack`: packing), or xatlas for comparison.
 
 mod charts;
@@ -24,17 +24,6 @@ pub enum UvMode {
     Unwrap,
     /// The xatlas library's unwrap (for comparison: its chart growing is quadratic).
     Xatlas,
-}
-
-impl UvMode {
-    pub fn name(self) -> &'static str {
-        match self {
-            UvMode::Auto => "auto",
-            UvMode::Existing => "existing",
-            UvMode::Unwrap => "unwrap",
-            UvMode::Xatlas => "xatlas",
-        }
-    }
 }
 
 /// A mesh with atlas UVs in [0, 1] (glTF convention: v = 0 is the top row of the image).
