@@ -341,8 +341,8 @@ fn attempt(
         let scale = texels_per_m * boost[c];
         let s = charts[c].size * scale;
         let extent = if r % 2 == 0 { s } else { DVec2::new(s.y, s.x) };
-        // The chart sits `pad` cells into its footprint box; a flipped box keeps that margin
-        // (its size rounds up, so the margin on the far side is at least `pad`).
+        // The chart sits `pad + 1` cells into its footprint box; a flipped or mirrored box keeps
+        // that margin on the near side (its size rounds up: the far side has at least as much).
         let box_size = DVec2::new(prints[o].width() as f64, prints[o].height as f64) * block;
         let margin = DVec2::splat((pad as f64 + 1.0) * block);
         let (near, far) = (margin, box_size - margin - extent);
