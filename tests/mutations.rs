@@ -52,6 +52,10 @@ fn gltf_loader_survives_mutations() {
         "meshes/sphere.glb",
         "tests/bad_inputs/index_out_of_range.gltf",
         "tests/bad_inputs/nan_position.gltf",
+        // Sparse and quantized accessors: mutations reach their data through the base64 buffer.
+        "tests/gltf/sparse.gltf",
+        "tests/gltf/quantized_short.gltf",
+        "tests/gltf/quantized_byte.gltf",
     ];
     for input in inputs {
         let base = std::fs::read(input).unwrap();
