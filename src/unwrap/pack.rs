@@ -161,8 +161,16 @@ fn footprints(chart: &Chart, scale: f64, block: f64, pad: i32) -> [Profile; 8] {
 /// A skyline of the grid: per column, the first row above which nothing is placed.
 struct Skyline {
     height: Vec<i32>,
+    /// Prefix sums of `height` (one more entry), for the cells a placement leaves under itself.
+    prefix: Vec<i64>,
     /// The highest row used.
     top: i32,
+}
+
+impl Skyline {
+    fn new(grid: usize) -> Self {
+        Skyline { height: vec![0; grid], prefix: vec![0; grid + 1], top: 0 }
+    }
 }
 
 impl Skyline {
@@ -180,11 +188,7 @@ impl Skyline {
         let lo = &p.lo[c0..c1];
         let span_lo: i64 = lo.iter().map(|&l| l as i64).sum();
         let top_rel = p.hi[c0..c1].iter().copied().max().unwrap_or(0);
-        let mut prefix = Vec::with_capacity(grid + 1);
-        prefix.push(0i64);
-        for &h in &self.height {
-            prefix.push(prefix.last().unwrap() + h as i64);
-        }
+        let prefix = &self.prefix;
         let mut best: Option<(i32, i64, usize, i32)> = None;
         for x in 0..=grid - w {
             let sky = &self.height[x + c0..x + c1];
@@ -245,6 +249,9 @@ impl Skyline {
                 self.height[x + c] = self.height[x + c].max(y + p.hi[c]);
                 self.top = self.top.max(self.height[x + c]);
             }
+        }
+        for i in x..self.height.len() {
+            self.prefix[i + 1] = self.prefix[i] + self.height[i] as i64;
         }
         holes
     }
@@ -312,7 +319,7 @@ fn attempt(
 ) -> Option<(Vec<Placement>, i32)> {
     let prints: Vec<[Profile; 8]> =
         order.par_iter().map(|&c| footprints(&charts[c], texels_per_m * boost[c], block, pad)).collect();
-    let mut sky = Skyline { height: vec![0; grid as usize], top: 0 };
+    let mut sky = Skyline::new(grid as usize);
     let mut holes: Vec<Hole> = Vec::new();
     let mut placements = vec![None; charts.len()];
     for (&c, prints) in order.iter().zip(&prints) {
