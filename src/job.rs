@@ -628,6 +628,20 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
         )
         .into());
     }
+    // `--out X.exr` writes `X.glb`: baking `X.glb` into `X.exr` in its folder would replace the
+    // input with the baked copy.
+    let same = |a: &Path, b: &Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b);
+    if job.shard.is_none() && ["glb", "png", "json"].iter().any(|ext| same(&sibling(&job.out, ext), &job.mesh)) {
+        return Err(ParamError::new(
+            format!("--out {}", job.out.display()),
+            "",
+            format!(
+                "would overwrite the input mesh {} with the baked one; give --out another name or folder",
+                job.mesh.display()
+            ),
+        )
+        .into());
+    }
     let mut summary = Summary::default();
     let mut clock = Clock(Instant::now());
     observe(Progress::Preparing);

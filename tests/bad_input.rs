@@ -52,7 +52,7 @@ fn broken_meshes_are_refused_with_their_reason() {
             "draco_required.gltf",
             "requires the glTF extension KHR_draco_mesh_compression, which sparklebake cannot decode",
         ),
-        ("meshopt_required.gltf", "requires the glTF extension EXT_meshopt_compression"),
+        ("meshopt_truncated.gltf", "buffer view 0 (EXT_meshopt_compression) does not decode"),
         ("sparse_count_too_large.gltf", "has 30 sparse values for 25 elements"),
         ("accessor_past_buffer.gltf", "needs 4800 bytes"),
         // Regression: found by tests/mutations.rs; the gltf crate's validation panicked on it.
@@ -143,5 +143,28 @@ fn unwritable_output_is_a_clear_error_and_missing_folders_are_made() {
     let out = dir.join("a/b/c/x.exr");
     cli::run_ok(bin().args(["bake", "--mesh", "meshes/plane.glb", "--resolution", "16", "--out"]).arg(&out));
     assert!(out.is_file());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_input_mesh_is_never_overwritten_by_the_baked_one() {
+    // `--out X.exr` writes `X.glb`; baking `X.glb` into `X.exr` beside it is refused, and the
+    // input stays as it was.
+    let dir = scratch("self-overwrite");
+    let mesh = dir.join("x.glb");
+    let bytes = std::fs::read("meshes/plane.glb").unwrap();
+    std::fs::write(&mesh, &bytes).unwrap();
+    let o = bin()
+        .args(["bake", "--resolution", "32", "--mesh"])
+        .arg(&mesh)
+        .arg("--out")
+        .arg(dir.join("x.exr"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.trim().lines().count() == 1 && err.contains("would overwrite the input mesh"), "{err}");
+    assert_eq!(std::fs::read(&mesh).unwrap(), bytes);
+    assert!(!dir.join("x.exr").exists());
     std::fs::remove_dir_all(&dir).ok();
 }

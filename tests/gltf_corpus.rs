@@ -158,6 +158,94 @@ impl Builder {
     }
 }
 
+/// How one view is compressed: mode, filter and byteStride.
+type Codec = (&'static str, &'static str, usize);
+
+impl Builder {
+    /// As [`Builder::finish`], with every view meshopt-compressed by `codecs` into buffer 0 and
+    /// pointing into buffer 1, a fallback without data, as gltfpack writes them.
+    fn finish_meshopt(mut self, ext: &str, codecs: &[Codec], meshes: Value, nodes: Value, required: &[&str]) -> String {
+        let mut packed = Vec::new();
+        for (view, &(mode, filter, stride)) in self.views.iter_mut().zip(codecs) {
+            let (off, len) =
+                (view["byteOffset"].as_u64().unwrap() as usize, view["byteLength"].as_u64().unwrap() as usize);
+            let raw = &self.bin[off..off + len];
+            let indices = || -> Vec<u32> {
+                raw.chunks(stride)
+                    .map(|c| {
+                        if stride == 2 {
+                            u16::from_le_bytes([c[0], c[1]]) as u32
+                        } else {
+                            u32::from_le_bytes(c.try_into().unwrap())
+                        }
+                    })
+                    .collect()
+            };
+            let encoded = match mode {
+                "ATTRIBUTES" => encode_vertices(raw, stride),
+                "TRIANGLES" => meshopt::encode_index_buffer(&indices(), 25).unwrap(),
+                _ => meshopt::encode_index_sequence(&indices(), 25).unwrap(),
+            };
+            while packed.len() % 4 != 0 {
+                packed.push(0);
+            }
+            let mut codec = json!({"buffer": 0, "byteOffset": packed.len(), "byteLength": encoded.len(),
+                "byteStride": stride, "count": len / stride, "mode": mode});
+            if filter != "NONE" {
+                codec["filter"] = filter.into();
+            }
+            view["buffer"] = 1.into();
+            view["extensions"] = json!({ext: codec});
+            packed.extend(encoded);
+        }
+        let fallback = self.bin.len();
+        self.bin = packed;
+        let mut doc: Value = serde_json::from_str(&self.finish(meshes, nodes, required)).unwrap();
+        doc["buffers"]
+            .as_array_mut()
+            .unwrap()
+            .push(json!({"byteLength": fallback, "extensions": {ext: {"fallback": true}}}));
+        serde_json::to_string_pretty(&doc).unwrap() + "\n"
+    }
+}
+
+fn encode_vertices(raw: &[u8], stride: usize) -> Vec<u8> {
+    fn rows<const N: usize>(raw: &[u8]) -> Vec<u8> {
+        let v: Vec<[u8; N]> = raw.chunks(N).map(|c| c.try_into().unwrap()).collect();
+        meshopt::encode_vertex_buffer(&v).unwrap()
+    }
+    match stride {
+        4 => rows::<4>(raw),
+        8 => rows::<8>(raw),
+        12 => rows::<12>(raw),
+        _ => unreachable!("the corpus uses strides 4, 8 and 12"),
+    }
+}
+
+/// The plain grid, every view compressed (`EXT_meshopt_compression`, required): float
+/// attributes, triangle-coded indices.
+fn meshopt_plain() -> String {
+    let g = grid();
+    let mut b = Builder::default();
+    let (pos, nrm, uv) = float_attributes(&mut b, &g);
+    let v = b.view(&le_all(&g.indices));
+    let idx = b.accessor(Some(v), U16, false, g.indices.len(), "SCALAR");
+    let meshes = json!([{"name": "grid", "primitives": [primitive(pos, nrm, &[uv], idx)]}]);
+    let codecs =
+        [("ATTRIBUTES", "NONE", 12), ("ATTRIBUTES", "NONE", 12), ("ATTRIBUTES", "NONE", 8), ("TRIANGLES", "NONE", 2)];
+    b.finish_meshopt("EXT_meshopt_compression", &codecs, meshes, json!([{"mesh": 0}]), &["EXT_meshopt_compression"])
+}
+
+/// The short-quantized grid compressed as `KHR_meshopt_compression`: normals through the
+/// octahedral filter, indices as a sequence.
+fn meshopt_quantized() -> String {
+    let (b, meshes, node) = quantized_parts(true, Variant::Oct);
+    let codecs =
+        [("ATTRIBUTES", "NONE", 8), ("ATTRIBUTES", "OCTAHEDRAL", 8), ("ATTRIBUTES", "NONE", 4), ("INDICES", "NONE", 2)];
+    let ext = ["KHR_mesh_quantization", "KHR_meshopt_compression"];
+    b.finish_meshopt("KHR_meshopt_compression", &codecs, meshes, node, &ext)
+}
+
 /// The bytes of plain numbers, little-endian.
 trait Le {
     fn le(&self) -> Vec<u8>;
@@ -245,6 +333,55 @@ fn sparse() -> String {
 /// The grid quantized (`KHR_mesh_quantization`): positions as integers of 1/1024 m dequantized
 /// by the node's scale, normals and UVs normalized; shorts or bytes.
 fn quantized(short: bool) -> String {
+    let (b, meshes, node) = quantized_parts(short, Variant::Plain);
+    b.finish(meshes, node, &["KHR_mesh_quantization"])
+}
+
+/// The short-quantized grid with gltfpack's 12-bit UVs, dequantized by the texture transform of
+/// the material's base colour texture (a 1 x 1 PNG).
+fn quantized_uv12() -> String {
+    let (b, mut meshes, node) = quantized_parts(true, Variant::Uv12);
+    meshes[0]["primitives"][0]["material"] = 0.into();
+    let mut doc: Value = serde_json::from_str(&b.finish(meshes, node, &["KHR_mesh_quantization"])).unwrap();
+    doc["extensionsUsed"] = json!(["KHR_mesh_quantization", "KHR_texture_transform"]);
+    doc["materials"] = json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0,
+        "extensions": {"KHR_texture_transform": {"scale": [UV12_SCALE, UV12_SCALE]}}}}}]);
+    doc["textures"] = json!([{"source": 0}]);
+    doc["images"] = json!([{"uri": "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mNk+M9QDwADhgGAWjR9awAAAABJRU5ErkJggg=="}]);
+    serde_json::to_string_pretty(&doc).unwrap() + "\n"
+}
+
+/// The grid's normals as meshopt's octahedral filter stores them: four shorts, `z` = 1.
+fn oct_normals(g: &Grid) -> Vec<[i16; 4]> {
+    let unit: Vec<[f32; 4]> = g
+        .normals_i8
+        .iter()
+        .map(|&n| {
+            let [x, y, z] = normal_f32(n);
+            let l = (x * x + y * y + z * z).sqrt();
+            [x / l, y / l, z / l, 0.0]
+        })
+        .collect();
+    meshopt::encode_filter_oct(&unit, 16)
+}
+
+/// How a quantized grid differs from [`quantized`]'s.
+#[derive(Clone, Copy, PartialEq)]
+enum Variant {
+    Plain,
+    /// Normals octahedral-encoded, for meshopt's filter.
+    Oct,
+    /// 12-bit UVs in normalized shorts, scaled up by a `KHR_texture_transform`, as gltfpack
+    /// quantizes them.
+    Uv12,
+}
+
+/// The texture transform's scale that maps 12-bit UVs in normalized shorts back to [0, 1].
+const UV12_SCALE: f64 = 65535.0 / 4095.0;
+
+/// [`quantized`]'s builder, mesh and node, before the file is finished.
+fn quantized_parts(short: bool, variant: Variant) -> (Builder, Value, Value) {
+    let oct = variant == Variant::Oct;
     let g = grid();
     let mut b = Builder::default();
     // Bytes hold -128..127: positions in units of 1/128 m then (the bump, 0..4/1024 m, is lost
@@ -262,16 +399,22 @@ fn quantized(short: bool) -> String {
     let pos = b.accessor(Some(v), pos, false, 25, "VEC3");
     let qf: Vec<[f32; 3]> = q.iter().map(|p| p.map(|c| if short { (c + 1024) as f32 } else { c as f32 })).collect();
     b.bounds(pos, &qf);
-    let (nrm, nbytes) = if short {
+    let (nrm, nbytes) = if oct {
+        (I16, le_all(&oct_normals(&g)))
+    } else if short {
         let v: Vec<[i16; 3]> = g.normals_i8.iter().map(|n| n.map(|c| c as i16 * 258)).collect();
         (I16, le_all(&v))
     } else {
         (I8, le_all(&g.normals_i8))
     };
-    let v = b.vertex_view(&nbytes, if short { 6 } else { 3 });
+    let v = if oct { b.vertex_view(&nbytes, 8) } else { b.vertex_view(&nbytes, if short { 6 } else { 3 }) };
+    if oct {
+        b.views[v]["byteStride"] = 8.into();
+    }
     let nrm = b.accessor(Some(v), nrm, true, 25, "VEC3");
     let (uvt, uvbytes) = if short {
-        let v: Vec<[u16; 2]> = g.uvs_u8.iter().map(|u| u.map(|c| c as u16 * 257)).collect();
+        let q = if variant == Variant::Uv12 { 16 } else { 257 };
+        let v: Vec<[u16; 2]> = g.uvs_u8.iter().map(|u| u.map(|c| c as u16 * q)).collect();
         (U16, le_all(&v))
     } else {
         (U8, le_all(&g.uvs_u8))
@@ -283,11 +426,13 @@ fn quantized(short: bool) -> String {
     let meshes = json!([{"name": "grid", "primitives": [primitive(pos, nrm, &[uv], idx)]}]);
     let offset = if short { -1.0 } else { 0.0 };
     let node = json!([{"mesh": 0, "scale": [step, step, step], "translation": [offset, offset, offset]}]);
-    b.finish(meshes, node, &["KHR_mesh_quantization"])
+    (b, meshes, node)
 }
 
-/// The float twin of [`quantized`]: the same dequantized numbers as plain floats.
-fn quantized_twin(short: bool) -> String {
+/// The float twin of a quantized grid: the same dequantized numbers as plain floats (for
+/// [`Variant::Oct`], the normals that meshopt's octahedral filter decodes).
+fn quantized_twin(short: bool, variant: Variant) -> String {
+    let oct = variant == Variant::Oct;
     let g = grid();
     let mut b = Builder::default();
     let step = if short { 1.0f32 / 1024.0 } else { 1.0 / 128.0 };
@@ -295,14 +440,20 @@ fn quantized_twin(short: bool) -> String {
     let v = b.view(&le_all(&positions));
     let pos = b.accessor(Some(v), F32, false, 25, "VEC3");
     b.bounds(pos, &positions);
-    let normals: Vec<[f32; 3]> = if short {
+    let normals: Vec<[f32; 3]> = if oct {
+        let mut rows = oct_normals(&g);
+        meshopt::decode_filter_oct(&mut rows);
+        rows.iter().map(|r| [r[0], r[1], r[2]].map(|c| (c as f32 / 32767.0).max(-1.0))).collect()
+    } else if short {
         g.normals_i8.iter().map(|n| n.map(|c| (c as f32 * 258.0 / 32767.0).max(-1.0))).collect()
     } else {
         g.normals_i8.iter().map(|&n| normal_f32(n)).collect()
     };
     let v = b.view(&le_all(&normals));
     let nrm = b.accessor(Some(v), F32, false, 25, "VEC3");
-    let uvs: Vec<[f32; 2]> = if short {
+    let uvs: Vec<[f32; 2]> = if variant == Variant::Uv12 {
+        g.uvs_u8.iter().map(|u| u.map(|c| (c as u16 * 16) as f32 / 65535.0 * UV12_SCALE as f32)).collect()
+    } else if short {
         g.uvs_u8.iter().map(|u| u.map(|c| (c as u16 * 257) as f32 / 65535.0)).collect()
     } else {
         g.uvs_u8.iter().map(|&u| uv_f32(u)).collect()
@@ -384,14 +535,19 @@ fn corpus() -> Vec<(&'static str, String)> {
         ("plain.gltf", plain(1.0, &[])),
         ("sparse.gltf", sparse()),
         ("quantized_short.gltf", quantized(true)),
-        ("quantized_short_twin.gltf", quantized_twin(true)),
+        ("quantized_short_twin.gltf", quantized_twin(true, Variant::Plain)),
+        ("quantized_uv12.gltf", quantized_uv12()),
+        ("quantized_uv12_twin.gltf", quantized_twin(true, Variant::Uv12)),
         ("quantized_byte.gltf", quantized(false)),
-        ("quantized_byte_twin.gltf", quantized_twin(false)),
+        ("quantized_byte_twin.gltf", quantized_twin(false, Variant::Plain)),
         ("two_sets.gltf", plain(1.0, &[tiles])),
         ("partial_uvs.gltf", partial_uvs()),
         ("centimetres.gltf", plain(100.0, &[])),
         ("morph.gltf", morph()),
         ("meshopt_fallback.gltf", meshopt_fallback()),
+        ("meshopt.gltf", meshopt_plain()),
+        ("meshopt_quantized.gltf", meshopt_quantized()),
+        ("meshopt_quantized_twin.gltf", quantized_twin(true, Variant::Oct)),
     ]
 }
 
@@ -438,7 +594,7 @@ fn same_maps(a: &Path, b: &Path) {
 #[test]
 fn each_file_bakes_like_its_plain_twin() {
     let dir = scratch("gltf-corpus");
-    let (plain, _) = bake(&dir, "plain.gltf", "plain", &[]);
+    let (plain, plain_says) = bake(&dir, "plain.gltf", "plain", &[]);
     let (sparse, _) = bake(&dir, "sparse.gltf", "sparse", &[]);
     same_maps(&sparse, &plain);
     for kind in ["short", "byte"] {
@@ -446,6 +602,21 @@ fn each_file_bakes_like_its_plain_twin() {
         let (twin, _) = bake(&dir, &format!("quantized_{kind}_twin.gltf"), &format!("{kind}-twin"), &[]);
         same_maps(&q, &twin);
     }
+    // gltfpack 1.3's own `-cc` output (tests/gltf/gltfpack_cc.glb, kept as it was written) of plain.gltf with a base colour texture: quantized,
+    // meshopt-compressed with filters, UVs dequantized by the texture transform. Quantization
+    // moves normals by up to 1/127, so the maps are close to the plain grid's, not equal.
+    let (packed, says) = bake(&dir, "gltfpack_cc.glb", "gltfpack", &[]);
+    let texels = |s: &str| s.split(" texels").next().unwrap().rsplit(' ').next().unwrap().to_string();
+    assert!(says.contains("uv existing (TEXCOORD_0") && texels(&says) == texels(&plain_says), "{says}");
+    let (a, b) = (read_exr(&packed).unwrap(), read_exr(&plain).unwrap());
+    let n = |img: &sparklebake::output::ExrImage| img.channel("mean.G").unwrap().iter().sum::<f32>();
+    // 8-bit normals move by under 0.01 rad, and the mean of a 13-degree lobe by under 1 %
+    // (measured: 0.015 %). Decoded wrongly, the grid would not be one.
+    assert!((n(&a) / n(&b) - 1.0).abs() < 0.01, "{} vs {}", n(&a), n(&b));
+    // gltfpack's 12-bit UVs: a 16th of the square until the texture transform scales them.
+    let (q, _) = bake(&dir, "quantized_uv12.gltf", "uv12", &[]);
+    let (twin, _) = bake(&dir, "quantized_uv12_twin.gltf", "uv12-twin", &[]);
+    same_maps(&q, &twin);
     // TEXCOORD_0 overlaps itself: --uv auto takes TEXCOORD_1, which is the plain grid's.
     let (two, says) = bake(&dir, "two_sets.gltf", "two", &[]);
     assert!(says.contains("uv existing (TEXCOORD_1 lies in [0, 1]"), "{says}");
@@ -461,6 +632,11 @@ fn each_file_bakes_like_its_plain_twin() {
     same_maps(&cm, &plain);
     let (fallback, _) = bake(&dir, "meshopt_fallback.gltf", "fallback", &[]);
     same_maps(&fallback, &plain);
+    let (meshopt, _) = bake(&dir, "meshopt.gltf", "meshopt", &[]);
+    same_maps(&meshopt, &plain);
+    let (q, _) = bake(&dir, "meshopt_quantized.gltf", "meshopt-q", &[]);
+    let (twin, _) = bake(&dir, "meshopt_quantized_twin.gltf", "meshopt-q-twin", &[]);
+    same_maps(&q, &twin);
     // Morph targets: the rest pose, said so.
     let (morph, says) = bake(&dir, "morph.gltf", "morph", &[]);
     assert!(says.contains("baked the rest pose: 1 primitives have morph targets"), "{says}");

@@ -56,6 +56,10 @@ fn gltf_loader_survives_mutations() {
         "tests/gltf/sparse.gltf",
         "tests/gltf/quantized_short.gltf",
         "tests/gltf/quantized_byte.gltf",
+        // Meshopt compression: the codec's parameters in JSON, and gltfpack's own binary output.
+        "tests/gltf/meshopt.gltf",
+        "tests/gltf/meshopt_quantized.gltf",
+        "tests/gltf/gltfpack_cc.glb",
     ];
     for input in inputs {
         let base = std::fs::read(input).unwrap();

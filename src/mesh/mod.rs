@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use glam::{Mat3, Mat4, Vec2, Vec3};
 use gltf::mesh::Mode;
 
+mod meshopt;
+
 /// A triangle mesh in world space, metres.
 #[derive(Debug, Clone, Default)]
 pub struct Mesh {
@@ -86,9 +88,9 @@ impl std::error::Error for MeshError {}
 /// The sample meshes of `meshes/`, built into the binary: the default bake and the report use
 /// them from any folder.
 const SAMPLES: [(&str, &[u8]); 3] = [
-    ("meshes/panel.glb", include_bytes!("../meshes/panel.glb")),
-    ("meshes/sphere.glb", include_bytes!("../meshes/sphere.glb")),
-    ("meshes/plane.glb", include_bytes!("../meshes/plane.glb")),
+    ("meshes/panel.glb", include_bytes!("../../meshes/panel.glb")),
+    ("meshes/sphere.glb", include_bytes!("../../meshes/sphere.glb")),
+    ("meshes/plane.glb", include_bytes!("../../meshes/plane.glb")),
 ];
 
 /// Loads every triangle of the default scene of a `.gltf` or `.glb` file. A sample's path
@@ -142,8 +144,40 @@ pub fn load_slice(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
             }
         }
     }
-    let buffers =
-        gltf::import_buffers(&gltf.document, path.parent(), gltf.blob.clone()).map_err(|e| read(e.to_string()))?;
+    // The importer's loop, but a meshopt fallback buffer without data is zeros, filled by
+    // decoding its compressed views.
+    let (mut buffers, mut empty, mut blob) = (Vec::new(), Vec::new(), gltf.blob.clone());
+    for buffer in gltf.document.buffers() {
+        let fallback = meshopt::is_empty_fallback(&buffer);
+        let data = if fallback {
+            gltf::buffer::Data(Vec::new()) // sized below, once the data it comes from is known
+        } else {
+            gltf::buffer::Data::from_source_and_blob(buffer.source(), path.parent(), &mut blob)
+                .map_err(|e| read(e.to_string()))?
+        };
+        if !fallback && data.0.len() < buffer.length() {
+            return Err(read(format!(
+                "buffer {} has {} bytes, fewer than its byteLength {}",
+                buffer.index(),
+                data.0.len(),
+                buffer.length()
+            )));
+        }
+        buffers.push(data);
+        empty.push(fallback);
+    }
+    let held: usize = buffers.iter().map(|d| d.0.len()).sum();
+    for buffer in gltf.document.buffers().filter(|b| empty[b.index()]) {
+        if buffer.length() > meshopt::decoded_limit(held) {
+            return Err(invalid(
+                format!("fallback buffer {} claims {} bytes from {held} of data", buffer.index(), buffer.length()),
+                "fix the buffer's byteLength, or re-export the file",
+            ));
+        }
+        buffers[buffer.index()].0 = vec![0; buffer.length()];
+    }
+    meshopt::decode_views(&gltf.document, &mut buffers, &empty)
+        .map_err(|what| invalid(what, "re-export the file with gltfpack or without compression"))?;
 
     let Some(scene) = gltf.document.default_scene().or_else(|| gltf.document.scenes().next()) else {
         return Err(invalid("the file has no scene".into(), "export the mesh inside a scene"));
@@ -207,8 +241,9 @@ struct UvPart {
     sets: Vec<(u32, Vec<Vec2>)>,
 }
 
-/// Extensions a file may require that the loader reads: quantized attributes.
-const READ_EXTENSIONS: &[&str] = &["KHR_mesh_quantization"];
+/// Extensions a file may require that the loader reads: quantized attributes, and meshopt
+/// compression (decoded in [`meshopt`]).
+const READ_EXTENSIONS: &[&str] = &["KHR_mesh_quantization", meshopt::NAMES[0], meshopt::NAMES[1]];
 
 /// What the `gltf` crate's validator finds, less its refusal of the required extensions in
 /// [`READ_EXTENSIONS`] (it does not know them; this loader reads their data itself).
@@ -336,6 +371,39 @@ macro_rules! read_floats {
     }};
 }
 
+/// The `KHR_texture_transform` of the first of `material`'s textures that reads `TEXCOORD_set`,
+/// as the affine map it applies to UVs. gltfpack dequantizes UVs through it (12-bit UVs as
+/// normalized shorts, scaled up by the transform), so the atlas its textures see is the
+/// transformed one; a tiling transform takes the UVs out of [0, 1], and `--uv auto` unwraps.
+fn texture_transform(material: &gltf::Material, set: u32) -> Option<glam::Affine2> {
+    use serde_json::Value;
+    let pbr = material.pbr_metallic_roughness();
+    let textures = [
+        pbr.base_color_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
+        pbr.metallic_roughness_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
+        material.normal_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
+        material.occlusion_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
+        material.emissive_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
+    ];
+    let (_, transform) = textures.into_iter().flatten().find(|(tex_coord, t)| {
+        let own = t.as_ref().and_then(|t| t.get("texCoord")).and_then(Value::as_u64);
+        own.unwrap_or(*tex_coord as u64) == set as u64
+    })?;
+    let t = transform?;
+    let pair = |key: &str, default: f32| -> Vec2 {
+        let v = t.get(key).and_then(Value::as_array);
+        let c = |k: usize| v.and_then(|v| v.get(k)).and_then(Value::as_f64).map_or(default, |x| x as f32);
+        Vec2::new(c(0), c(1))
+    };
+    let rotation = t.get("rotation").and_then(Value::as_f64).unwrap_or(0.0) as f32;
+    let (sin, cos) = rotation.sin_cos();
+    // The extension's T * R * S, with R turning (u, v) to (cos u + sin v, -sin u + cos v).
+    let m = glam::Mat2::from_cols(Vec2::new(cos, -sin), Vec2::new(sin, cos))
+        * glam::Mat2::from_diagonal(pair("scale", 1.0));
+    let map = glam::Affine2::from_mat2_translation(m, pair("offset", 0.0));
+    map.is_finite().then_some(map)
+}
+
 fn add_primitive(
     mesh: &mut Mesh,
     uv_parts: &mut Vec<UvPart>,
@@ -454,6 +522,10 @@ fn add_primitive(
             if uvs.len() != pos.len() {
                 return Err((format!("{what}: TEXCOORD_{n} does not match POSITION"), "fix the texture coordinates"));
             }
+            let uvs = match texture_transform(&prim.material(), n) {
+                Some(t) => uvs.into_iter().map(|uv| t.transform_point2(uv)).collect(),
+                None => uvs,
+            };
             sets.push((n, uvs));
         }
     }
