@@ -73,8 +73,8 @@ fn floor() {
         .iter()
         .map(|c| {
             let samples = match &c.values {
-                sparklebake::output::Samples::F16(v) => FlatSamples::F16(v.clone()),
-                sparklebake::output::Samples::F32(v) => FlatSamples::F32(v.clone()),
+                sparklebake::samples::Samples::F16(v) => FlatSamples::F16(v.clone()),
+                sparklebake::samples::Samples::F32(v) => FlatSamples::F32(v.clone()),
             };
             AnyChannel::new(c.name.as_str(), samples)
         })

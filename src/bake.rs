@@ -5,8 +5,8 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::output::{HALF_MAX, Samples};
 use crate::raster::{Texel, TexelSet};
+use crate::samples::{HALF_MAX, Samples};
 use crate::sparkle::random::{cell_key, key_uniform, tag_key};
 use crate::sparkle::{
     AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp, stream_key,

@@ -86,7 +86,7 @@ mod tests {
         ExrImage {
             width: values.len() as u32,
             height: 1,
-            channels: vec![Channel { name: "R".into(), values: crate::output::Samples::F32(values) }],
+            channels: vec![Channel { name: "R".into(), values: crate::samples::Samples::F32(values) }],
             half: false,
             metadata: None,
         }

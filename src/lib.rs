@@ -15,6 +15,7 @@ pub mod paint;
 pub mod progress;
 pub mod raster;
 pub mod report;
+pub mod samples;
 pub mod scene;
 pub mod shapes;
 pub mod sparkle;

@@ -18,7 +18,7 @@ pub enum Orientation {
     Table { beta_rad: Vec<f64>, density: Vec<f64> },
 }
 
-/// One paint, validated, in SI units. Names follow `MODEL.md` section 1.
+/// One paint, validated, in SI units. Names follow `docs/MODEL.md` section 1.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Paint {
     pub name: String,

@@ -12,7 +12,8 @@ use std::process::Command;
 #[path = "common/cli.rs"]
 mod cli;
 use cli::{bin, run_ok, scratch};
-use sparklebake::output::{Samples, read_exr};
+use sparklebake::output::read_exr;
+use sparklebake::samples::Samples;
 
 /// A client must be there: these tests run only when asked for (`--include-ignored`).
 fn require(what: &str, probe: &mut Command) {

@@ -1,5 +1,5 @@
 //! Coherent sparkles (one flake population per texel for every layer): the identities of
-//! MODEL.md section 7 still hold, counts are Poisson with the eq. (5) mean, and nearby layers
+//! docs/MODEL.md section 7 still hold, counts are Poisson with the eq. (5) mean, and nearby layers
 //! share their sparkles while distant layers, and independent draws, do not.
 
 use glam::DVec3;

@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 mod cli;
 use cli::{bin, run_ok, scratch};
 use sparklebake::diff::compare;
-use sparklebake::output::{Samples, encode_png, read_exr, write_atomic};
+use sparklebake::output::{encode_png, read_exr, write_atomic};
+use sparklebake::samples::Samples;
 
 /// Half floats hold 11 significant bits: values written by the same code on another machine
 /// may round differently in the last bit when libm differs in the last ulp.

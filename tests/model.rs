@@ -1,4 +1,4 @@
-//! The identities of MODEL.md section 7, checked by Monte Carlo over many cells of one geometry
+//! The identities of docs/MODEL.md section 7, checked by Monte Carlo over many cells of one geometry
 //! against an independent implementation of the analytic flake BRDF written with angles (Snell's
 //! law on polar angles) rather than the model's vector code.
 

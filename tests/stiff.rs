@@ -1,4 +1,4 @@
-//! MODEL.md section 9: stiff and extreme cases stay finite, non-negative, and keep the identity
+//! docs/MODEL.md section 9: stiff and extreme cases stay finite, non-negative, and keep the identity
 //! of section 7 wherever it is defined.
 
 use glam::DVec3;

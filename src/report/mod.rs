@@ -1,4 +1,4 @@
-//! `sparklebake report`: error against run time for every accuracy knob of MODEL.md section 8,
+//! `sparklebake report`: error against run time for every accuracy knob of docs/MODEL.md section 8,
 //! and the stiff and extreme cases of section 9. Writes `report.csv`, `report.md` and
 //! `report.png` (error against time, log axes, one curve per knob).
 
@@ -37,7 +37,7 @@ pub enum CellArea {
     Count(f64),
 }
 
-/// One case of MODEL.md section 9.
+/// One case of docs/MODEL.md section 9.
 #[derive(Debug, Clone)]
 pub struct StiffCase {
     pub name: String,
@@ -65,7 +65,7 @@ pub fn polar(theta_deg: f64, phi_deg: f64) -> DVec3 {
     DVec3::new(t.sin() * p.cos(), t.cos(), t.sin() * p.sin())
 }
 
-/// Every stiff and extreme case of MODEL.md section 9, each a variation of the silver preset.
+/// Every stiff and extreme case of docs/MODEL.md section 9, each a variation of the silver preset.
 pub fn stiff_cases() -> Vec<StiffCase> {
     let silver = paint::preset("silver").expect("preset");
     let base = |name: String, paint: Paint| StiffCase {
@@ -495,7 +495,7 @@ fn write_files(dir: &Path, rows: &[Row], quick: bool) -> Result<(), WriteError> 
     }
     output::write_atomic(&dir.join("report.csv"), csv.as_bytes())?;
     let mut md = format!(
-        "# sparklebake accuracy report{}\n\nError against run time for each accuracy knob (MODEL.md section 8), then the stiff cases (section 9).\n\n| knob | setting | seconds | error | error kind |\n| --- | --- | ---: | ---: | --- |\n",
+        "# sparklebake accuracy report{}\n\nError against run time for each accuracy knob (docs/MODEL.md section 8), then the stiff cases (section 9).\n\n| knob | setting | seconds | error | error kind |\n| --- | --- | ---: | ---: | --- |\n",
         if quick { " (quick)" } else { "" }
     );
     for r in rows.iter().filter(|r| r.knob != "stiff") {

@@ -1,4 +1,4 @@
-//! The per-cell sparkle model of `MODEL.md` sections 2-7, with nothing of meshes.
+//! The per-cell sparkle model of `docs/MODEL.md` sections 2-7, with nothing of meshes.
 //!
 //! Principal types:
 //! - [`Model`]: one paint with its tables and the accuracy settings, built once per bake.
@@ -26,7 +26,7 @@ use random::normal_cdf;
 pub use random::{CellRng, stream_key};
 pub use tables::{Evaluation, FlakeTables};
 
-/// How deeper flakes contribute (`MODEL.md` section 4).
+/// How deeper flakes contribute (`docs/MODEL.md` section 4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum DepthModel {
     /// Count uniform in depth, light attenuated on its way down and back: eqs. (5), (9).
@@ -45,7 +45,7 @@ impl DepthModel {
     }
 }
 
-/// Accuracy knobs of `MODEL.md` section 8.
+/// Accuracy knobs of `docs/MODEL.md` section 8.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Settings {
     pub depth_model: DepthModel,
@@ -144,7 +144,7 @@ pub struct CellGeometry {
     pub double_sided: bool,
 }
 
-/// The directions of one geometry refracted into the binder (`MODEL.md` section 2).
+/// The directions of one geometry refracted into the binder (`docs/MODEL.md` section 2).
 #[derive(Debug, Clone, Copy)]
 pub struct Refracted {
     /// `cos theta'`, `cos theta`: outside polar cosines of light and view.
@@ -365,7 +365,7 @@ impl Model {
         Some((cell, r))
     }
 
-    /// Draws the sparkles of `cell` (`MODEL.md` section 5) from the stream `key`, made by
+    /// Draws the sparkles of `cell` (`docs/MODEL.md` section 5) from the stream `key`, made by
     /// [`stream_key`] from (seed, layer, cell).
     #[inline]
     pub fn sample(&self, cell: &Cell, key: u64) -> Sample {

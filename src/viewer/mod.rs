@@ -7,7 +7,8 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use crate::output::{self, ExrImage, WriteError, f16_bits};
+use crate::output::{self, ExrImage, WriteError};
+use crate::samples::f16_bits;
 
 /// The page, with its three.js import map and controls.
 const INDEX_HTML: &str = include_str!("index.html");

@@ -15,7 +15,7 @@ pub fn dir(theta_deg: f64, phi_deg: f64) -> DVec3 {
     DVec3::new(t.sin() * p.cos(), t.cos(), t.sin() * p.sin())
 }
 
-/// `f_flake` of MODEL.md section 7, from polar angles; `None` under total internal reflection.
+/// `f_flake` of docs/MODEL.md section 7, from polar angles; `None` under total internal reflection.
 pub fn f_reference(paint: &Paint, model: &Model, l: (f64, f64), v: (f64, f64)) -> Option<[f64; 3]> {
     let eta = paint.ior;
     let inside = |(theta, phi): (f64, f64)| -> Option<(f64, f64, DVec3)> {

@@ -1,6 +1,5 @@
-//! Bake options from the command line and from scene files, merged (flags win) and validated
-//! into a [`BakeJob`]. Every flag has a scene-file key of the same name with `_` for `-`;
-//! light and view options sit in `[light]` and `[view]`, accuracy knobs in `[accuracy]`.
+//! [`Options`]: raw bake options from flags and scene files, merged and validated into a
+//! [`BakeJob`].
 
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
@@ -9,10 +8,11 @@ use glam::DVec3;
 
 use crate::bake::{Layer, Light, View};
 use crate::config::{Bounds, ParamError, Section, parse_toml};
-use crate::job::{BakeJob, ChannelSet, FlakeMode, Layout, MAX_RESOLUTION, NamedLayer, Shard};
 use crate::paint;
 use crate::sparkle::{AngularRadius, DepthModel, Evaluation, Settings};
 use crate::unwrap::UvMode;
+
+use super::job::{BakeJob, ChannelSet, FlakeMode, Layout, MAX_RESOLUTION, NamedLayer, Shard};
 
 /// Raw options: `None` where neither a flag nor the scene file said anything.
 #[derive(Debug, Clone, Default, PartialEq)]

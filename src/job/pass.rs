@@ -1,0 +1,282 @@
+//! The band pass: bake every layer of a band of rows, encode the band's EXR blocks, and gather
+//! the preview, so that memory follows the band and not the atlas.
+
+use std::ops::Range;
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::bake::{self, Quantity};
+use crate::output::{EncodedRows, WriteError};
+use crate::raster::TexelSet;
+use crate::samples::Samples;
+use crate::scene::BakeJob;
+
+use super::layout::{Content, OutFile, Source, grid_shape};
+use super::prepare::{Prepared, check_cells};
+use super::summary::{BakeError, LayerStats, Summary, UvReport};
+use super::{Clock, Progress};
+
+/// Atlas rows per band of the pass: a multiple of the EXR block height, small enough that a
+/// band's texels and planes stay in cache.
+pub(super) const PASS_ROWS: u32 = 32;
+
+/// The bands of the pass: rows cut every [`PASS_ROWS`] and at the ends of a shard's rows.
+pub(super) fn pass_bands(resolution: u32, shard_rows: Option<&Range<u32>>) -> Vec<Range<u32>> {
+    let mut cuts: Vec<u32> = (0..resolution).step_by(PASS_ROWS as usize).chain([resolution]).collect();
+    if let Some(r) = shard_rows {
+        cuts.extend([r.start, r.end]);
+    }
+    cuts.sort_unstable();
+    cuts.dedup();
+    cuts.windows(2).map(|w| w[0]..w[1]).collect()
+}
+
+/// What one band of the pass produced.
+pub(super) struct BandOut {
+    pub(super) rows: Range<u32>,
+    pub(super) encoded: Vec<(usize, EncodedRows)>,
+    pub(super) stats: Vec<LayerStats>,
+    pub(super) texels: usize,
+    pub(super) gutter: usize,
+    pub(super) area_m2: f64,
+    pub(super) overlapping: usize,
+    /// Box sums of the preview rows the band touches (R, G, B, mean.G), from preview row `.0`.
+    pub(super) preview: Option<(usize, Vec<[f32; 4]>)>,
+    /// CPU seconds spent rasterising, baking and compressing.
+    pub(super) cpu: [f64; 3],
+}
+
+/// What the pass leaves for writing.
+pub(super) struct Outcome {
+    pub(super) files: Vec<OutFile>,
+    pub(super) preview: Option<Preview>,
+}
+
+/// The preview image being summed, [`PREVIEW_MAX`] pixels on a side at most.
+pub(super) struct Preview {
+    /// Atlas texels per preview pixel side.
+    pub(super) k: usize,
+    pub(super) w: usize,
+    pub(super) h: usize,
+    pub(super) sums: Vec<[f32; 4]>,
+}
+
+/// The pass over the atlas: band by band (bands in parallel), rasterise, bake every layer,
+/// and compress the files' blocks; nothing of the whole atlas is held but compressed blocks.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn pass(
+    job: &BakeJob,
+    prepared: &Prepared,
+    layers: &[usize],
+    shard_rows: Option<&Range<u32>>,
+    source: &Source,
+    mut files: Vec<OutFile>,
+    summary: &mut Summary,
+    clock: &mut Clock,
+    observe: &mut dyn FnMut(Progress),
+) -> Result<Outcome, BakeError> {
+    let started = Instant::now();
+    let quantities = job.channels.quantities();
+    let (w, h) = (job.resolution as usize, job.resolution as usize);
+    let has = |q: Quantity| quantities.contains(&q);
+    let preview_on =
+        job.shard.is_none() && [Quantity::R, Quantity::G, Quantity::B, Quantity::MeanG].into_iter().all(has);
+    let mut preview = preview_on.then(|| {
+        let k = w.div_ceil(PREVIEW_MAX).max(1);
+        Preview { k, w: w / k, h: h / k, sums: vec![[0.0; 4]; (w / k) * (h / k)] }
+    });
+    let preview_k = preview.as_ref().map(|p| (p.k, p.w, p.h));
+    let mut cpu = [0.0f64; 3];
+    let (mut area_m2, mut overlapping) = (0.0f64, 0usize);
+    summary.layers = vec![LayerStats::default(); layers.len()];
+    let bands = pass_bands(job.resolution, shard_rows);
+    let needs_coverage = files.iter().any(|f| match f.content {
+        Content::Channels { coverage, .. } => coverage,
+        Content::Grid { .. } => true,
+    });
+    let task = |rows: &Range<u32>, scratch: &mut bake::Scratch, files: &[OutFile]| -> Result<BandOut, BakeError> {
+        let t0 = Instant::now();
+        let active = shard_rows.is_none_or(|r| r.start <= rows.start && rows.end <= r.end);
+        let set = if active {
+            prepared.raster.band(rows.clone())
+        } else {
+            TexelSet { width: job.resolution, height: job.resolution, rows: rows.clone(), ..TexelSet::default() }
+        };
+        let t1 = Instant::now();
+        let mut stats = Vec::with_capacity(layers.len());
+        let maps: Vec<Vec<(Quantity, Samples)>> = match source {
+            Source::Bake { draw, setups } => setups
+                .iter()
+                .map(|setup| {
+                    let m = bake::bake_band(&prepared.model, &set, setup, &quantities, draw, scratch);
+                    stats.push(LayerStats::from(&m));
+                    m.planes
+                })
+                .collect(),
+            Source::Shards(planes) => {
+                let range = rows.start as usize * w..rows.end as usize * w;
+                layers
+                    .iter()
+                    .map(|&i| {
+                        quantities.iter().zip(&planes[i]).map(|(&q, c)| (q, c.values.slice(range.clone()))).collect()
+                    })
+                    .collect()
+            }
+        };
+        let t2 = Instant::now();
+        let coverage = needs_coverage.then(|| {
+            let mut v = vec![0.0f32; rows.len() * w];
+            let offset = rows.start as usize * w;
+            for t in set.cells() {
+                v[t.pixel as usize - offset] = t.coverage;
+            }
+            Samples::from_f32(&v, job.half)
+        });
+        let encoded = encode_band(job, files, layers.len(), rows, &maps, coverage.as_ref())?;
+        let preview = preview_k.map(|(k, pw, ph)| preview_sums(&maps[0], rows, w, k, pw, ph));
+        let t3 = Instant::now();
+        Ok(BandOut {
+            rows: rows.clone(),
+            encoded,
+            stats,
+            texels: set.cells().len(),
+            gutter: set.gutter.len(),
+            area_m2: set.area_m2(),
+            overlapping: set.overlapping,
+            preview,
+            cpu: [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()],
+        })
+    };
+    // A window of bands at a time, for progress. Every window ends waiting for its slowest
+    // band; eight bands a thread keep that wait small (4096² panel: 2 a thread took 4 % longer
+    // than 8 or 32), and memory grows little with the window, since a thread works on a band
+    // at a time but for what it steals while it waits (peak 78, 83 and 90 MB for 2, 8 and 32).
+    let window = 8 * rayon::current_num_threads();
+    for group in bands.chunks(window) {
+        let outs: Vec<Result<BandOut, BakeError>> =
+            group.par_iter().map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files)).collect();
+        for out in outs {
+            let out = out?;
+            for (f, rows) in out.encoded {
+                let file = &mut files[f];
+                file.writer.add(rows).map_err(|reason| WriteError { path: file.path.clone(), reason })?;
+            }
+            for (total, s) in summary.layers.iter_mut().zip(&out.stats) {
+                total.add(s);
+            }
+            summary.texels += out.texels;
+            summary.gutter_texels += out.gutter;
+            area_m2 += out.area_m2;
+            overlapping += out.overlapping;
+            if let (Some(p), Some((p0, sums))) = (preview.as_mut(), out.preview) {
+                for (dst, src) in p.sums[p0 * p.w..].iter_mut().zip(sums) {
+                    for c in 0..4 {
+                        dst[c] += src[c];
+                    }
+                }
+            }
+            for c in 0..3 {
+                cpu[c] += out.cpu[c];
+            }
+            observe(Progress::Rows { done: out.rows.end, of: job.resolution });
+        }
+    }
+    check_cells(job, prepared, summary, area_m2, overlapping)?;
+    summary.uv = UvReport::new(prepared, summary.texels, job.resolution);
+    // The three stages run fused on every thread: their wall time is split in proportion to
+    // the CPU time each took.
+    let wall = started.elapsed().as_secs_f64();
+    let total: f64 = cpu.iter().sum::<f64>().max(1e-12);
+    for (name, c) in ["raster", "bake", "compress"].into_iter().zip(cpu) {
+        summary.stages.push((name, wall * c / total));
+    }
+    clock.0 = Instant::now();
+    Ok(Outcome { files, preview })
+}
+
+/// The compressed blocks (and straddling lines) of one band for every output file.
+pub(super) fn encode_band(
+    job: &BakeJob,
+    files: &[OutFile],
+    layer_count: usize,
+    rows: &Range<u32>,
+    maps: &[Vec<(Quantity, Samples)>],
+    coverage: Option<&Samples>,
+) -> Result<Vec<(usize, EncodedRows)>, BakeError> {
+    let coverage = || coverage.expect("the coverage plane is made when a file writes it");
+    let (w, h) = (job.resolution as usize, job.resolution as usize);
+    let mut encoded = Vec::new();
+    for (f, file) in files.iter().enumerate() {
+        let err = |reason| BakeError::Write(WriteError { path: file.path.clone(), reason });
+        match &file.content {
+            Content::Channels { coverage: with_coverage, layers: ks } => {
+                let mut planes: Vec<&Samples> = Vec::new();
+                if *with_coverage {
+                    planes.push(coverage());
+                }
+                for &k in ks {
+                    planes.extend(maps[k].iter().map(|(_, s)| s));
+                }
+                encoded.push((f, file.writer.encode(rows.start as usize, &planes).map_err(err)?));
+            }
+            Content::Grid { quantities: group } => {
+                // The band's rows of every tile row of the grid, tiles side by side.
+                let (cols, grid_rows) = grid_shape(layer_count);
+                let n = rows.len();
+                for ty in 0..grid_rows {
+                    let mut tiles: Vec<Samples> = (0..4).map(|_| Samples::zeros(cols * w * n, job.half)).collect();
+                    for tx in 0..cols {
+                        let Some(m) = maps.get(ty * cols + tx) else { continue };
+                        let sources = group.map(|g| m.iter().find(|(q, _)| *q == g).map(|(_, s)| s));
+                        for (tile, src) in tiles.iter_mut().zip(sources.into_iter().chain([Some(coverage())])) {
+                            let Some(src) = src else { continue };
+                            for y in 0..n {
+                                tile.copy_from(y * cols * w + tx * w, src, y * w, w).map_err(err)?;
+                            }
+                        }
+                    }
+                    let planes: Vec<&Samples> = tiles.iter().collect();
+                    encoded.push((f, file.writer.encode(ty * h + rows.start as usize, &planes).map_err(err)?));
+                }
+            }
+        }
+    }
+    Ok(encoded)
+}
+
+/// Box sums (R, G, B, mean.G) of the preview rows that atlas `rows` touch, `k` texels per
+/// preview pixel side, from preview row `.0` on.
+pub(super) fn preview_sums(
+    maps: &[(Quantity, Samples)],
+    rows: &Range<u32>,
+    w: usize,
+    k: usize,
+    pw: usize,
+    ph: usize,
+) -> (usize, Vec<[f32; 4]>) {
+    let get = |q: Quantity| maps.iter().find(|(p, _)| *p == q).map(|(_, s)| s).expect("preview quantities baked");
+    let planes = [get(Quantity::R), get(Quantity::G), get(Quantity::B), get(Quantity::MeanG)];
+    let p0 = rows.start as usize / k;
+    let p1 = ((rows.end as usize).div_ceil(k)).min(ph).max(p0);
+    let mut sums = vec![[0.0f32; 4]; (p1 - p0) * pw];
+    let scale = 1.0 / (k * k) as f32;
+    let mut line = vec![0.0f32; pw * k];
+    for y in rows.start as usize..rows.end as usize {
+        let py = y / k;
+        if py >= ph {
+            break;
+        }
+        let row = (y - rows.start as usize) * w;
+        for (c, plane) in planes.iter().enumerate() {
+            plane.read_into(row, &mut line);
+            for (s, box_row) in sums[(py - p0) * pw..(py - p0 + 1) * pw].iter_mut().zip(line.chunks_exact(k)) {
+                s[c] += box_row.iter().sum::<f32>() * scale;
+            }
+        }
+    }
+    (p0, sums)
+}
+
+/// Largest side of the preview PNG, pixels.
+pub(super) const PREVIEW_MAX: usize = 1024;

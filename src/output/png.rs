@@ -1,0 +1,36 @@
+//! The PNG preview of a bake.
+
+use rayon::prelude::*;
+
+/// Encodes a tone-mapped sRGB preview of a luminance map: `1 - exp(-L / white)` per channel,
+/// so the mean flake lobe shows as a dim glow and sparkles saturate.
+pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Result<Vec<u8>, String> {
+    let n = (width * height) as usize;
+    if rgb.iter().any(|c| c.len() < n) {
+        return Err(format!("a {width}x{height} preview needs {n} values per channel"));
+    }
+    let mut pixels = vec![0u8; 3 * n];
+    pixels.par_chunks_mut(3 * 4096).enumerate().for_each(|(k, chunk)| {
+        for (j, px) in chunk.chunks_exact_mut(3).enumerate() {
+            let i = k * 4096 + j;
+            for (p, c) in px.iter_mut().zip(rgb) {
+                // Most of a sparkle map is black: no exponential for it.
+                if c[i] != 0.0 {
+                    let x = 1.0 - (-c[i] / white).exp();
+                    let s = if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 };
+                    *p = (s.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+                }
+            }
+        }
+    });
+    let mut out = Vec::new();
+    // A preview: fast compression, since a 4096² deflate at the default level costs more than the bake.
+    let encoder = image::codecs::png::PngEncoder::new_with_quality(
+        &mut out,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    );
+    image::ImageEncoder::write_image(encoder, &pixels, width, height, image::ExtendedColorType::Rgb8)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
