@@ -243,6 +243,33 @@ pub fn parse_toml(origin: &str, text: &str) -> Result<toml::Table, ParamError> {
     })
 }
 
+/// `name()`, `NAMES` and `FromStr` for an enum of named choices (a flag's or a scene key's
+/// values); the error lists the choices.
+macro_rules! named_choices {
+    ($ty:ty { $($variant:ident = $name:literal),* $(,)? }) => {
+        impl $ty {
+            /// Every choice, as written in flags and scene files.
+            pub const NAMES: &'static [&'static str] = &[$($name),*];
+
+            pub fn name(self) -> &'static str {
+                match self { $(Self::$variant => $name,)* }
+            }
+        }
+
+        impl std::str::FromStr for $ty {
+            type Err = String;
+
+            fn from_str(s: &str) -> Result<Self, String> {
+                match s {
+                    $($name => Ok(Self::$variant),)*
+                    _ => Err(format!("`{s}` is not one of: {}", Self::NAMES.join(", "))),
+                }
+            }
+        }
+    };
+}
+pub(crate) use named_choices;
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -77,6 +77,33 @@ pub fn compare(a: &ExrImage, b: &ExrImage, atol: f64, rtol: f64) -> Report {
     report
 }
 
+/// A PNG of where `a` (under test) and `b` (the reference) differ: the reference, the mask and
+/// `a`, side by side, of the first colour channel of `b`. The mask is red beyond the tolerance
+/// and grey, by how close to it, below.
+pub fn diff_image(a: &ExrImage, b: &ExrImage, report: &Report) -> Result<Vec<u8>, String> {
+    let name = b.channels.iter().map(|c| &c.name).find(|n| n.ends_with('R')).or(b.channels.first().map(|c| &c.name));
+    let expected = name.and_then(|n| b.channel(n)).unwrap_or_default();
+    let actual = name.and_then(|n| a.channel(n)).unwrap_or_default();
+    let (w, h) = (b.width as usize, b.height as usize);
+    let white = expected.iter().chain(&actual).copied().filter(|v| v.is_finite()).fold(0.0f32, f32::max);
+    let white = if white > 0.0 { white } else { 1.0 };
+    let mut rgb = vec![vec![0.0f32; 3 * w * h]; 3];
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let excess = report.excess.get(i).copied().unwrap_or(0.0);
+            for c in 0..3 {
+                rgb[c][y * 3 * w + x] = expected.get(i).copied().unwrap_or(0.0);
+                rgb[c][y * 3 * w + 2 * w + x] = actual.get(i).copied().unwrap_or(0.0);
+                // Saturated red under the tone map of `encode_png`.
+                let mask = if excess > 1.0 { [1e9, 0.0, 0.0][c] } else { 0.5 * excess };
+                rgb[c][y * 3 * w + w + x] = mask * white;
+            }
+        }
+    }
+    crate::output::encode_png(3 * w as u32, h as u32, [&rgb[0], &rgb[1], &rgb[2]], white)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -102,5 +129,20 @@ mod tests {
         let mut c = image(vec![1.0, f32::NAN, 100.0]);
         c.channels[0].name = "G".into();
         assert_eq!(compare(&c, &b, 0.0, 0.0).missing, vec!["G".to_string(), "R".to_string()]);
+    }
+
+    #[test]
+    fn the_diff_image_marks_only_the_texels_beyond_tolerance() {
+        let (a, b) = (image(vec![1.0, 2.0, 3.5, 4.0]), image(vec![1.0, 2.0, 3.0, 4.0]));
+        let report = compare(&a, &b, 0.1, 0.0);
+        let png = diff_image(&a, &b, &report).unwrap();
+        let img = image::load_from_memory(&png).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (12, 1), "reference | mask | under test");
+        let mask: Vec<[u8; 3]> = (4..8).map(|x| img.get_pixel(x, 0).0).collect();
+        assert_eq!(mask[2], [255, 0, 0], "{mask:?}");
+        for k in [0, 1, 3] {
+            assert_eq!(mask[k], [0, 0, 0], "{mask:?}");
+        }
+        assert!(img.get_pixel(10, 0).0[0] > img.get_pixel(2, 0).0[0], "the image under test is brighter there");
     }
 }

@@ -1,7 +1,24 @@
 //! sparklebake: physically based sparkle maps of metallic and pearlescent paints.
 //!
-//! The data flow, one module per stage: paint parameters ([`paint`]) feed the per-cell sparkle
-//! model ([`sparkle`]), which knows nothing of meshes.
+//! A bake runs down the data flow, each stage handing a plain type to the next and never
+//! reaching back:
+//!
+//! | stage | module | takes | gives |
+//! | --- | --- | --- | --- |
+//! | what a bake is | [`scene`] | flags and scene files ([`scene::Options`]) | [`scene::BakeJob`] |
+//! | paint | [`paint`] | a paint file or preset | [`paint::Paint`], SI units |
+//! | mesh | [`mesh`] | glTF | [`mesh::Mesh`], world space, metres |
+//! | atlas | [`unwrap`] | a `Mesh` | [`unwrap::UvMesh`]: its own UVs or an unwrap |
+//! | cells | [`raster`] | a `UvMesh` and a band of rows | [`raster::TexelSet`]: position, normal, area per texel |
+//! | physics | [`sparkle`] | one cell's geometry | [`sparkle::Cell`] (`<N>`, the mean) and [`sparkle::Sample`] (the sparkles drawn); knows nothing of meshes |
+//! | one layer | [`bake`] | a `TexelSet`, a light and a view | [`bake::LayerMaps`]: planes of [`samples::Samples`] |
+//! | files | [`output`] | planes | EXR written band by band, glb, png; every file atomic |
+//! | the run | [`job`] | a `BakeJob` | the files, and a [`job::Summary`] of what was done |
+//!
+//! Beside the flow: [`diff`] compares EXRs (golden tests), [`report`] measures error against run
+//! time, [`viewer`] writes the three.js page and renders previews, [`progress`] draws the bar,
+//! [`config`] reads TOML with one-line errors, [`shapes`] makes procedural meshes for tests and
+//! benchmarks. The model every value follows is `docs/MODEL.md`.
 
 #![deny(unsafe_code)]
 

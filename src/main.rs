@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use glam::DVec3;
 use sparklebake::config::ParamError;
-use sparklebake::scene::Options;
+use sparklebake::scene::{Options, parse_vec3};
 use sparklebake::sparkle::{AngularRadius, DepthModel, Model, Settings};
 use sparklebake::{diff, job, output, paint};
 
@@ -47,7 +47,7 @@ struct PreviewArgs {
     #[arg(long, default_value_t = 0)]
     layer: usize,
     /// Image width and height, pixels.
-    #[arg(long, default_value_t = 800)]
+    #[arg(long, default_value_t = 800, value_parser = clap::value_parser!(u32).range(16..=8192))]
     size: u32,
     /// Output PNG [default: X.render.png beside X.exr].
     #[arg(long)]
@@ -82,117 +82,11 @@ struct BakeArgs {
     /// Scene file (TOML) with any of the options below.
     #[arg(long)]
     scene: Option<PathBuf>,
-    /// glTF mesh (.gltf or .glb), Y-up, metres [default: meshes/panel.glb].
-    #[arg(long)]
-    mesh: Option<PathBuf>,
-    /// Atlas width and height in texels [default: 1024].
-    #[arg(long)]
-    resolution: Option<u32>,
-    /// Paint TOML file or preset (silver, fine-silver, coarse-silver, gold, pearl) [default: silver].
-    #[arg(long)]
-    paint: Option<String>,
-    /// Where the UVs come from: auto (the mesh's own TEXCOORD_0 when usable, else unwrap),
-    /// existing, unwrap (sparklebake's own) or xatlas [default: auto].
-    #[arg(long)]
-    uv: Option<String>,
-    /// Texels of padding between unwrapped charts [default: 4].
-    #[arg(long)]
-    padding: Option<u32>,
-    /// The TEXCOORD_n set to use: with --uv auto the only one tried (else 1, then 0), with
-    /// --uv existing the one required [default: 0 for existing].
-    #[arg(long)]
-    uv_set: Option<u32>,
-    /// Metres per unit of the file, e.g. 0.01 for a mesh authored in centimetres [default: 1].
-    #[arg(long, allow_negative_numbers = true)]
-    scale: Option<f64>,
-    /// Rings of gutter dilation around the charts, texels [default: 4].
-    #[arg(long)]
-    gutter: Option<u32>,
-    /// Direction towards a distant light, world space; repeat for an array.
-    #[arg(long, allow_hyphen_values = true, value_parser = parse_vec3)]
-    light_dir: Vec<DVec3>,
-    /// A set of light directions: hemisphere:N, ring:ELEV_DEG:N or grid:NELEV:NAZIM.
-    #[arg(long)]
-    light_set: Option<String>,
-    /// Angular radius of the distant lights, degrees [default: 0.267, the sun].
-    #[arg(long, allow_hyphen_values = true)]
-    light_radius_deg: Option<f64>,
-    /// Position of a spherical lamp, world space, m; repeatable. Maps are then per unit
-    /// illuminance at 1 m.
-    #[arg(long, allow_hyphen_values = true, value_parser = parse_point)]
-    light_pos: Vec<DVec3>,
-    /// Radius of the spherical lamps, m [default: 0.05].
-    #[arg(long, allow_hyphen_values = true)]
-    light_radius_m: Option<f64>,
-    /// Direction towards a distant viewer, world space; repeat for an array.
-    #[arg(long, allow_hyphen_values = true, value_parser = parse_vec3)]
-    view_dir: Vec<DVec3>,
-    /// A set of view directions, as for --light-set.
-    #[arg(long)]
-    view_set: Option<String>,
-    /// Position of a camera, world space, m; repeatable.
-    #[arg(long, allow_hyphen_values = true, value_parser = parse_point)]
-    camera: Vec<DVec3>,
-    /// Zip lights and views into layers instead of taking every light with every view.
-    #[arg(long)]
-    pair: bool,
-    /// Depth model: masking or no-masking [default: masking].
-    #[arg(long)]
-    model: Option<String>,
-    /// Seed of every random stream [default: 1].
-    #[arg(long)]
-    seed: Option<u64>,
-    /// Flip normals of texels seen from behind (light and viewer both behind the surface).
-    #[arg(long)]
-    double_sided: bool,
-    /// Write 32-bit floats instead of half floats.
-    #[arg(long)]
-    float: bool,
-    /// Layout of the layers: layers, grid or files [default: layers].
-    #[arg(long)]
-    layout: Option<String>,
-    /// Channels to write (and compute), comma-separated: R,G,B,A,N,mean.R,mean.G,mean.B or the
-    /// groups rgb, mean, all [default: all].
-    #[arg(long, value_delimiter = ',')]
-    channels: Option<Vec<String>>,
-    /// Sparkles across layers: coherent (one flake population per texel) or independent (fresh
-    /// per layer, as in the paper) [default: coherent for arrays, independent for one layer].
-    #[arg(long)]
-    flakes: Option<String>,
-    /// Refuse a bake estimated to need more memory than this (e.g. 12G, 800M) [default: half the RAM].
-    #[arg(long)]
-    max_memory: Option<String>,
-    /// Bake only part I of N (layers round-robin, or bands of rows of a single layer).
-    #[arg(long)]
-    shard: Option<String>,
-    /// Intervals of the P(beta) table (accuracy knob; 0 evaluates P directly) [default: 1024].
-    #[arg(long)]
-    table_size: Option<u32>,
-    /// Below this expected count per texel, draw Bernoulli instead of Poisson [default: 0.1].
-    #[arg(long, allow_hyphen_values = true)]
-    bernoulli_threshold: Option<f64>,
-    /// Above this expected count per texel, draw the central-limit normal [default: 1000].
-    #[arg(long, allow_hyphen_values = true)]
-    normal_threshold: Option<f64>,
-    /// Skip depths whose attenuation exp(-T z) is below this [default: 1e-6].
-    #[arg(long, allow_hyphen_values = true)]
-    depth_cutoff: Option<f64>,
-    /// Node spacing of the per-layer table over normals, in units of the flake-orientation
-    /// width (accuracy knob; 0 evaluates every texel exactly) [default: 0.0625].
-    #[arg(long, allow_hyphen_values = true)]
-    normal_table_step: Option<f64>,
-    /// Output EXR; X.glb, X.png and X.json are written beside it [default: out/panel.exr].
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Print the time of each stage.
-    #[arg(long)]
-    perf: bool,
+    #[command(flatten)]
+    options: Options,
     /// No progress bar (it is drawn only on a terminal, for bakes of more than a second).
     #[arg(long)]
     quiet: bool,
-    /// Worker threads (default: all cores). The output does not depend on it.
-    #[arg(long)]
-    threads: Option<usize>,
 }
 
 #[derive(Args)]
@@ -214,7 +108,7 @@ struct BrdfArgs {
     light_radius_deg: f64,
     /// Depth model: masking or no-masking.
     #[arg(long, default_value = "masking")]
-    model: String,
+    model: DepthModel,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -247,74 +141,15 @@ struct MergeArgs {
     shards: Vec<PathBuf>,
 }
 
-/// Parses `X,Y,Z` into a finite, non-zero vector. It is kept as given (and recorded so in the
-/// outputs); the library normalises it.
-fn parse_vec3(s: &str) -> Result<DVec3, String> {
-    let v = parse_point(s)?;
-    if v.length_squared() < 1e-24 {
-        return Err(format!("`{s}` is a zero vector; give a direction"));
-    }
-    Ok(v)
-}
-
-/// Parses `X,Y,Z` into a finite point.
-fn parse_point(s: &str) -> Result<DVec3, String> {
-    let parts: Vec<Option<f64>> =
-        s.split(',').map(|t| t.trim().parse::<f64>().ok().filter(|v| v.is_finite())).collect();
-    match parts.as_slice() {
-        [Some(x), Some(y), Some(z)] => Ok(DVec3::new(*x, *y, *z)),
-        _ => Err(format!("`{s}` is not three finite comma-separated numbers like 0.2,1,-0.1")),
-    }
-}
-
-fn some_vec(v: Vec<DVec3>) -> Option<Vec<DVec3>> {
-    (!v.is_empty()).then_some(v)
-}
-
 fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let flags = Options {
-        mesh: args.mesh,
-        resolution: args.resolution,
-        paint: args.paint,
-        uv: args.uv,
-        padding: args.padding,
-        uv_set: args.uv_set,
-        scale: args.scale,
-        gutter: args.gutter,
-        seed: args.seed,
-        model: args.model,
-        double_sided: args.double_sided.then_some(true),
-        float: args.float.then_some(true),
-        out: args.out,
-        layout: args.layout,
-        channels: args.channels,
-        pair: args.pair.then_some(true),
-        shard: args.shard,
-        flakes: args.flakes,
-        max_memory: args.max_memory,
-        threads: args.threads.map(|t| t.min(u32::MAX as usize) as u32),
-        perf: args.perf.then_some(true),
-        light_dir: some_vec(args.light_dir),
-        light_set: args.light_set,
-        light_radius_deg: args.light_radius_deg,
-        light_pos: some_vec(args.light_pos),
-        light_radius_m: args.light_radius_m,
-        view_dir: some_vec(args.view_dir),
-        view_set: args.view_set,
-        camera: some_vec(args.camera),
-        table_size: args.table_size,
-        bernoulli_threshold: args.bernoulli_threshold,
-        normal_threshold: args.normal_threshold,
-        depth_cutoff: args.depth_cutoff,
-        normal_table_step: args.normal_table_step,
-    };
+    let flags = args.options;
     let options = match &args.scene {
         Some(path) => Options::load(path)?.overlay(flags),
         None => flags,
     };
     let job = options.build()?;
     set_threads(options.threads.map(|t| t as usize))?;
-    let perf = options.perf.unwrap_or(false);
+    let perf = options.perf();
     let mut bar = sparklebake::progress::Reporter::stderr(args.quiet);
     let mut progress = |p: job::Progress| match p {
         job::Progress::Preparing => bar.stage("unwrap", None),
@@ -410,9 +245,7 @@ fn diff(args: DiffArgs) -> Result<bool, Box<dyn std::error::Error>> {
         println!("{:<16} max abs error {:.6e}, {} texel(s) beyond tolerance", c.name, c.max_abs, c.beyond);
     }
     if let Some(path) = &args.diff_image {
-        let red: Vec<f32> = r.excess.iter().map(|&e| if e > 1.0 { 1.0 } else { 0.0 }).collect();
-        let grey: Vec<f32> = r.excess.iter().map(|&e| (e.min(1.0)) * 0.5).collect();
-        let png = output::encode_png(a.width, a.height, [&red, &grey, &grey], 0.5)?;
+        let png = diff::diff_image(&a, &b, &r)?;
         output::write_atomic(path, &png)?;
     }
     println!("{}", if r.passed() { "same within tolerance" } else { "DIFFERENT beyond tolerance" });
@@ -422,14 +255,7 @@ fn diff(args: DiffArgs) -> Result<bool, Box<dyn std::error::Error>> {
 fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
     let paint = paint::resolve(&args.paint)?;
     let light = AngularRadius::from_deg(args.light_radius_deg, "--light-radius-deg")?;
-    let depth_model = match args.model.as_str() {
-        "masking" => DepthModel::Masking,
-        "no-masking" => DepthModel::NoMasking,
-        other => {
-            return Err(Box::new(ParamError::new("--model", "", format!("`{other}` is not masking or no-masking"))));
-        }
-    };
-    let model = Model::new(&paint, Settings { depth_model, ..Settings::default() })?;
+    let model = Model::new(&paint, Settings { depth_model: args.model, ..Settings::default() })?;
     let (normal, light_dir, view_dir) =
         (args.normal.normalize(), args.light_dir.normalize(), args.view_dir.normalize());
     let b = model.brdf(normal, light_dir, view_dir, light);
@@ -472,7 +298,9 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
 
 fn main() -> ExitCode {
     use clap::error::ErrorKind;
-    let cli = match Cli::try_parse() {
+    use clap::{CommandFactory, FromArgMatches};
+    let command = Cli::command().mut_subcommand("bake", Options::show_defaults);
+    let cli = match command.try_get_matches().and_then(|m| Cli::from_arg_matches(&m)) {
         Ok(cli) => cli,
         Err(e)
             if matches!(
@@ -500,10 +328,6 @@ fn main() -> ExitCode {
         Command::Report(args) => report_cmd(args).map(|()| true),
         Command::Preview(args) => {
             let out = args.out.unwrap_or_else(|| args.exr.with_extension("render.png"));
-            if !(16..=8192).contains(&args.size) {
-                eprintln!("error: --size: {} is not in [16, 8192]", args.size);
-                return ExitCode::from(2);
-            }
             sparklebake::viewer::preview(&args.exr, args.layer, args.size, &out)
                 .map(|()| {
                     println!("wrote {}", out.display());

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 #[path = "common/cli.rs"]
 mod cli;
 use cli::{bin, run_ok, scratch};
-use sparklebake::diff::compare;
-use sparklebake::output::{encode_png, read_exr, write_atomic};
+use sparklebake::diff::{compare, diff_image};
+use sparklebake::output::{read_exr, write_atomic};
 use sparklebake::samples::Samples;
 
 /// Half floats hold 11 significant bits: values written by the same code on another machine
@@ -34,25 +34,7 @@ fn check(case: &str, args: &[&str]) {
     assert!(want.half && want.width <= 128 * 4 && want.height <= 128 * 4, "references stay small and half-float");
     let report = compare(&got, &want, ATOL, RTOL);
     if !report.passed() {
-        // expected | mask | actual, side by side, of the first colour channel present.
-        let name = want.channels.iter().find(|c| c.name.ends_with('R')).map(|c| c.name.clone()).unwrap();
-        let (expected, actual) = (want.channel(&name).unwrap(), got.channel(&name).unwrap_or_default());
-        let (w, h) = (want.width as usize, want.height as usize);
-        let mut rgb = vec![vec![0.0f32; 3 * w * h]; 3];
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                let e = expected[i];
-                let a = actual.get(i).copied().unwrap_or(0.0);
-                let bad = if report.excess.get(i).is_some_and(|&x| x > 1.0) { 1.0 } else { 0.0 };
-                for c in 0..3 {
-                    rgb[c][y * 3 * w + x] = e;
-                    rgb[c][y * 3 * w + 2 * w + x] = a;
-                }
-                rgb[0][y * 3 * w + w + x] = bad * 1e9;
-            }
-        }
-        let png = encode_png(3 * w as u32, h as u32, [&rgb[0], &rgb[1], &rgb[2]], 1.0).unwrap();
+        let png = diff_image(&got, &want, &report).unwrap();
         write_atomic(&Path::new("tests/golden/diff").join(format!("{case}.png")), &png).unwrap();
     }
     assert!(

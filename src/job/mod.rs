@@ -62,14 +62,6 @@ pub fn estimate_memory(job: &BakeJob) -> u64 {
     outputs + 2 * rayon::current_num_threads() as u64 * per_band
 }
 
-/// Half of the physical memory (from /proc/meminfo), or 8 GiB where that cannot be read.
-pub fn default_memory_limit() -> u64 {
-    let total_kib = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
-        m.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
-    });
-    total_kib.map_or(8 << 30, |k| k * 1024 / 2)
-}
-
 /// Runs the whole bake (or the part of it that `job.shard` names).
 pub fn run(job: &BakeJob) -> Result<Summary, BakeError> {
     run_observed(job, &mut |_| {})

@@ -19,15 +19,7 @@ pub enum Layout {
     Files,
 }
 
-impl Layout {
-    pub fn name(self) -> &'static str {
-        match self {
-            Layout::Layers => "layers",
-            Layout::Grid => "grid",
-            Layout::Files => "files",
-        }
-    }
-}
+crate::config::named_choices!(Layout { Layers = "layers", Grid = "grid", Files = "files" });
 
 /// The channels written (and so computed).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -170,14 +162,7 @@ pub enum FlakeMode {
     Independent,
 }
 
-impl FlakeMode {
-    pub fn name(self) -> &'static str {
-        match self {
-            FlakeMode::Coherent => "coherent",
-            FlakeMode::Independent => "independent",
-        }
-    }
-}
+crate::config::named_choices!(FlakeMode { Coherent = "coherent", Independent = "independent" });
 
 impl BakeJob {
     /// The draw shared by all layers. The coherent grid follows the median light size of the

@@ -8,4 +8,4 @@ mod job;
 mod options;
 
 pub use job::{BakeJob, ChannelSet, FlakeMode, Layout, MAX_RESOLUTION, NamedLayer, Shard};
-pub use options::{DEFAULT_MESH, DEFAULT_OUT, Options, direction_set};
+pub use options::{DEFAULT_MESH, DEFAULT_OUT, Options, direction_set, parse_point, parse_vec3};

@@ -14,46 +14,288 @@ use crate::unwrap::UvMode;
 
 use super::job::{BakeJob, ChannelSet, FlakeMode, Layout, MAX_RESOLUTION, NamedLayer, Shard};
 
-/// Raw options: `None` where neither a flag nor the scene file said anything.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Options {
-    pub mesh: Option<PathBuf>,
-    pub resolution: Option<u32>,
-    pub paint: Option<String>,
-    pub uv: Option<String>,
-    pub padding: Option<u32>,
-    pub uv_set: Option<u32>,
-    pub scale: Option<f64>,
-    pub gutter: Option<u32>,
-    pub seed: Option<u64>,
-    pub model: Option<String>,
-    pub double_sided: Option<bool>,
-    pub float: Option<bool>,
-    pub out: Option<PathBuf>,
-    pub layout: Option<String>,
-    pub channels: Option<Vec<String>>,
-    pub pair: Option<bool>,
-    pub shard: Option<String>,
-    pub flakes: Option<String>,
-    /// Memory limit: bytes, or a number with K, M, G or T.
-    pub max_memory: Option<String>,
-    /// Worker threads (the output does not depend on it).
-    pub threads: Option<u32>,
+/// Declares every bake option once: its field (an `Option`, `None` where neither a flag nor the
+/// scene file said anything), its doc comment, which is the flag's help, its flag attributes, its
+/// scene-file section and key, how it is read from and written to TOML, and its default where the
+/// option has one of its own (then the method of the field's name gives the value in effect,
+/// and the help shows the default). From that one list come the command-line flags (`clap::Args`),
+/// [`Options::overlay`], [`Options::from_table`] and [`Options::to_table`].
+macro_rules! options {
+    ($( $(#[$attr:meta])* $field:ident : $ty:ty $(= $default:expr)?, $section:ident . $key:literal, $kind:ident $(($arg:expr))?; )*) => {
+        /// Raw bake options: `None` where neither a flag nor the scene file said anything.
+        #[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+        pub struct Options {
+            $( $(#[$attr])* pub $field: Option<$ty>, )*
+        }
+
+        impl Options {
+            /// Every option of `over` that is set replaces the one of `self`.
+            pub fn overlay(self, over: Options) -> Options {
+                Options { $( $field: over.$field.or(self.$field), )* }
+            }
+
+            /// Reads options from a TOML table (a scene file, or the record in an EXR's metadata).
+            pub fn from_table(origin: &str, table: &toml::Table) -> Result<Options, ParamError> {
+                let mut root = Section::root(origin, table);
+                let (light, view, accuracy) = (root.section("light")?, root.section("view")?, root.section("accuracy")?);
+                let mut sections = [root, light, view, accuracy];
+                let o = Options { $( $field: read_value!(origin, sections[section!($section)], $key, $kind $(($arg))?), )* };
+                let [root, light, view, accuracy] = sections;
+                light.finish()?;
+                view.finish()?;
+                accuracy.finish()?;
+                root.finish()?;
+                Ok(o)
+            }
+
+            /// The options as a scene-file table (only what is set), for the record in outputs.
+            pub fn to_table(&self) -> toml::Table {
+                let mut tables: [toml::Table; 4] = Default::default();
+                $( if let Some(v) = write_value!(self.$field, $kind) { tables[section!($section)].insert($key.into(), v); } )*
+                let [mut root, light, view, accuracy] = tables;
+                for (k, sub) in [("light", light), ("view", view), ("accuracy", accuracy)] {
+                    if !sub.is_empty() {
+                        root.insert(k.into(), toml::Value::Table(sub));
+                    }
+                }
+                root
+            }
+
+            /// `cmd` (a command that has these options as flags) with each default at the end of
+            /// its flag's help.
+            pub fn show_defaults(mut cmd: clap::Command) -> clap::Command {
+                $($(
+                    let shown = match $default.to_string() {
+                        s if s.parse::<f64>().is_ok_and(|x| x != 0.0 && x.abs() < 1e-3) => format!("{:e}", s.parse::<f64>().unwrap_or(0.0)),
+                        s => s,
+                    };
+                    if shown != "false" {
+                        cmd = cmd.mut_arg(stringify!($field), |a| {
+                            let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
+                            a.help(format!("{help} [default: {shown}]"))
+                        });
+                    }
+                )?)*
+                cmd
+            }
+
+            $($(
+                #[doc = concat!("`", stringify!($field), "` in effect: as given, else ", stringify!($default), ".")]
+                pub fn $field(&self) -> $ty {
+                    self.$field.clone().unwrap_or_else(|| ($default).into())
+                }
+            )?)*
+        }
+    };
+}
+
+/// The index of a scene-file section in `from_table` and `to_table`.
+macro_rules! section {
+    (root) => {
+        0
+    };
+    (light) => {
+        1
+    };
+    (view) => {
+        2
+    };
+    (accuracy) => {
+        3
+    };
+}
+
+/// Reads one option's TOML value, by how it is written.
+macro_rules! read_value {
+    ($o:expr, $s:expr, $key:literal, path) => {
+        $s.string($key)?.map(PathBuf::from)
+    };
+    ($o:expr, $s:expr, $key:literal, string) => {
+        $s.string($key)?
+    };
+    ($o:expr, $s:expr, $key:literal, bool) => {
+        $s.bool($key)?
+    };
+    ($o:expr, $s:expr, $key:literal, strings) => {
+        if $s.has($key) {
+            Some($s.strings($key)?)
+        } else {
+            $s.allow($key);
+            None
+        }
+    };
+    ($o:expr, $s:expr, $key:literal, vectors) => {
+        vectors(&mut $s, $key)?
+    };
+    ($o:expr, $s:expr, $key:literal, int($hi:expr)) => {
+        int($o, &mut $s, $key, $hi)?.map(|x| x as _)
+    };
+    ($o:expr, $s:expr, $key:literal, num) => {
+        num(&mut $s, $key)?
+    };
+}
+
+/// Writes one option's TOML value, by how it is written.
+macro_rules! write_value {
+    ($v:expr, path) => {
+        $v.as_ref().map(|p| toml::Value::String(p.display().to_string()))
+    };
+    ($v:expr, string) => {
+        $v.clone().map(toml::Value::String)
+    };
+    ($v:expr, bool) => {
+        $v.map(toml::Value::Boolean)
+    };
+    ($v:expr, strings) => {
+        $v.as_ref().map(|c| toml::Value::Array(c.iter().cloned().map(toml::Value::String).collect()))
+    };
+    ($v:expr, vectors) => {
+        $v.as_ref().map(|v| {
+            toml::Value::Array(
+                v.iter().map(|d| toml::Value::Array(d.to_array().map(toml::Value::Float).to_vec())).collect(),
+            )
+        })
+    };
+    ($v:expr, int) => {
+        $v.map(|x| toml::Value::Integer(x as i64))
+    };
+    ($v:expr, num) => {
+        $v.map(toml::Value::Float)
+    };
+}
+
+options! {
+    /// glTF mesh (.gltf or .glb), Y-up, metres.
+    #[arg(long)]
+    mesh: PathBuf = DEFAULT_MESH, root."mesh", path;
+    /// Atlas width and height in texels.
+    #[arg(long)]
+    resolution: u32 = 1024u32, root."resolution", int(MAX_RESOLUTION as f64);
+    /// Paint TOML file or preset (silver, fine-silver, coarse-silver, gold, pearl).
+    #[arg(long)]
+    paint: String = "silver", root."paint", string;
+    /// Where the UVs come from: auto (the mesh's own TEXCOORD_n when usable, else unwrap),
+    /// existing, unwrap (sparklebake's own) or xatlas.
+    #[arg(long)]
+    uv: String = "auto", root."uv", string;
+    /// Texels of padding between unwrapped charts.
+    #[arg(long)]
+    padding: u32 = 4u32, root."padding", int(256.0);
+    /// The TEXCOORD_n set to use: with --uv auto the only one tried (else 1, then 0), with
+    /// --uv existing the one required [default: 0 for existing].
+    #[arg(long)]
+    uv_set: u32, root."uv_set", int(31.0);
+    /// Metres per unit of the file, e.g. 0.01 for a mesh authored in centimetres.
+    #[arg(long, allow_negative_numbers = true)]
+    scale: f64 = 1.0, root."scale", num;
+    /// Rings of gutter dilation around the charts, texels.
+    #[arg(long)]
+    gutter: u32 = 4u32, root."gutter", int(256.0);
+    /// Direction towards a distant light, world space; repeat for an array.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_vec3)]
+    light_dir: Vec<DVec3>, light."dir", vectors;
+    /// A set of light directions: hemisphere:N, ring:ELEV_DEG:N or grid:NELEV:NAZIM.
+    #[arg(long)]
+    light_set: String, light."set", string;
+    /// Angular radius of the distant lights, degrees (the sun's).
+    #[arg(long, allow_hyphen_values = true)]
+    light_radius_deg: f64 = AngularRadius::SUN_DEG, light."radius_deg", num;
+    /// Position of a spherical lamp, world space, m; repeatable. Maps are then per unit
+    /// illuminance at 1 m.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_point)]
+    light_pos: Vec<DVec3>, light."pos", vectors;
+    /// Radius of the spherical lamps, m.
+    #[arg(long, allow_hyphen_values = true)]
+    light_radius_m: f64 = 0.05, light."radius_m", num;
+    /// Direction towards a distant viewer, world space; repeat for an array.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_vec3)]
+    view_dir: Vec<DVec3>, view."dir", vectors;
+    /// A set of view directions, as for --light-set.
+    #[arg(long)]
+    view_set: String, view."set", string;
+    /// Position of a camera, world space, m; repeatable.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_point)]
+    camera: Vec<DVec3>, view."camera", vectors;
+    /// Zip lights and views into layers instead of taking every light with every view.
+    #[arg(long, num_args = 0, default_missing_value = "true")]
+    pair: bool = false, root."pair", bool;
+    /// Depth model: masking or no-masking.
+    #[arg(long)]
+    model: String = "masking", root."model", string;
+    /// Seed of every random stream.
+    #[arg(long)]
+    seed: u64 = 1u64, root."seed", int(9.007_199_254_740_992e15);
+    /// Flip normals of texels seen from behind (light and viewer both behind the surface).
+    #[arg(long, num_args = 0, default_missing_value = "true")]
+    double_sided: bool = false, root."double_sided", bool;
+    /// Write 32-bit floats instead of half floats.
+    #[arg(long, num_args = 0, default_missing_value = "true")]
+    float: bool = false, root."float", bool;
+    /// Layout of the layers: layers, grid or files.
+    #[arg(long)]
+    layout: String = "layers", root."layout", string;
+    /// Channels to write (and compute), comma-separated: R,G,B,A,N,mean.R,mean.G,mean.B or the
+    /// groups rgb, mean, all [default: all].
+    #[arg(long, value_delimiter = ',')]
+    channels: Vec<String>, root."channels", strings;
+    /// Sparkles across layers: coherent (one flake population per texel) or independent (fresh
+    /// per layer, as in the paper) [default: coherent for arrays, independent for one layer].
+    #[arg(long)]
+    flakes: String, root."flakes", string;
+    /// Refuse a bake estimated to need more memory than this (e.g. 12G, 800M) [default: half the RAM].
+    #[arg(long)]
+    max_memory: String, root."max_memory", string;
+    /// Bake only part I of N (layers round-robin, or bands of rows of a single layer).
+    #[arg(long)]
+    shard: String, root."shard", string;
+    /// Intervals of the P(beta) table (accuracy knob; 0 evaluates P directly) [default: 1024].
+    #[arg(long)]
+    table_size: u32, accuracy."table_size", int(16_777_216.0);
+    /// Below this expected count per texel, draw Bernoulli instead of Poisson.
+    #[arg(long, allow_hyphen_values = true)]
+    bernoulli_threshold: f64 = Settings::default().bernoulli_below, accuracy."bernoulli_threshold", num;
+    /// Above this expected count per texel, draw the central-limit normal.
+    #[arg(long, allow_hyphen_values = true)]
+    normal_threshold: f64 = Settings::default().normal_above, accuracy."normal_threshold", num;
+    /// Skip depths whose attenuation exp(-T z) is below this.
+    #[arg(long, allow_hyphen_values = true)]
+    depth_cutoff: f64 = Settings::default().depth_cutoff, accuracy."depth_cutoff", num;
+    /// Node spacing of the per-layer table over normals, in units of the flake-orientation
+    /// width (accuracy knob; 0 evaluates every texel exactly).
+    #[arg(long, allow_hyphen_values = true)]
+    normal_table_step: f64 = Settings::default().normal_table_step, accuracy."normal_table_step", num;
+    /// Output EXR; X.glb, X.png and X.json are written beside it.
+    #[arg(long)]
+    out: PathBuf = DEFAULT_OUT, root."out", path;
     /// Print the time of each stage.
-    pub perf: Option<bool>,
-    pub light_dir: Option<Vec<DVec3>>,
-    pub light_set: Option<String>,
-    pub light_radius_deg: Option<f64>,
-    pub light_pos: Option<Vec<DVec3>>,
-    pub light_radius_m: Option<f64>,
-    pub view_dir: Option<Vec<DVec3>>,
-    pub view_set: Option<String>,
-    pub camera: Option<Vec<DVec3>>,
-    pub table_size: Option<u32>,
-    pub bernoulli_threshold: Option<f64>,
-    pub normal_threshold: Option<f64>,
-    pub depth_cutoff: Option<f64>,
-    pub normal_table_step: Option<f64>,
+    #[arg(long, num_args = 0, default_missing_value = "true")]
+    perf: bool = false, root."perf", bool;
+    /// Worker threads [default: all cores]. The output does not depend on it.
+    #[arg(long)]
+    threads: u32, root."threads", int(1024.0);
+}
+
+/// A whole number in `[0, hi]` under `key`, if given.
+fn int(origin: &str, s: &mut Section, key: &'static str, hi: f64) -> Result<Option<u64>, ParamError> {
+    if !s.has(key) {
+        s.allow(key);
+        return Ok(None);
+    }
+    let x = s.f64(key, Bounds::closed(0.0, hi), None)?;
+    if x.fract() != 0.0 {
+        return Err(ParamError::new(origin, s.key(key), format!("{x} is not a whole number")));
+    }
+    Ok(Some(x as u64))
+}
+
+/// A finite number under `key`, if given (its range is checked when the job is built).
+fn num(s: &mut Section, key: &'static str) -> Result<Option<f64>, ParamError> {
+    if s.has(key) {
+        s.f64(key, Bounds::closed(f64::MIN, f64::MAX), None).map(Some)
+    } else {
+        s.allow(key);
+        Ok(None)
+    }
 }
 
 /// The default scene: the sample door panel under the sun, seen from the front.
@@ -62,50 +304,27 @@ pub const DEFAULT_OUT: &str = "out/panel.exr";
 const DEFAULT_LIGHT: [f64; 3] = [0.35, 0.45, 1.0];
 const DEFAULT_VIEW: [f64; 3] = [-0.3, 0.05, 1.0];
 
-impl Options {
-    /// Every option of `over` that is set replaces the one of `self`.
-    pub fn overlay(self, over: Options) -> Options {
-        macro_rules! pick {
-            ($($f:ident),*) => { Options { $($f: over.$f.or(self.$f),)* } };
-        }
-        pick!(
-            mesh,
-            resolution,
-            paint,
-            uv,
-            padding,
-            uv_set,
-            scale,
-            gutter,
-            seed,
-            model,
-            double_sided,
-            float,
-            out,
-            layout,
-            channels,
-            pair,
-            shard,
-            flakes,
-            max_memory,
-            threads,
-            perf,
-            light_dir,
-            light_set,
-            light_radius_deg,
-            light_pos,
-            light_radius_m,
-            view_dir,
-            view_set,
-            camera,
-            table_size,
-            bernoulli_threshold,
-            normal_threshold,
-            depth_cutoff,
-            normal_table_step
-        )
+/// Parses `X,Y,Z` into a finite, non-zero vector. It is kept as given (and recorded so in the
+/// outputs); the job normalises it.
+pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
+    let v = parse_point(s)?;
+    if v.length_squared() < 1e-24 {
+        return Err(format!("`{s}` is a zero vector; give a direction"));
     }
+    Ok(v)
+}
 
+/// Parses `X,Y,Z` into a finite point.
+pub fn parse_point(s: &str) -> Result<DVec3, String> {
+    let parts: Vec<Option<f64>> =
+        s.split(',').map(|t| t.trim().parse::<f64>().ok().filter(|v| v.is_finite())).collect();
+    match parts.as_slice() {
+        [Some(x), Some(y), Some(z)] => Ok(DVec3::new(*x, *y, *z)),
+        _ => Err(format!("`{s}` is not three finite comma-separated numbers like 0.2,1,-0.1")),
+    }
+}
+
+impl Options {
     /// Reads a scene file; relative paths in it are relative to the file.
     pub fn load(path: &Path) -> Result<Options, ParamError> {
         let origin = path.display().to_string();
@@ -125,174 +344,20 @@ impl Options {
         Ok(o)
     }
 
-    /// Reads options from a TOML table (a scene file, or the record in an EXR's metadata).
-    pub fn from_table(origin: &str, table: &toml::Table) -> Result<Options, ParamError> {
-        let mut s = Section::root(origin, table);
-        let int = |s: &mut Section, key: &'static str, hi: f64| -> Result<Option<u64>, ParamError> {
-            if !s.has(key) {
-                s.allow(key);
-                return Ok(None);
-            }
-            let x = s.f64(key, Bounds::closed(0.0, hi), None)?;
-            if x.fract() != 0.0 {
-                return Err(ParamError::new(origin, s.key(key), format!("{x} is not a whole number")));
-            }
-            Ok(Some(x as u64))
-        };
-        let num = |s: &mut Section, key: &'static str, b: Bounds| -> Result<Option<f64>, ParamError> {
-            if s.has(key) {
-                s.f64(key, b, None).map(Some)
-            } else {
-                s.allow(key);
-                Ok(None)
-            }
-        };
-        let mut o = Options {
-            mesh: s.string("mesh")?.map(PathBuf::from),
-            resolution: int(&mut s, "resolution", MAX_RESOLUTION as f64)?.map(|x| x as u32),
-            paint: s.string("paint")?,
-            uv: s.string("uv")?,
-            padding: int(&mut s, "padding", 256.0)?.map(|x| x as u32),
-            uv_set: int(&mut s, "uv_set", 31.0)?.map(|x| x as u32),
-            scale: num(&mut s, "scale", Bounds::positive(1e6))?,
-            gutter: int(&mut s, "gutter", 256.0)?.map(|x| x as u32),
-            seed: int(&mut s, "seed", 9.007_199_254_740_992e15)?,
-            model: s.string("model")?,
-            double_sided: s.bool("double_sided")?,
-            float: s.bool("float")?,
-            out: s.string("out")?.map(PathBuf::from),
-            layout: s.string("layout")?,
-            channels: if s.has("channels") {
-                Some(s.strings("channels")?)
-            } else {
-                s.allow("channels");
-                None
-            },
-            pair: s.bool("pair")?,
-            shard: s.string("shard")?,
-            flakes: s.string("flakes")?,
-            max_memory: s.string("max_memory")?,
-            threads: int(&mut s, "threads", 1024.0)?.map(|x| x as u32),
-            perf: s.bool("perf")?,
-            ..Options::default()
-        };
-        let mut light = s.section("light")?;
-        o.light_dir = vectors(&mut light, "dir")?;
-        o.light_set = light.string("set")?;
-        o.light_radius_deg = num(&mut light, "radius_deg", Bounds::closed(f64::MIN, f64::MAX))?;
-        o.light_pos = vectors(&mut light, "pos")?;
-        o.light_radius_m = num(&mut light, "radius_m", Bounds::closed(f64::MIN, f64::MAX))?;
-        light.finish()?;
-        let mut view = s.section("view")?;
-        o.view_dir = vectors(&mut view, "dir")?;
-        o.view_set = view.string("set")?;
-        o.camera = vectors(&mut view, "camera")?;
-        view.finish()?;
-        let mut acc = s.section("accuracy")?;
-        o.table_size = int(&mut acc, "table_size", 16_777_216.0)?.map(|x| x as u32);
-        o.bernoulli_threshold = num(&mut acc, "bernoulli_threshold", Bounds::closed(f64::MIN, f64::MAX))?;
-        o.normal_threshold = num(&mut acc, "normal_threshold", Bounds::closed(f64::MIN, f64::MAX))?;
-        o.depth_cutoff = num(&mut acc, "depth_cutoff", Bounds::closed(f64::MIN, f64::MAX))?;
-        o.normal_table_step = num(&mut acc, "normal_table_step", Bounds::closed(f64::MIN, f64::MAX))?;
-        acc.finish()?;
-        s.finish()?;
-        Ok(o)
-    }
-
-    /// The options as a scene-file table (only what is set), for the record in outputs.
-    pub fn to_table(&self) -> toml::Table {
-        let mut t = toml::Table::new();
-        let mut light = toml::Table::new();
-        let mut view = toml::Table::new();
-        let mut acc = toml::Table::new();
-        fn put<V: Into<toml::Value>>(t: &mut toml::Table, k: &str, v: Option<V>) {
-            if let Some(v) = v {
-                t.insert(k.into(), v.into());
-            }
-        }
-        let vecs = |v: &Option<Vec<DVec3>>| {
-            v.as_ref().map(|v| {
-                toml::Value::Array(
-                    v.iter().map(|d| toml::Value::Array(d.to_array().map(toml::Value::Float).to_vec())).collect(),
-                )
-            })
-        };
-        let path = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
-        put(&mut t, "mesh", path(&self.mesh));
-        put(&mut t, "resolution", self.resolution.map(i64::from));
-        put(&mut t, "paint", self.paint.clone());
-        put(&mut t, "uv", self.uv.clone());
-        put(&mut t, "padding", self.padding.map(i64::from));
-        put(&mut t, "uv_set", self.uv_set.map(i64::from));
-        put(&mut t, "scale", self.scale);
-        put(&mut t, "gutter", self.gutter.map(i64::from));
-        put(&mut t, "seed", self.seed.map(|s| s as i64));
-        put(&mut t, "model", self.model.clone());
-        put(&mut t, "double_sided", self.double_sided);
-        put(&mut t, "float", self.float);
-        put(&mut t, "out", path(&self.out));
-        put(&mut t, "layout", self.layout.clone());
-        put(
-            &mut t,
-            "channels",
-            self.channels.as_ref().map(|c| toml::Value::Array(c.iter().cloned().map(toml::Value::String).collect())),
-        );
-        put(&mut t, "pair", self.pair);
-        put(&mut t, "shard", self.shard.clone());
-        put(&mut t, "flakes", self.flakes.clone());
-        put(&mut t, "max_memory", self.max_memory.clone());
-        put(&mut t, "threads", self.threads.map(i64::from));
-        put(&mut t, "perf", self.perf);
-        put(&mut light, "dir", vecs(&self.light_dir));
-        put(&mut light, "set", self.light_set.clone());
-        put(&mut light, "radius_deg", self.light_radius_deg);
-        put(&mut light, "pos", vecs(&self.light_pos));
-        put(&mut light, "radius_m", self.light_radius_m);
-        put(&mut view, "dir", vecs(&self.view_dir));
-        put(&mut view, "set", self.view_set.clone());
-        put(&mut view, "camera", vecs(&self.camera));
-        put(&mut acc, "table_size", self.table_size.map(i64::from));
-        put(&mut acc, "bernoulli_threshold", self.bernoulli_threshold);
-        put(&mut acc, "normal_threshold", self.normal_threshold);
-        put(&mut acc, "depth_cutoff", self.depth_cutoff);
-        put(&mut acc, "normal_table_step", self.normal_table_step);
-        for (k, sub) in [("light", light), ("view", view), ("accuracy", acc)] {
-            if !sub.is_empty() {
-                t.insert(k.into(), toml::Value::Table(sub));
-            }
-        }
-        t
-    }
-
     /// Validates the options into a job, with the defaults for what is unset.
     pub fn build(&self) -> Result<BakeJob, ParamError> {
-        let resolution = self.resolution.unwrap_or(1024);
+        let resolution = self.resolution();
         Bounds::closed(1.0, MAX_RESOLUTION as f64).check("--resolution", "", resolution as f64)?;
-        let paint = paint::resolve(self.paint.as_deref().unwrap_or("silver"))?;
+        let paint = paint::resolve(&self.paint())?;
         if let Some(scale) = self.scale {
             Bounds::positive(1e6).check("--scale", "", scale)?;
         }
         if let Some(set) = self.uv_set {
             Bounds::closed(0.0, 31.0).check("--uv-set", "", set as f64)?;
         }
-        let uv = match self.uv.as_deref().unwrap_or("auto") {
-            "auto" => UvMode::Auto,
-            "existing" => UvMode::Existing,
-            "unwrap" => UvMode::Unwrap,
-            "xatlas" => UvMode::Xatlas,
-            other => return Err(choice("--uv", other, &["auto", "existing", "unwrap", "xatlas"])),
-        };
-        let depth_model = match self.model.as_deref().unwrap_or("masking") {
-            "masking" => DepthModel::Masking,
-            "no-masking" => DepthModel::NoMasking,
-            other => return Err(choice("--model", other, &["masking", "no-masking"])),
-        };
-        let layout = match self.layout.as_deref().unwrap_or("layers") {
-            "layers" => Layout::Layers,
-            "grid" => Layout::Grid,
-            "files" => Layout::Files,
-            other => return Err(choice("--layout", other, &["layers", "grid", "files"])),
-        };
+        let uv: UvMode = self.uv().parse().map_err(|e| ParamError::new("--uv", "", e))?;
+        let depth_model: DepthModel = self.model().parse().map_err(|e| ParamError::new("--model", "", e))?;
+        let layout: Layout = self.layout().parse().map_err(|e| ParamError::new("--layout", "", e))?;
         let channels = match &self.channels {
             None => ChannelSet::ALL,
             Some(list) => ChannelSet::parse(list)?,
@@ -306,17 +371,16 @@ impl Options {
                 Some(0) => Evaluation::Direct,
                 Some(n) => Evaluation::Table(n as usize),
             },
-            bernoulli_below: self.bernoulli_threshold.unwrap_or(defaults.bernoulli_below),
-            normal_above: self.normal_threshold.unwrap_or(defaults.normal_above),
-            depth_cutoff: self.depth_cutoff.unwrap_or(defaults.depth_cutoff),
-            normal_table_step: self.normal_table_step.unwrap_or(defaults.normal_table_step),
+            bernoulli_below: self.bernoulli_threshold(),
+            normal_above: self.normal_threshold(),
+            depth_cutoff: self.depth_cutoff(),
+            normal_table_step: self.normal_table_step(),
             ..defaults
         };
         settings.validate("--accuracy")?;
 
         let mut lights: Vec<Light> = Vec::new();
-        let radius =
-            AngularRadius::from_deg(self.light_radius_deg.unwrap_or(AngularRadius::SUN_DEG), "--light-radius-deg")?;
+        let radius = AngularRadius::from_deg(self.light_radius_deg(), "--light-radius-deg")?;
         let mut dirs = self.light_dir.clone().unwrap_or_default();
         if let Some(set) = &self.light_set {
             dirs.extend(direction_set(set, "--light-set")?);
@@ -325,7 +389,7 @@ impl Options {
             lights.push(Light::Directional { to_light: unit(d, "--light-dir (scene key light.dir)")?, radius });
         }
         if let Some(ps) = &self.light_pos {
-            let r = self.light_radius_m.unwrap_or(0.05);
+            let r = self.light_radius_m();
             if !(r > 0.0 && r.is_finite()) {
                 return Err(ParamError::new(
                     "--light-radius-m",
@@ -353,7 +417,7 @@ impl Options {
         if views.is_empty() {
             views.push(View::Distant(DVec3::from(DEFAULT_VIEW).normalize()));
         }
-        let layers = if self.pair.unwrap_or(false) {
+        let layers = if self.pair() {
             if lights.len() != views.len() {
                 return Err(ParamError::new(
                     "--pair",
@@ -383,39 +447,45 @@ impl Options {
             v
         };
         let shard = self.shard.as_deref().map(Shard::parse).transpose()?;
-        let flakes = match self.flakes.as_deref() {
+        let flakes = match &self.flakes {
             None if layers.len() > 1 => FlakeMode::Coherent,
             None => FlakeMode::Independent,
-            Some("coherent") => FlakeMode::Coherent,
-            Some("independent") => FlakeMode::Independent,
-            Some(other) => return Err(choice("--flakes", other, &["coherent", "independent"])),
+            Some(f) => f.parse().map_err(|e| ParamError::new("--flakes", "", e))?,
         };
         Ok(BakeJob {
-            mesh: self.mesh.clone().unwrap_or_else(|| DEFAULT_MESH.into()),
+            mesh: self.mesh(),
             resolution,
             uv,
-            padding: self.padding.unwrap_or(4),
+            padding: self.padding(),
             uv_set: self.uv_set,
-            scale_m: self.scale.unwrap_or(1.0) as f32,
-            gutter: self.gutter.unwrap_or(4),
+            scale_m: self.scale() as f32,
+            gutter: self.gutter(),
             paint,
             settings,
             layers,
-            seed: self.seed.unwrap_or(1),
-            double_sided: self.double_sided.unwrap_or(false),
-            half: !self.float.unwrap_or(false),
-            out: self.out.clone().unwrap_or_else(|| DEFAULT_OUT.into()),
+            seed: self.seed(),
+            double_sided: self.double_sided(),
+            half: !self.float(),
+            out: self.out(),
             layout,
             channels,
             shard,
             flakes,
             max_memory: match &self.max_memory {
-                None => crate::job::default_memory_limit(),
+                None => default_memory_limit(),
                 Some(m) => parse_bytes(m)?,
             },
             scene: self.to_table(),
         })
     }
+}
+
+/// Half of the physical memory (from /proc/meminfo), or 8 GiB where that cannot be read.
+fn default_memory_limit() -> u64 {
+    let total_kib = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+        m.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+    });
+    total_kib.map_or(8 << 30, |k| k * 1024 / 2)
 }
 
 /// `12G`, `800M`, `1.5T` or a plain number of bytes.
@@ -446,10 +516,6 @@ fn parse_bytes(s: &str) -> Result<u64, ParamError> {
 
 fn digits(n: usize) -> usize {
     n.saturating_sub(1).max(1).to_string().len().max(2)
-}
-
-fn choice(flag: &str, got: &str, allowed: &[&str]) -> ParamError {
-    ParamError::new(flag, "", format!("`{got}` is not one of: {}", allowed.join(", ")))
 }
 
 fn unit(d: DVec3, flag: &str) -> Result<DVec3, ParamError> {

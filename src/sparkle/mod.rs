@@ -36,14 +36,7 @@ pub enum DepthModel {
     NoMasking,
 }
 
-impl DepthModel {
-    pub fn name(self) -> &'static str {
-        match self {
-            DepthModel::Masking => "masking",
-            DepthModel::NoMasking => "no-masking",
-        }
-    }
-}
+crate::config::named_choices!(DepthModel { Masking = "masking", NoMasking = "no-masking" });
 
 /// Accuracy knobs of `docs/MODEL.md` section 8.
 #[derive(Debug, Clone, Copy, PartialEq)]

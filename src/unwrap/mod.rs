@@ -26,6 +26,8 @@ pub enum UvMode {
     Xatlas,
 }
 
+crate::config::named_choices!(UvMode { Auto = "auto", Existing = "existing", Unwrap = "unwrap", Xatlas = "xatlas" });
+
 /// A mesh with atlas UVs in [0, 1] (glTF convention: v = 0 is the top row of the image).
 #[derive(Debug, Clone)]
 pub struct UvMesh {
