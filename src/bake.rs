@@ -7,9 +7,9 @@ use rayon::prelude::*;
 
 use crate::raster::{Texel, TexelSet};
 use crate::samples::{HALF_MAX, Samples};
-use crate::sparkle::random::{cell_key, key_uniform, tag_key};
+use crate::sparkle::random;
 use crate::sparkle::{
-    AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp, stream_key,
+    AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp,
 };
 
 /// The light of one layer.
@@ -110,8 +110,8 @@ pub struct Draw {
 /// Texels per batch of the table's lookup steps (see `NormalTable::coordinates`).
 const BATCH: usize = 32;
 
-/// Rows of the atlas per parallel work item.
-const BAND_ROWS: usize = 8;
+/// Rows of the atlas per parallel work item of a band.
+const RUN_ROWS: usize = 8;
 
 /// Single-float planes of the mean quantities, reused from band to band and layer to layer
 /// (cleared each time: only texel and gutter pixels are written).
@@ -157,7 +157,10 @@ pub fn bake_layer(
 }
 
 /// Bakes one layer into pixel planes of the quantities asked for, covering the rows of `set`
-/// (a band or the whole atlas); nothing is computed for the other quantities.
+/// (a band or the whole atlas); nothing is computed for the other quantities. In steps: the
+/// cells, in parallel by runs of rows ([`Band::bake_runs`]); their few sparkle values gathered
+/// into zeroed planes ([`Band::gather`]); the gutter ([`Band::fill_gutter`]); the planes in the
+/// output's type ([`Band::finish`]).
 pub fn bake_band(
     model: &Model,
     set: &TexelSet,
@@ -166,165 +169,21 @@ pub fn bake_band(
     draw: &Draw,
     scratch: &mut Scratch,
 ) -> LayerMaps {
-    let w = set.width as usize;
-    let offset = set.rows.start as usize * w;
-    let size = set.rows.len() * w;
-    let want_sparkles = quantities.iter().any(|q| !q.is_mean());
-    let want_mean = quantities.iter().any(|q| q.is_mean());
+    let band = Band::new(model, set, setup, quantities, draw);
     // The means have a value at every texel: they are baked into single-float planes and
     // converted at the end, vectorised. R, G, B and N are zero but where a texel sparkles: their
     // few values are gathered and written into zeroed planes of the output's type.
-    let slots: Vec<Slot> = quantities
-        .iter()
-        .scan((0, 0), |(dense, sparse), q| {
-            let slot = if q.is_mean() { Slot::Dense(*dense) } else { Slot::Sparse(*sparse) };
-            *(if q.is_mean() { dense } else { sparse }) += 1;
-            Some(slot)
-        })
-        .collect();
-    let dense_count = quantities.iter().filter(|q| q.is_mean()).count();
-    if scratch.0.len() != dense_count || scratch.0.first().is_some_and(|p| p.len() != size) {
-        scratch.0 = (0..dense_count).map(|_| vec![0.0f32; size]).collect();
+    let dense = band.slots.dense;
+    if scratch.0.len() != dense || scratch.0.first().is_some_and(|p| p.len() != band.size) {
+        scratch.0 = (0..dense).map(|_| vec![0.0f32; band.size]).collect();
     } else {
         scratch.0.iter_mut().for_each(|p| p.fill(0.0));
     }
     let planes = &mut scratch.0;
-    let (layer, layer_index, table) = (&setup.layer, setup.index, setup.table.as_ref());
-    let layer_key = tag_key(draw.seed, layer_index);
-    // Texels are sorted by pixel, so a band of rows owns a contiguous run of texels and a
-    // disjoint slice of every plane: bands bake in parallel without sharing anything.
-    let band = BAND_ROWS * w;
-    let mut bands: Vec<Vec<&mut [f32]>> = (0..size.div_ceil(band)).map(|_| Vec::new()).collect();
-    for plane in planes.iter_mut() {
-        for (b, chunk) in plane.chunks_mut(band).enumerate() {
-            bands[b].push(chunk);
-        }
-    }
-    let cells = set.cells();
-    // The dense planes of the mean quantities, and which channel each holds.
-    let mean_slots: Vec<(usize, usize)> = quantities
-        .iter()
-        .zip(&slots)
-        .filter_map(|(q, slot)| match slot {
-            Slot::Dense(j) => Some((*j, *q as usize - 4)),
-            Slot::Sparse(_) => None,
-        })
-        .collect();
-    let results = bands
-        .into_par_iter()
-        .enumerate()
-        .map(|(b, mut slices)| {
-            let (lo, hi) = ((offset + b * band) as u32, (offset + (b + 1) * band) as u32);
-            let first = cells.partition_point(|t| t.pixel < lo);
-            let last = cells.partition_point(|t| t.pixel < hi);
-            let mut stats = BandStats::default();
-            let mut sparse: Vec<(u32, u8, f32)> = Vec::new();
-            let mut memo = Memo::default();
-            // Texels in batches, each step a loop of independent work: where each falls in the
-            // table, what the table holds there, and the exponential of its logarithm.
-            let (mut grid, mut looks, mut reference) = ([None; BATCH], [None; BATCH], [0.0f32; BATCH]);
-            for (start, batch) in (first..last).step_by(BATCH).zip(cells[first..last].chunks(BATCH)) {
-                if let Some(tb) = table {
-                    for (k, (g, t)) in grid.iter_mut().zip(batch).enumerate() {
-                        *g = (!on_flat_run(cells, start + k, w)).then(|| tb.coordinates(t.normal)).flatten();
-                    }
-                    for (look, g) in looks.iter_mut().zip(&grid[..batch.len()]) {
-                        *look = g.and_then(|g| tb.at(model, g));
-                    }
-                    for (r, look) in reference.iter_mut().zip(&looks) {
-                        *r = exp(look.map_or(f32::NEG_INFINITY, |l| l.ln_reference));
-                    }
-                }
-                for (k, t) in batch.iter().enumerate() {
-                    let at = (t.pixel - lo) as usize;
-                    // Set only under a table (and only for this batch's texels).
-                    let look = looks[k].map(|l| (l, l.mean_from(reference[k])));
-                    let dark = look.and_then(|look| dark(model, t, look, layer_key, want_sparkles));
-                    if let Some((mean, expected)) = dark {
-                        stats.max_expected = stats.max_expected.max(expected);
-                        for &(j, c) in &mean_slots {
-                            stats.clamped += u64::from(draw.half && mean[c] > HALF_MAX);
-                            slices[j][at] = mean[c];
-                        }
-                        continue;
-                    }
-                    let value = texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut memo);
-                    let Some((v, expected, clt)) = value else { continue }; // the planes start at zero
-                    stats.central += u64::from(clt);
-                    stats.sparkles += v[3] as f64;
-                    stats.max_expected = stats.max_expected.max(expected);
-                    for (slot, q) in slots.iter().zip(quantities) {
-                        let x = v[*q as usize];
-                        stats.clamped += u64::from(draw.half && x > HALF_MAX);
-                        match *slot {
-                            Slot::Dense(j) => slices[j][at] = x,
-                            Slot::Sparse(j) if x != 0.0 => sparse.push((t.pixel - offset as u32, j as u8, x)),
-                            Slot::Sparse(_) => {}
-                        }
-                    }
-                }
-            }
-            (stats, sparse)
-        })
-        .collect::<Vec<_>>();
-    let mut sparse: Vec<Samples> =
-        (0..quantities.len() - dense_count).map(|_| Samples::zeros(size, draw.half)).collect();
-    for (_, writes) in &results {
-        for &(at, j, x) in writes {
-            sparse[j as usize].set(at as usize, x);
-        }
-    }
-    // Gutter pixels repeat their cell; a cell outside the band's rows is evaluated again (its
-    // stream is keyed by its pixel, so it draws the same).
-    for &(pix, src) in &set.gutter {
-        let at = pix as usize - offset;
-        let t = &set.texels[src as usize];
-        if set.core.contains(&(src as usize)) {
-            let from = t.pixel as usize - offset;
-            for plane in planes.iter_mut() {
-                plane[at] = plane[from];
-            }
-            for plane in sparse.iter_mut() {
-                let x = plane.get(from);
-                if x != 0.0 {
-                    plane.set(at, x);
-                }
-            }
-        } else {
-            let table = table.filter(|_| !on_flat_run(&set.texels, src as usize, w));
-            let look = table.and_then(|tb| tb.lookup(model, t.normal)).map(|l| (l, l.mean()));
-            let v = match look.and_then(|look| dark(model, t, look, layer_key, want_sparkles)) {
-                Some((mean, _)) => [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],
-                None => texel(model, t, layer, layer_index, draw, want_sparkles, want_mean, &mut Memo::default())
-                    .map_or([0.0; 7], |v| v.0),
-            };
-            for (slot, q) in slots.iter().zip(quantities) {
-                match *slot {
-                    Slot::Dense(j) => planes[j][at] = v[*q as usize],
-                    Slot::Sparse(j) => sparse[j].set(at, v[*q as usize]),
-                }
-            }
-        }
-    }
-    let mut sparse = sparse.into_iter();
-    let planes = quantities
-        .iter()
-        .zip(&slots)
-        .map(|(q, slot)| {
-            let values = match *slot {
-                Slot::Dense(j) => Samples::from_f32(&planes[j], draw.half),
-                Slot::Sparse(_) => sparse.next().expect("one plane per sparse quantity"),
-            };
-            (*q, values)
-        })
-        .collect();
-    LayerMaps {
-        planes,
-        sparkles: results.iter().map(|r| r.0.sparkles).sum(),
-        max_expected: results.iter().map(|r| r.0.max_expected).fold(0.0, f64::max),
-        clamped: results.iter().map(|r| r.0.clamped).sum(),
-        central_limit: results.iter().map(|r| r.0.central).sum(),
-    }
+    let runs = band.bake_runs(planes);
+    let mut sparse = band.gather(&runs);
+    band.fill_gutter(planes, &mut sparse);
+    band.finish(planes, sparse, &runs)
 }
 
 /// Where a quantity is baked: the `j`-th single-float plane, or the `j`-th plane of few values.
@@ -334,13 +193,289 @@ enum Slot {
     Sparse(usize),
 }
 
-/// What a piece of a band counts as it bakes.
+/// The slot of each quantity asked for, in their order.
+struct Slots {
+    of: Vec<Slot>,
+    /// How many dense planes (the means).
+    dense: usize,
+    /// The dense planes of the mean quantities, and which channel each holds.
+    means: Vec<(usize, usize)>,
+}
+
+impl Slots {
+    fn new(quantities: &[Quantity]) -> Self {
+        let of: Vec<Slot> = quantities
+            .iter()
+            .scan((0, 0), |(dense, sparse), q| {
+                let slot = if q.is_mean() { Slot::Dense(*dense) } else { Slot::Sparse(*sparse) };
+                *(if q.is_mean() { dense } else { sparse }) += 1;
+                Some(slot)
+            })
+            .collect();
+        let means = quantities
+            .iter()
+            .zip(&of)
+            .filter_map(|(q, slot)| match slot {
+                Slot::Dense(j) => Some((*j, *q as usize - 4)),
+                Slot::Sparse(_) => None,
+            })
+            .collect();
+        Slots { dense: quantities.iter().filter(|q| q.is_mean()).count(), of, means }
+    }
+}
+
+/// What a run of rows counts as it bakes, and its sparkle values as (pixel in the band, sparse
+/// plane, value).
 #[derive(Debug, Default)]
-struct BandStats {
+struct Run {
     sparkles: f64,
     max_expected: f64,
     clamped: u64,
     central: u64,
+    sparse: Vec<(u32, u8, f32)>,
+}
+
+/// What one texel of a layer is.
+enum Value {
+    /// The layer's table says it certainly draws no sparkle: its interpolated mean and `<N>`.
+    Dark { mean: [f32; 3], expected: f64 },
+    /// Evaluated exactly: the values in `Quantity` order, `<N>`, and whether it was drawn from
+    /// the central limit.
+    Exact([f32; 7], f64, bool),
+    /// It cannot sparkle and has no mean (light and view on opposite sides, inside a lamp...).
+    Nothing,
+}
+
+/// One layer over one band of rows: what every step of [`bake_band`] shares.
+struct Band<'a> {
+    model: &'a Model,
+    set: &'a TexelSet,
+    setup: &'a LayerSetup,
+    quantities: &'a [Quantity],
+    draw: &'a Draw,
+    slots: Slots,
+    /// The layer's key: seed → layer key → pixel key ([`pixel_key`]) names every texel's stream.
+    layer_key: u64,
+    width: usize,
+    /// The band's first pixel, and its pixel count.
+    offset: usize,
+    size: usize,
+    want_sparkles: bool,
+    want_mean: bool,
+}
+
+impl<'a> Band<'a> {
+    fn new(
+        model: &'a Model,
+        set: &'a TexelSet,
+        setup: &'a LayerSetup,
+        quantities: &'a [Quantity],
+        draw: &'a Draw,
+    ) -> Self {
+        let width = set.width as usize;
+        Band {
+            model,
+            set,
+            setup,
+            quantities,
+            draw,
+            slots: Slots::new(quantities),
+            layer_key: random::layer_key(draw.seed, setup.index),
+            width,
+            offset: set.rows.start as usize * width,
+            size: set.rows.len() * width,
+            want_sparkles: quantities.iter().any(|q| !q.is_mean()),
+            want_mean: quantities.iter().any(|q| q.is_mean()),
+        }
+    }
+
+    /// Bakes every cell into the dense `planes` and the runs' sparse lists. Texels are sorted by
+    /// pixel, so a run of rows owns a contiguous run of texels and a disjoint slice of every
+    /// plane: runs bake in parallel without sharing anything.
+    fn bake_runs(&self, planes: &mut [Vec<f32>]) -> Vec<Run> {
+        let run = RUN_ROWS * self.width;
+        let mut runs: Vec<Vec<&mut [f32]>> = (0..self.size.div_ceil(run)).map(|_| Vec::new()).collect();
+        for plane in planes.iter_mut() {
+            for (b, chunk) in plane.chunks_mut(run).enumerate() {
+                runs[b].push(chunk);
+            }
+        }
+        runs.into_par_iter()
+            .enumerate()
+            .map(|(b, slices)| {
+                let (lo, hi) = ((self.offset + b * run) as u32, (self.offset + (b + 1) * run) as u32);
+                self.bake_run(lo..hi, slices)
+            })
+            .collect()
+    }
+
+    /// The cells of pixels `pixels`, into `slices` (the run's part of each dense plane).
+    fn bake_run(&self, pixels: std::ops::Range<u32>, mut slices: Vec<&mut [f32]>) -> Run {
+        let cells = self.set.cells();
+        let first = cells.partition_point(|t| t.pixel < pixels.start);
+        let last = cells.partition_point(|t| t.pixel < pixels.end);
+        let (half, offset) = (self.draw.half, self.offset as u32);
+        let mut out = Run::default();
+        let mut memo = Memo::default();
+        let (mut grid, mut looks, mut reference) = ([None; BATCH], [None; BATCH], [0.0f32; BATCH]);
+        for (start, batch) in (first..last).step_by(BATCH).zip(cells[first..last].chunks(BATCH)) {
+            self.look_up(start, batch, &mut grid, &mut looks, &mut reference);
+            for (k, t) in batch.iter().enumerate() {
+                let at = (t.pixel - pixels.start) as usize;
+                // Set only under a table (and only for this batch's texels).
+                let look = looks[k].map(|l| (l, l.mean_from(reference[k])));
+                match self.value(t, look, &mut memo) {
+                    Value::Dark { mean, expected } => {
+                        out.max_expected = out.max_expected.max(expected);
+                        for &(j, c) in &self.slots.means {
+                            out.clamped += u64::from(half && mean[c] > HALF_MAX);
+                            slices[j][at] = mean[c];
+                        }
+                    }
+                    Value::Exact(v, expected, clt) => {
+                        out.central += u64::from(clt);
+                        out.sparkles += v[3] as f64;
+                        out.max_expected = out.max_expected.max(expected);
+                        for (slot, q) in self.slots.of.iter().zip(self.quantities) {
+                            let x = v[*q as usize];
+                            out.clamped += u64::from(half && x > HALF_MAX);
+                            match *slot {
+                                Slot::Dense(j) => slices[j][at] = x,
+                                Slot::Sparse(j) if x != 0.0 => out.sparse.push((t.pixel - offset, j as u8, x)),
+                                Slot::Sparse(_) => {}
+                            }
+                        }
+                    }
+                    Value::Nothing => {} // the planes start at zero
+                }
+            }
+        }
+        out
+    }
+
+    /// For a batch of texels under the layer's table, each step a loop of independent work: where
+    /// each falls in the table, what the table holds there, and the exponential of its logarithm.
+    #[inline(always)]
+    fn look_up(
+        &self,
+        start: usize,
+        batch: &[Texel],
+        grid: &mut [Option<(f32, f32)>; BATCH],
+        looks: &mut [Option<Interpolated>; BATCH],
+        reference: &mut [f32; BATCH],
+    ) {
+        let Some(tb) = self.setup.table.as_ref() else { return };
+        let cells = self.set.cells();
+        for (k, (g, t)) in grid.iter_mut().zip(batch).enumerate() {
+            *g = (!on_flat_run(cells, start + k, self.width)).then(|| tb.coordinates(t.normal)).flatten();
+        }
+        for (look, g) in looks.iter_mut().zip(&grid[..batch.len()]) {
+            *look = g.and_then(|g| tb.at(self.model, g));
+        }
+        for (r, look) in reference.iter_mut().zip(looks.iter()) {
+            *r = exp(look.map_or(f32::NEG_INFINITY, |l| l.ln_reference));
+        }
+    }
+
+    /// One texel: dark by the table, or evaluated exactly. `look` is what the table holds at its
+    /// normal, with its mean. The dark test comes before the memo, so that a texel's values
+    /// never depend on which texel came before it.
+    #[inline(always)]
+    fn value(&self, t: &Texel, look: Option<(Interpolated, [f32; 3])>, memo: &mut Memo) -> Value {
+        if let Some((look, mean)) = look {
+            // The table's `<N>`, doubled, stands as the bound (see `sparkle::NormalTable`).
+            let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
+            let pixel = random::pixel_key(self.layer_key, t.pixel as u64);
+            if !self.want_sparkles || self.model.certainly_none(2.0 * expected, pixel) {
+                return Value::Dark { mean, expected };
+            }
+        }
+        match texel(
+            self.model,
+            t,
+            &self.setup.layer,
+            self.layer_key,
+            self.draw,
+            self.want_sparkles,
+            self.want_mean,
+            memo,
+        ) {
+            Some((v, expected, clt)) => Value::Exact(v, expected, clt),
+            None => Value::Nothing,
+        }
+    }
+
+    /// The sparse planes, zeroed, with the runs' sparkle values written in.
+    fn gather(&self, runs: &[Run]) -> Vec<Samples> {
+        let mut sparse: Vec<Samples> =
+            (0..self.quantities.len() - self.slots.dense).map(|_| Samples::zeros(self.size, self.draw.half)).collect();
+        for run in runs {
+            for &(at, j, x) in &run.sparse {
+                sparse[j as usize].set(at as usize, x);
+            }
+        }
+        sparse
+    }
+
+    /// Gutter pixels repeat their cell; a cell outside the band's rows is evaluated again (its
+    /// stream is keyed by its pixel, so it draws the same).
+    fn fill_gutter(&self, planes: &mut [Vec<f32>], sparse: &mut [Samples]) {
+        let (set, offset) = (self.set, self.offset);
+        for &(pix, src) in &set.gutter {
+            let at = pix as usize - offset;
+            let t = &set.texels[src as usize];
+            if set.core.contains(&(src as usize)) {
+                let from = t.pixel as usize - offset;
+                for plane in planes.iter_mut() {
+                    plane[at] = plane[from];
+                }
+                for plane in sparse.iter_mut() {
+                    let x = plane.get(from);
+                    if x != 0.0 {
+                        plane.set(at, x);
+                    }
+                }
+                continue;
+            }
+            let table = self.setup.table.as_ref().filter(|_| !on_flat_run(&set.texels, src as usize, self.width));
+            let look = table.and_then(|tb| tb.lookup(self.model, t.normal)).map(|l| (l, l.mean()));
+            let v = match self.value(t, look, &mut Memo::default()) {
+                Value::Dark { mean, .. } => [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],
+                Value::Exact(v, ..) => v,
+                Value::Nothing => [0.0; 7],
+            };
+            for (slot, q) in self.slots.of.iter().zip(self.quantities) {
+                match *slot {
+                    Slot::Dense(j) => planes[j][at] = v[*q as usize],
+                    Slot::Sparse(j) => sparse[j].set(at, v[*q as usize]),
+                }
+            }
+        }
+    }
+
+    /// The planes in the output's type, in the order asked, and the layer's statistics.
+    fn finish(&self, planes: &[Vec<f32>], sparse: Vec<Samples>, runs: &[Run]) -> LayerMaps {
+        let mut sparse = sparse.into_iter();
+        let planes = self
+            .quantities
+            .iter()
+            .zip(&self.slots.of)
+            .map(|(q, slot)| {
+                let values = match *slot {
+                    Slot::Dense(j) => Samples::from_f32(&planes[j], self.draw.half),
+                    Slot::Sparse(_) => sparse.next().expect("one plane per sparse quantity"),
+                };
+                (*q, values)
+            })
+            .collect();
+        LayerMaps {
+            planes,
+            sparkles: runs.iter().map(|r| r.sparkles).sum(),
+            max_expected: runs.iter().map(|r| r.max_expected).fold(0.0, f64::max),
+            clamped: runs.iter().map(|r| r.clamped).sum(),
+            central_limit: runs.iter().map(|r| r.central).sum(),
+        }
+    }
 }
 
 /// Whether texel `i` shares its normal with the texel beside it in its row: it lies on a flat
@@ -367,41 +502,9 @@ struct Memo {
     plan: CoherentPlan,
 }
 
-/// For a texel under the layer's table that certainly draws nothing (its hashed uniform `u`
-/// is at least twice the interpolated `<N>`: see `sparkle::NormalTable`), its interpolated mean
-/// per channel and `<N>`; `None` when it must be evaluated exactly. `look` is what the table
-/// holds at its normal, with its mean; `layer_key` is the layer's [`tag_key`], so that the
-/// texel's key is one mix away. Decided before the memo, so that a texel's values never depend
-/// on which texel came before it.
-#[inline(always)]
-fn dark(
-    model: &Model,
-    t: &Texel,
-    (look, mean): (Interpolated, [f32; 3]),
-    layer_key: u64,
-    want_sparkles: bool,
-) -> Option<([f32; 3], f64)> {
-    let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
-    let none = !want_sparkles
-        || (2.0 * expected < model.settings.bernoulli_below
-            && key_uniform(cell_key(layer_key, t.pixel as u64)) >= 2.0 * expected);
-    none.then_some((mean, expected))
-}
-
-/// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
-/// central limit; `None` when it cannot sparkle.
-#[inline]
-#[allow(clippy::too_many_arguments)]
-fn texel(
-    model: &Model,
-    t: &Texel,
-    layer: &Layer,
-    layer_index: u64,
-    draw: &Draw,
-    want_sparkles: bool,
-    want_mean: bool,
-    memo: &mut Memo,
-) -> Option<([f32; 7], f64, bool)> {
+/// The cell of texel `t` under `layer`, and the factor its values take from a lamp's
+/// inverse-square fall-off (1 for a distant light); `None` inside a lamp.
+pub fn geometry(t: &Texel, layer: &Layer, double_sided: bool) -> Option<(CellGeometry, f64)> {
     let p = t.position.as_dvec3();
     let (to_light, light_radius, scale) = match layer.light {
         Light::Directional { to_light, radius } => (to_light, radius.rad(), 1.0),
@@ -418,14 +521,38 @@ fn texel(
         View::Distant(v) => v,
         View::Camera(c) => (c - p).normalize_or_zero(),
     };
-    let area_m2 = t.area_m2 as f64;
-    let (seed, key) = (draw.seed, t.pixel as u64);
+    let g = CellGeometry {
+        normal: t.normal.as_dvec3(),
+        to_light,
+        to_view,
+        light_radius,
+        area_m2: t.area_m2 as f64,
+        double_sided,
+    };
+    Some((g, scale))
+}
+
+/// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
+/// central limit; `None` when it cannot sparkle.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn texel(
+    model: &Model,
+    t: &Texel,
+    layer: &Layer,
+    layer_key: u64,
+    draw: &Draw,
+    want_sparkles: bool,
+    want_mean: bool,
+    memo: &mut Memo,
+) -> Option<([f32; 7], f64, bool)> {
+    let (g, scale) = geometry(t, layer, draw.double_sided)?;
+    let area_m2 = g.area_m2;
+    let (seed, pixel) = (draw.seed, t.pixel as u64);
     // Under a distant light and viewer a cell's expectation is a pure function of its normal
     // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
     let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
-    let normal = t.normal.as_dvec3();
     if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
-        let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2, double_sided: draw.double_sided };
         let evaluated = match draw.flakes {
             Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
             _ => model.cell(&g).map(|c| (c, None)),
@@ -447,13 +574,13 @@ fn texel(
     if want_sparkles {
         let s = match (draw.flakes, cone) {
             (Flakes::Coherent(_), Some(cone)) => {
-                let (s, normal) = model.sample_planned(&cell, &cone, &memo.plan, seed, layer_index, key);
+                let (s, normal) = model.sample_planned(&cell, &cone, &memo.plan, seed, layer_key, pixel);
                 clt = normal;
                 s
             }
             _ => {
                 clt = cell.expected_count > model.settings.normal_above;
-                model.sample(&cell, stream_key(seed, layer_index, key))
+                model.sample(&cell, random::pixel_key(layer_key, pixel))
             }
         };
         for c in 0..3 {

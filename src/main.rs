@@ -87,6 +87,18 @@ struct BakeArgs {
     /// No progress bar (it is drawn only on a terminal, for bakes of more than a second).
     #[arg(long)]
     quiet: bool,
+    /// Bake only pixel X,Y of every layer, on the bake's own code path, and print its cell:
+    /// geometry, <N>, the sparkles drawn and the mean. Writes nothing.
+    #[arg(long, value_parser = parse_pixel)]
+    debug_texel: Option<(u32, u32)>,
+}
+
+/// Parses `X,Y` into a pixel.
+fn parse_pixel(s: &str) -> Result<(u32, u32), String> {
+    match s.split_once(',').map(|(x, y)| (x.trim().parse(), y.trim().parse())) {
+        Some((Ok(x), Ok(y))) => Ok((x, y)),
+        _ => Err(format!("`{s}` is not a pixel X,Y of two whole numbers, like 10,20")),
+    }
 }
 
 #[derive(Args)]
@@ -149,6 +161,12 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
     };
     let job = options.build()?;
     set_threads(options.threads.map(|t| t as usize))?;
+    if let Some((x, y)) = args.debug_texel {
+        let report = job::debug_texel(&job, x, y)?;
+        // A closed pipe (`| head`) ends the output, not the program with a panic.
+        let _ = std::io::Write::write_all(&mut std::io::stdout(), report.to_string().as_bytes());
+        return Ok(());
+    }
     let perf = options.perf();
     let mut bar = sparklebake::progress::Reporter::stderr(args.quiet);
     let mut progress = |p: job::Progress| match p {

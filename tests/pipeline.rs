@@ -406,3 +406,49 @@ fn bands_bake_the_same_values_as_the_whole_atlas() {
         }
     }
 }
+
+/// `--debug-texel` bakes on the bake's own path: what it prints as written is, to the bit, what
+/// the bake writes at that pixel, in every layer and mode (a cell, a gutter pixel, the normal
+/// table's texels, coherent flakes across an array).
+#[test]
+fn debug_texel_prints_what_the_bake_writes() {
+    use sparklebake::output::read_exr;
+    let dir = scratch("debug-texel");
+    let cases: [&[&str]; 2] = [
+        &["--mesh", "meshes/sphere.glb", "--resolution", "48"],
+        &["--mesh", "meshes/panel.glb", "--resolution", "48", "--light-set", "ring:40:3", "--layout", "files"],
+    ];
+    for (k, args) in cases.iter().enumerate() {
+        let out = dir.join(format!("b{k}.exr"));
+        run_ok(bin().arg("bake").args(*args).arg("--out").arg(&out));
+        let mut checked = 0;
+        for (x, y) in [(24, 24), (1, 1), (10, 30), (40, 7), (3, 44)] {
+            let o = bin().arg("bake").args(*args).arg("--debug-texel").arg(format!("{x},{y}")).output().unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            let text = String::from_utf8_lossy(&o.stdout).into_owned();
+            let layers: Vec<&str> = text.split("\nlayer ").skip(1).collect();
+            for layer in layers {
+                let name = layer.lines().next().unwrap();
+                let file =
+                    if args.contains(&"files") { out.with_file_name(format!("b{k}.{name}.exr")) } else { out.clone() };
+                let img = read_exr(&file).unwrap();
+                let written = layer.lines().find_map(|l| l.trim().strip_prefix("written")).unwrap();
+                for pair in written.split_whitespace() {
+                    let (q, v) = pair.split_once('=').unwrap();
+                    let got = img.channel(q).unwrap()[(y * img.width + x) as usize];
+                    assert_eq!(
+                        v.parse::<f32>().unwrap().to_bits(),
+                        got.to_bits(),
+                        "{args:?} {x},{y} {name} {q}: {text}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked >= 5 * 7, "{args:?}: only {checked} values compared");
+    }
+    let o = bin().args(["bake", "--resolution", "48", "--debug-texel", "48,0"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("outside the 48x48 atlas"));
+    std::fs::remove_dir_all(&dir).ok();
+}

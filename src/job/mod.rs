@@ -16,6 +16,7 @@ use pass::{PASS_ROWS, pass};
 use prepare::prepare;
 use shard::shard_part;
 
+mod debug;
 mod finish;
 mod layout;
 mod pass;
@@ -23,6 +24,7 @@ mod prepare;
 mod shard;
 mod summary;
 
+pub use debug::{LayerReport, TexelReport, debug_texel};
 pub use layout::{layer_file, sibling};
 pub use shard::merge;
 pub use summary::{BakeError, LayerStats, Summary, UvReport};

@@ -183,7 +183,7 @@ pub(super) fn pass(
         }
     }
     check_cells(job, prepared, summary, area_m2, overlapping)?;
-    summary.uv = UvReport::new(prepared, summary.texels, job.resolution);
+    summary.uv = UvReport::new(&prepared.uv_mesh, &prepared.uv_reason, summary.texels, job.resolution);
     // The three stages run fused on every thread: their wall time is split in proportion to
     // the CPU time each took.
     let wall = started.elapsed().as_secs_f64();

@@ -4,13 +4,11 @@
 use std::fmt;
 use std::path::PathBuf;
 
-use crate::bake::{self};
+use crate::bake;
 use crate::config::ParamError;
 use crate::mesh::MeshError;
 use crate::output::WriteError;
 use crate::unwrap::{self, UnwrapError};
-
-use super::prepare::Prepared;
 
 /// Statistics of one layer, as the sidecar reports them.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -99,12 +97,12 @@ pub struct UvReport {
 }
 
 impl UvReport {
-    pub(super) fn new(prepared: &Prepared, texels: usize, resolution: u32) -> Self {
-        let m = &prepared.uv_mesh;
+    /// For the atlas `m`, chosen for `reason`, of which `texels` of `resolution`² are cells.
+    pub(super) fn new(m: &unwrap::UvMesh, reason: &str, texels: usize, resolution: u32) -> Self {
         UvReport {
             source: m.source.name(),
             set: m.source.set(),
-            reason: prepared.uv_reason.clone(),
+            reason: reason.to_string(),
             charts: m.source.charts().unwrap_or_else(|| unwrap::islands(m)),
             utilization: texels as f64 / (resolution as f64).powi(2),
             density_spread: unwrap::density_spread(m),

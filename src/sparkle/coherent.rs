@@ -13,7 +13,9 @@ use std::f64::consts::PI;
 
 use glam::{DVec2, DVec3};
 
-use super::random::{POISSON_INVERSION_BELOW, key_uniform, mix64, poisson_inversion, seeded_stream_key, stream_key};
+use super::random::{
+    POISSON_INVERSION_BELOW, key_uniform, mix64, pixel_key, poisson_inversion, seeded_stream_key, stream_key,
+};
 use super::{Cell, CellGeometry, CellRng, DepthModel, Model, Sample, schlick};
 
 /// The grid over flake normals: square cells of side `cell` in the equal-area projection
@@ -87,7 +89,7 @@ impl Model {
     ) -> (Sample, bool) {
         let mut plan = CoherentPlan::default();
         self.plan_coherent(cell, cone, grid, area_m2, &mut plan);
-        self.sample_planned(cell, cone, &plan, seed, layer, texel)
+        self.sample_planned(cell, cone, &plan, seed, super::random::layer_key(seed, layer), texel)
     }
 
     /// The grid cells a cone touches and their flake counts' means: a function of the cell's
@@ -141,18 +143,19 @@ impl Model {
         }
     }
 
-    /// [`Model::sample_coherent`] with the grid cells planned.
+    /// [`Model::sample_coherent`] with the grid cells planned; `layer_key` is the layer's
+    /// [`super::random::layer_key`], for the central-limit fallback.
     pub fn sample_planned(
         &self,
         cell: &Cell,
         cone: &Cone,
         plan: &CoherentPlan,
         seed: u64,
-        layer: u64,
-        texel: u64,
+        layer_key: u64,
+        pixel: u64,
     ) -> (Sample, bool) {
         if cell.expected_count > self.settings.normal_above {
-            return (self.sample_normal(cell, &mut CellRng::new(seed, layer, texel)), true);
+            return (self.sample_normal(cell, &mut CellRng::from_key(pixel_key(layer_key, pixel))), true);
         }
         let (h, half) = (plan.h, cone.half);
         let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
@@ -160,7 +163,7 @@ impl Model {
         let mut l = [0.0; 3];
         let mut count = 0u64;
         for &PlannedCell { tag, x0, y0, bound, mu } in &plan.cells {
-            let key = seeded_stream_key(seed_hash, tag, texel);
+            let key = seeded_stream_key(seed_hash, tag, pixel);
             // The count comes from a uniform hashed from the key: an empty grid cell, the
             // usual case, costs no generator.
             let n = if mu < POISSON_INVERSION_BELOW {

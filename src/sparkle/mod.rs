@@ -358,8 +358,18 @@ impl Model {
         Some((cell, r))
     }
 
+    /// Whether a cell whose `<N>` is at most `bound` certainly draws no sparkle from the stream
+    /// `key`. It shares its uniform with [`Model::sample`]: the first draw of a stream is
+    /// `key_uniform(key)`, and below the Bernoulli threshold a cell sparkles only when that
+    /// uniform is below `<N>`. So this decides without evaluating the cell, and decides as the
+    /// draw would, for any `bound` that truly bounds `<N>`.
+    #[inline(always)]
+    pub fn certainly_none(&self, bound: f64, key: u64) -> bool {
+        bound < self.settings.bernoulli_below && random::key_uniform(key) >= bound
+    }
+
     /// Draws the sparkles of `cell` (`docs/MODEL.md` section 5) from the stream `key`, made by
-    /// [`stream_key`] from (seed, layer, cell).
+    /// [`stream_key`] from (seed, layer, pixel).
     #[inline]
     pub fn sample(&self, cell: &Cell, key: u64) -> Sample {
         let mean_n = cell.expected_count;

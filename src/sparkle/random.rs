@@ -26,20 +26,21 @@ pub fn stream_key(seed: u64, tag: u64, cell: u64) -> u64 {
 /// [`stream_key`] with the seed's hash `mix64(seed)` made once by a caller that draws many keys.
 #[inline]
 pub(crate) fn seeded_stream_key(seed_hash: u64, tag: u64, cell: u64) -> u64 {
-    cell_key(tag_hash(seed_hash, tag), cell)
+    pixel_key(tag_hash(seed_hash, tag), cell)
 }
 
-/// The part of a stream key shared by every cell of one tag, made once by a caller that keys
-/// every texel of a layer: `stream_key(seed, tag, cell) == cell_key(tag_key(seed, tag), cell)`.
+/// The keys of a bake's streams go seed → layer key → pixel key: the part of a stream key
+/// shared by every texel of one layer (or of one flake-normal grid cell, in coherent mode), made
+/// once per layer, so that `stream_key(seed, layer, pixel) == pixel_key(layer_key(seed, layer), pixel)`.
 #[inline]
-pub fn tag_key(seed: u64, tag: u64) -> u64 {
-    tag_hash(mix64(seed), tag)
+pub fn layer_key(seed: u64, layer: u64) -> u64 {
+    tag_hash(mix64(seed), layer)
 }
 
-/// The key of `cell`'s stream under a [`tag_key`].
+/// The key of texel `pixel`'s stream under a [`layer_key`].
 #[inline]
-pub fn cell_key(tag_key: u64, cell: u64) -> u64 {
-    mix64(tag_key ^ cell)
+pub fn pixel_key(layer_key: u64, pixel: u64) -> u64 {
+    mix64(layer_key ^ pixel)
 }
 
 #[inline]
@@ -245,9 +246,9 @@ mod tests {
     /// A layer's key made once and a cell's key from it are the cell's stream key, and keys
     /// differ between tags and cells.
     #[test]
-    fn tag_and_cell_keys_compose_to_the_stream_key() {
+    fn layer_and_pixel_keys_compose_to_the_stream_key() {
         for (seed, tag, cell) in [(1u64, 0u64, 0u64), (1, 3, 77), (9, 3, 77), (u64::MAX, 1 << 40, 12345)] {
-            assert_eq!(cell_key(tag_key(seed, tag), cell), stream_key(seed, tag, cell));
+            assert_eq!(pixel_key(layer_key(seed, tag), cell), stream_key(seed, tag, cell));
             assert_eq!(seeded_stream_key(mix64(seed), tag, cell), stream_key(seed, tag, cell));
         }
         assert_ne!(stream_key(1, 3, 77), stream_key(1, 77, 3));
