@@ -5,7 +5,7 @@ use std::ops::Range;
 use std::path::PathBuf;
 
 use crate::bake::{Light, View};
-use crate::output::{self, WriteError};
+use crate::output::{self, ShardPart, ShardRecord, Sidecar, SidecarLayer, WriteError};
 use crate::scene::{BakeJob, Layout};
 
 use super::layout::{grid_shape, layer_file, sibling};
@@ -25,13 +25,17 @@ pub(super) fn finish(
 ) -> Result<(), BakeError> {
     let mut out: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     if let Some(shard) = job.shard {
-        let stats: Vec<serde_json::Value> = summary.layers.iter().map(|s| s.to_json()).collect();
-        let meta = serde_json::json!({
-            "scene": record(job),
-            "shard": {"index": shard.index, "count": shard.count, "layers": layer_ids, "rows": rows.map(|r| [r.start, r.end])},
-            "layer_stats": stats,
-        })
-        .to_string();
+        let record = ShardRecord {
+            layer_stats: summary.layers.iter().map(|s| s.to_tuple()).collect(),
+            scene: record(job),
+            shard: ShardPart {
+                count: shard.count,
+                index: shard.index,
+                layers: layer_ids.to_vec(),
+                rows: rows.map(|r| [r.start, r.end]),
+            },
+        };
+        let meta = serde_json::to_string(&record).expect("json of plain values");
         for f in outcome.files {
             let bytes = f.writer.finish(&meta).map_err(|reason| WriteError { path: f.path.clone(), reason })?;
             out.push((f.path, bytes));
@@ -65,90 +69,78 @@ pub(super) fn finish(
     Ok(())
 }
 
-pub(super) fn vec_json(v: glam::DVec3) -> serde_json::Value {
-    serde_json::json!(v.to_array())
-}
-
-/// The sidecar and EXR metadata: what each layer is and how the maps were made. `layer`
+/// The sidecar and EXR metadata: what each layer is and how the maps were made. `only`
 /// restricts the layer list to one (a file of the `files` layout).
 pub(super) fn metadata(job: &BakeJob, summary: &Summary, only: Option<usize>) -> String {
     let (cols, _) = grid_shape(job.layers.len());
-    let layers: Vec<serde_json::Value> = job
+    let layers = job
         .layers
         .iter()
         .enumerate()
         .filter(|(i, _)| only.is_none_or(|o| o == *i))
         .map(|(i, l)| {
-            let mut o = serde_json::json!({"name": l.name});
+            let mut o = SidecarLayer { name: l.name.clone(), ..SidecarLayer::default() };
             match l.layer.light {
                 Light::Directional { to_light, radius } => {
-                    o["light_dir"] = vec_json(to_light);
-                    o["light_radius_deg"] = radius.rad().to_degrees().into();
+                    o.light_dir = Some(to_light.to_array());
+                    o.light_radius_deg = Some(radius.rad().to_degrees());
                 }
                 Light::Sphere { position, radius_m } => {
-                    o["light_pos"] = vec_json(position);
-                    o["light_radius_m"] = radius_m.into();
+                    o.light_pos = Some(position.to_array());
+                    o.light_radius_m = Some(radius_m);
                 }
             }
             match l.layer.view {
-                View::Distant(d) => o["view_dir"] = vec_json(d),
-                View::Camera(c) => o["camera"] = vec_json(c),
+                View::Distant(d) => o.view_dir = Some(d.to_array()),
+                View::Camera(c) => o.camera = Some(c.to_array()),
             }
             match job.layout {
                 Layout::Grid => {
                     let (w, h) = (job.resolution, job.resolution);
-                    o["tile"] = serde_json::json!([(i % cols) as u32 * w, (i / cols) as u32 * h, w, h]);
+                    o.tile = Some([(i % cols) as u32 * w, (i / cols) as u32 * h, w, h]);
                 }
                 Layout::Files => {
-                    o["file"] =
-                        layer_file(&job.out, &l.name).file_name().map(|f| f.to_string_lossy().into_owned()).into()
+                    o.file = layer_file(&job.out, &l.name).file_name().map(|f| f.to_string_lossy().into_owned())
                 }
                 Layout::Layers => {
-                    o["channel_prefix"] =
-                        if job.layers.len() == 1 { String::new() } else { format!("{}.", l.name) }.into()
+                    o.channel_prefix = Some(if job.layers.len() == 1 { String::new() } else { format!("{}.", l.name) })
                 }
             }
             if let Some(s) = summary.layers.get(i) {
-                o["sparkles"] = s.sparkles.into();
-                o["max_expected_per_texel"] = s.max_expected.into();
-                o["clamped"] = s.clamped.into();
-                o["central_limit_texels"] = s.central_limit.into();
+                o.sparkles = Some(s.sparkles);
+                o.max_expected_per_texel = Some(s.max_expected);
+                o.clamped = Some(s.clamped);
+                o.central_limit_texels = Some(s.central_limit);
             }
             o
         })
         .collect();
-    let json = serde_json::json!({
-        "generator": concat!("sparklebake ", env!("CARGO_PKG_VERSION")),
-        "paint": job.paint.name,
-        "seed": job.seed,
-        "model": job.settings.depth_model.name(),
-        "flakes": job.flakes.name(),
-        "resolution": job.resolution,
-        "layout": job.layout.name(),
-        "half": job.half,
-        "channels": job.channels.names(),
-        "units": {
-            "R,G,B": "sparkle luminance per unit illuminance E_perp, 1/sr (per unit illuminance at 1 m for a lamp)",
-            "A": "texel coverage (0 in the gutter)",
-            "N": "sparkles in the texel",
-            "mean.R,mean.G,mean.B": "analytic mean of R,G,B: f_flake cos theta', 1/sr",
-        },
-        "texels": summary.texels,
-        "texel_mm": summary.texel_mm,
-        "uv": summary.uv.to_json(),
-        "layers": layers,
-        "scene": record(job),
-    });
-    serde_json::to_string_pretty(&json).expect("json of plain values") + "\n"
+    Sidecar {
+        channels: job.channels.names().iter().map(|c| c.to_string()).collect(),
+        flakes: job.flakes.name().into(),
+        generator: concat!("sparklebake ", env!("CARGO_PKG_VERSION")).into(),
+        half: job.half,
+        layers,
+        layout: job.layout.name().into(),
+        model: job.settings.depth_model.name().into(),
+        paint: job.paint.name.clone(),
+        resolution: job.resolution,
+        scene: record(job),
+        seed: job.seed,
+        texel_mm: summary.texel_mm,
+        texels: summary.texels,
+        units: Sidecar::units(),
+        uv: summary.uv.clone(),
+    }
+    .to_text()
 }
 
-/// The scene record without the keys that do not change the maps.
-pub(super) fn record(job: &BakeJob) -> serde_json::Value {
+/// The options a job was built from, as its outputs record them: without the keys that do not
+/// change the maps.
+pub(super) fn record(job: &BakeJob) -> toml::Table {
     let mut t = job.scene.clone();
-    t.remove("out");
-    t.remove("shard");
-    t.remove("max_memory");
-    t.remove("threads");
-    t.remove("perf");
-    serde_json::to_value(&t).expect("toml converts to json")
+    for key in ["out", "shard", "max_memory", "threads", "perf"] {
+        t.remove(key);
+    }
+    t
 }

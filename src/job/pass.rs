@@ -14,8 +14,9 @@ use crate::scene::BakeJob;
 
 use super::layout::{Content, OutFile, Source, grid_shape};
 use super::prepare::{Prepared, check_cells};
-use super::summary::{BakeError, LayerStats, Summary, UvReport};
+use super::summary::{BakeError, LayerStats, Summary};
 use super::{Clock, Progress};
+use crate::output::UvReport;
 
 /// Atlas rows per band of the pass: a multiple of the EXR block height, small enough that a
 /// band's texels and planes stay in cache.

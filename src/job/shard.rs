@@ -5,7 +5,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::output::{self, Channel};
+use crate::output::{self, Channel, ShardRecord};
 use crate::samples::Samples;
 use crate::scene::BakeJob;
 use crate::scene::Options;
@@ -41,34 +41,31 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
     let mut parts = Vec::new();
     for path in shards {
         let image = output::read_exr(path).map_err(|r| merge_err(path, r))?;
-        let meta: serde_json::Value = image
+        let meta: ShardRecord = image
             .metadata
             .as_deref()
             .and_then(|m| serde_json::from_str(m).ok())
-            .filter(|m: &serde_json::Value| m.get("shard").is_some())
             .ok_or_else(|| merge_err(path, "not a shard (bake it with --shard I/N)".into()))?;
         parts.push((path.clone(), image, meta));
     }
     let Some((first_path, _, first)) = parts.first() else {
         return Err(merge_err(out, "no shard files given".into()));
     };
-    let scene = first["scene"].clone();
-    let count = first["shard"]["count"].as_u64().unwrap_or(0);
+    let (scene, count) = (&first.scene, first.shard.count);
     let mut seen = vec![false; count as usize];
     for (path, _, meta) in &parts {
-        if meta["scene"] != scene {
+        if &meta.scene != scene {
             return Err(merge_err(path, format!("baked from another scene than {}", first_path.display())));
         }
-        let i = meta["shard"]["index"].as_u64().unwrap_or(u64::MAX) as usize;
-        if meta["shard"]["count"].as_u64() != Some(count) || i >= seen.len() || std::mem::replace(&mut seen[i], true) {
+        let i = meta.shard.index as usize;
+        if meta.shard.count != count || i >= seen.len() || std::mem::replace(&mut seen[i], true) {
             return Err(merge_err(path, "shard index repeated or out of range".into()));
         }
     }
     if let Some(missing) = seen.iter().position(|s| !s) {
         return Err(merge_err(out, format!("shard {missing}/{count} is missing; give every shard")));
     }
-    let table: toml::Table = toml::Table::try_from(&scene).map_err(|e| merge_err(first_path, e.to_string()))?;
-    let mut options = Options::from_table(&first_path.display().to_string(), &table)?;
+    let mut options = Options::from_table(&first_path.display().to_string(), scene)?;
     options.out = Some(out.to_path_buf());
     let job = options.build()?;
 
@@ -86,16 +83,8 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
         .collect();
     let mut stats = vec![LayerStats::default(); job.layers.len()];
     for (path, image, meta) in &parts {
-        let ids: Vec<usize> = meta["shard"]["layers"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(|v| v.as_u64())
-            .map(|v| v as usize)
-            .collect();
-        let rows = meta["shard"]["rows"]
-            .as_array()
-            .map(|r| (r[0].as_u64().unwrap_or(0) as usize, r[1].as_u64().unwrap_or(0) as usize));
+        let ids = &meta.shard.layers;
+        let rows = meta.shard.rows.map(|[a, b]| (a as usize, b as usize));
         let w = job.resolution as usize;
         let (lo, hi) = rows.map_or((0, size), |(a, b)| (a * w, b * w));
         if lo > hi || hi > size {
@@ -112,7 +101,8 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
                 }
                 plane.values.copy_from(lo, src, lo, hi - lo).map_err(|e| merge_err(path, e))?;
             }
-            stats[i].add(&LayerStats::from_json(&meta["layer_stats"][k]));
+            let part = meta.layer_stats.get(k).copied().unwrap_or_default();
+            stats[i].add(&LayerStats::from_tuple(part));
         }
     }
     let layer_ids: Vec<usize> = (0..job.layers.len()).collect();

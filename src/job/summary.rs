@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use crate::bake;
 use crate::config::ParamError;
 use crate::mesh::MeshError;
-use crate::output::WriteError;
+use crate::output::{UvReport, WriteError};
 use crate::unwrap::{self, UnwrapError};
 
 /// Statistics of one layer, as the sidecar reports them.
@@ -29,18 +29,13 @@ impl LayerStats {
         self.central_limit += other.central_limit;
     }
 
-    /// As a shard's metadata holds it.
-    pub(super) fn to_json(self) -> serde_json::Value {
-        serde_json::json!([self.sparkles, self.max_expected, self.clamped, self.central_limit])
+    /// As a shard's record holds it.
+    pub(super) fn to_tuple(self) -> (f64, f64, u64, u64) {
+        (self.sparkles, self.max_expected, self.clamped, self.central_limit)
     }
 
-    pub(super) fn from_json(v: &serde_json::Value) -> Self {
-        LayerStats {
-            sparkles: v[0].as_f64().unwrap_or(0.0),
-            max_expected: v[1].as_f64().unwrap_or(0.0),
-            clamped: v[2].as_u64().unwrap_or(0),
-            central_limit: v[3].as_u64().unwrap_or(0),
-        }
+    pub(super) fn from_tuple((sparkles, max_expected, clamped, central_limit): (f64, f64, u64, u64)) -> Self {
+        LayerStats { sparkles, max_expected, clamped, central_limit }
     }
 }
 
@@ -80,44 +75,17 @@ impl Summary {
     }
 }
 
-/// Which UVs a bake used and why, and how well they fill the atlas.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct UvReport {
-    /// `existing`, `unwrap` or `xatlas`.
-    pub source: &'static str,
-    /// The `TEXCOORD_n` set used, for existing UVs.
-    pub set: Option<u32>,
-    pub reason: String,
-    /// Charts of an unwrap, islands of existing UVs.
-    pub charts: u32,
-    /// Fraction of the atlas's texel centres that are cells.
-    pub utilization: f64,
-    /// Area-weighted standard deviation of log2 of the texel area over the faces.
-    pub density_spread: f64,
-}
-
 impl UvReport {
     /// For the atlas `m`, chosen for `reason`, of which `texels` of `resolution`² are cells.
     pub(super) fn new(m: &unwrap::UvMesh, reason: &str, texels: usize, resolution: u32) -> Self {
         UvReport {
-            source: m.source.name(),
+            source: m.source.name().into(),
             set: m.source.set(),
             reason: reason.to_string(),
             charts: m.source.charts().unwrap_or_else(|| unwrap::islands(m)),
             utilization: texels as f64 / (resolution as f64).powi(2),
             density_spread: unwrap::density_spread(m),
         }
-    }
-
-    pub(super) fn to_json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "source": self.source,
-            "set": self.set,
-            "reason": self.reason,
-            "charts": self.charts,
-            "utilization": self.utilization,
-            "density_spread": self.density_spread,
-        })
     }
 }
 

@@ -9,10 +9,12 @@ use std::path::{Path, PathBuf};
 mod exr;
 mod glb;
 mod png;
+mod sidecar;
 
 pub use exr::{Channel, EncodedRows, ExrImage, ExrWriter, METADATA, encode_exr, read_exr};
 pub use glb::{encode_glb, encode_triangles_glb};
 pub use png::encode_png;
+pub use sidecar::{ShardPart, ShardRecord, Sidecar, SidecarLayer, UvReport};
 
 /// Why an output could not be written.
 #[derive(Debug)]

@@ -7,7 +7,7 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use crate::output::{self, ExrImage, WriteError};
+use crate::output::{self, ExrImage, Sidecar, WriteError};
 use crate::samples::f16_bits;
 
 /// The page, with its three.js import map and controls.
@@ -53,7 +53,7 @@ fn read(path: &Path) -> Result<ExrImage, ViewerError> {
 /// A bake read back for display: its sidecar, mesh bytes, and per layer the RGB sparkle map and
 /// coverage, pixel-indexed at the atlas resolution.
 struct Bake {
-    sidecar: serde_json::Value,
+    sidecar: Sidecar,
     glb: Vec<u8>,
     resolution: usize,
     /// Per layer: R, G, B, A planes.
@@ -62,7 +62,7 @@ struct Bake {
 
 fn read_bake(exr: &Path) -> Result<Bake, ViewerError> {
     let sidecar_path = exr.with_extension("json");
-    let sidecar: serde_json::Value =
+    let sidecar: Sidecar =
         std::fs::read(&sidecar_path).ok().and_then(|b| serde_json::from_slice(&b).ok()).ok_or_else(|| {
             input(
                 &sidecar_path,
@@ -71,28 +71,27 @@ fn read_bake(exr: &Path) -> Result<Bake, ViewerError> {
         })?;
     let glb_path = exr.with_extension("glb");
     let glb = std::fs::read(&glb_path).map_err(|e| input(&glb_path, format!("cannot read the baked mesh: {e}")))?;
-    let layers = sidecar["layers"]
-        .as_array()
-        .filter(|l| !l.is_empty())
-        .ok_or_else(|| input(&sidecar_path, "lists no layers"))?;
-    let res = sidecar["resolution"].as_u64().unwrap_or(0) as usize;
-    let layout = sidecar["layout"].as_str().unwrap_or("layers");
+    let layers = &sidecar.layers;
+    if layers.is_empty() {
+        return Err(input(&sidecar_path, "lists no layers"));
+    }
+    let res = sidecar.resolution as usize;
+    let layout = sidecar.layout.as_str();
     let whole = if layout == "files" { None } else { Some(read(exr)?) };
     let mut maps = Vec::with_capacity(layers.len());
     for l in layers {
-        let name = l["name"].as_str().unwrap_or("");
+        let name = &l.name;
         let own;
         let (img, prefix, tile) = match layout {
             "files" => {
-                own = read(&exr.with_file_name(l["file"].as_str().unwrap_or_default()))?;
+                own = read(&exr.with_file_name(l.file.as_deref().unwrap_or_default()))?;
                 (&own, String::new(), None)
             }
             "grid" => {
-                let t: Vec<usize> =
-                    l["tile"].as_array().into_iter().flatten().filter_map(|v| v.as_u64()).map(|v| v as usize).collect();
-                (whole.as_ref().expect("read above"), String::new(), t.get(..2).map(|t| (t[0], t[1])))
+                let tile = l.tile.map(|t| (t[0] as usize, t[1] as usize));
+                (whole.as_ref().expect("read above"), String::new(), tile)
             }
-            _ => (whole.as_ref().expect("read above"), l["channel_prefix"].as_str().unwrap_or("").to_string(), None),
+            _ => (whole.as_ref().expect("read above"), l.channel_prefix.clone().unwrap_or_default(), None),
         };
         let channel = |c: &str| {
             img.channel(&format!("{prefix}{c}")).ok_or_else(|| {
@@ -124,30 +123,26 @@ fn read_bake(exr: &Path) -> Result<Bake, ViewerError> {
     Ok(Bake { sidecar, glb, resolution: res, maps })
 }
 
-fn layer_dir(l: &serde_json::Value, key: &str, fallback: &str) -> Vec<serde_json::Value> {
-    l[key].as_array().or_else(|| l[fallback].as_array()).cloned().unwrap_or_default()
-}
-
 /// Writes the viewer of the bake whose EXR is `exr` (any layout) into `dir`, with the built-in
 /// three.js or the one of the `three` package folder given.
 pub fn write(exr: &Path, dir: &Path, three: Option<&Path>) -> Result<(), ViewerError> {
     let Bake { sidecar, glb, resolution: res, maps } = read_bake(exr)?;
-    let layers = sidecar["layers"].as_array().expect("read_bake checked the layers");
+    let layers = &sidecar.layers;
     let bits: Vec<u16> = maps
         .iter()
         .flat_map(|[r, g, b, a]| (0..r.len()).flat_map(move |i| [r[i], g[i], b[i], a[i]]))
         .map(f16_bits)
         .collect();
-    let view = layer_dir(&layers[0], "view_dir", "camera");
+    let view = layers[0].view();
     let meta = serde_json::json!({
         "width": res,
         "height": res,
-        "paint": sidecar["paint"],
+        "paint": sidecar.paint,
         "view_dir": view,
         "exposure": 2.5,
         "layers": layers.iter().map(|l| serde_json::json!({
-            "name": l["name"],
-            "light_dir": layer_dir(l, "light_dir", "light_pos"),
+            "name": l.name,
+            "light_dir": l.light(),
         })).collect::<Vec<_>>(),
     });
     let werr = ViewerError::Write;
@@ -177,14 +172,11 @@ pub fn write(exr: &Path, dir: &Path, three: Option<&Path>) -> Result<(), ViewerE
 pub fn preview(exr: &Path, layer: usize, size: u32, png: &Path) -> Result<(), ViewerError> {
     use glam::{DVec2, DVec3};
     let bake = read_bake(exr)?;
-    let layers = bake.sidecar["layers"].as_array().expect("read_bake checked the layers");
+    let layers = &bake.sidecar.layers;
     let l =
         layers.get(layer).ok_or_else(|| input(exr, format!("has {} layers; give --layer below that", layers.len())))?;
-    let vec = |v: Vec<serde_json::Value>| {
-        let c: Vec<f64> = v.iter().filter_map(|x| x.as_f64()).collect();
-        if c.len() == 3 { DVec3::new(c[0], c[1], c[2]).normalize_or_zero() } else { DVec3::Y }
-    };
-    let (light, view) = (vec(layer_dir(l, "light_dir", "light_pos")), vec(layer_dir(l, "view_dir", "camera")));
+    let vec = |v: Option<[f64; 3]>| v.map_or(DVec3::Y, |v| DVec3::from(v).normalize_or_zero());
+    let (light, view) = (vec(l.light()), vec(l.view()));
     let mesh = crate::mesh::load_slice(&bake.glb, &exr.with_extension("glb")).map_err(|e| input(exr, e.to_string()))?;
     let uvs = mesh.uvs(0).ok_or_else(|| input(exr, "the baked mesh has no UVs"))?.to_vec();
     // Camera frame as in the page: looking along -view, Y up, half-height = half the box diagonal.
