@@ -71,6 +71,12 @@ impl Quantity {
 #[derive(Debug, Clone, Default)]
 pub struct LayerMaps {
     pub planes: Vec<(Quantity, Samples)>,
+    pub stats: LayerStats,
+}
+
+/// What a layer's bake drew, over a band, a shard or the atlas; the sidecar reports it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LayerStats {
     /// Sum of the counts.
     pub sparkles: f64,
     /// The largest `<N>` of any cell: sparkles per texel at the highlight.
@@ -79,6 +85,25 @@ pub struct LayerMaps {
     pub clamped: u64,
     /// Texels whose `<N>` exceeded the normal threshold, drawn from the central limit.
     pub central_limit: u64,
+}
+
+impl LayerStats {
+    /// Adds the statistics of another part of the same layer (a run, a band, a shard).
+    pub fn add(&mut self, other: &LayerStats) {
+        self.sparkles += other.sparkles;
+        self.max_expected = self.max_expected.max(other.max_expected);
+        self.clamped += other.clamped;
+        self.central_limit += other.central_limit;
+    }
+
+    /// As a shard's record holds it: sparkles, largest `<N>`, clamped, central-limit texels.
+    pub fn to_tuple(self) -> (f64, f64, u64, u64) {
+        (self.sparkles, self.max_expected, self.clamped, self.central_limit)
+    }
+
+    pub fn from_tuple((sparkles, max_expected, clamped, central_limit): (f64, f64, u64, u64)) -> Self {
+        LayerStats { sparkles, max_expected, clamped, central_limit }
+    }
 }
 
 impl LayerMaps {
@@ -228,10 +253,7 @@ impl Slots {
 /// plane, value).
 #[derive(Debug, Default)]
 struct Run {
-    sparkles: f64,
-    max_expected: f64,
-    clamped: u64,
-    central: u64,
+    stats: LayerStats,
     sparse: Vec<(u32, u8, f32)>,
 }
 
@@ -326,19 +348,19 @@ impl<'a> Band<'a> {
                 let look = looks[k].map(|l| (l, l.mean_from(reference[k])));
                 match self.value(t, look, &mut memo) {
                     Value::Dark { mean, expected } => {
-                        out.max_expected = out.max_expected.max(expected);
+                        out.stats.max_expected = out.stats.max_expected.max(expected);
                         for &(j, c) in &self.slots.means {
-                            out.clamped += u64::from(half && mean[c] > HALF_MAX);
+                            out.stats.clamped += u64::from(half && mean[c] > HALF_MAX);
                             slices[j][at] = mean[c];
                         }
                     }
                     Value::Exact(v, expected, clt) => {
-                        out.central += u64::from(clt);
-                        out.sparkles += v[3] as f64;
-                        out.max_expected = out.max_expected.max(expected);
+                        out.stats.central_limit += u64::from(clt);
+                        out.stats.sparkles += v[3] as f64;
+                        out.stats.max_expected = out.stats.max_expected.max(expected);
                         for (slot, q) in self.slots.of.iter().zip(self.quantities) {
                             let x = v[*q as usize];
-                            out.clamped += u64::from(half && x > HALF_MAX);
+                            out.stats.clamped += u64::from(half && x > HALF_MAX);
                             match *slot {
                                 Slot::Dense(j) => slices[j][at] = x,
                                 Slot::Sparse(j) if x != 0.0 => out.sparse.push((t.pixel - offset, j as u8, x)),
@@ -468,13 +490,11 @@ impl<'a> Band<'a> {
                 (*q, values)
             })
             .collect();
-        LayerMaps {
-            planes,
-            sparkles: runs.iter().map(|r| r.sparkles).sum(),
-            max_expected: runs.iter().map(|r| r.max_expected).fold(0.0, f64::max),
-            clamped: runs.iter().map(|r| r.clamped).sum(),
-            central_limit: runs.iter().map(|r| r.central).sum(),
+        let mut stats = LayerStats::default();
+        for run in runs {
+            stats.add(&run.stats);
         }
+        LayerMaps { planes, stats }
     }
 }
 

@@ -80,7 +80,7 @@ pub fn compare(a: &ExrImage, b: &ExrImage, atol: f64, rtol: f64) -> Report {
 /// A PNG of where `a` (under test) and `b` (the reference) differ: the reference, the mask and
 /// `a`, side by side, of the first colour channel of `b`. The mask is red beyond the tolerance
 /// and grey, by how close to it, below.
-pub fn diff_image(a: &ExrImage, b: &ExrImage, report: &Report) -> Result<Vec<u8>, String> {
+pub fn diff_image(a: &ExrImage, b: &ExrImage, report: &Report) -> Result<Vec<u8>, crate::output::EncodeError> {
     let name = b.channels.iter().map(|c| &c.name).find(|n| n.ends_with('R')).or(b.channels.first().map(|c| &c.name));
     let expected = name.and_then(|n| b.channel(n)).unwrap_or_default();
     let actual = name.and_then(|n| a.channel(n)).unwrap_or_default();

@@ -60,7 +60,7 @@ const BIN: usize = 32;
 
 /// A triangle set up for rasterising: pixel-space UVs (counter-clockwise), edges, and what its
 /// texels inherit.
-struct Prepared {
+struct SetupTriangle {
     edges: [Edge; 3],
     /// `1 / (2 x UV area)`, pixels⁻²: edge functions times it are barycentrics.
     inv_area2: f32,
@@ -77,7 +77,7 @@ struct Prepared {
 /// binned by rows. Bands give the same cells as the whole atlas, so a bake can stream band by
 /// band without ever holding the atlas's texels.
 pub struct Rasterizer {
-    tris: Vec<Prepared>,
+    tris: Vec<SetupTriangle>,
     bins: Vec<Vec<u32>>,
     resolution: u32,
     gutter: u32,
@@ -92,7 +92,7 @@ impl Rasterizer {
     pub fn new(mesh: &UvMesh, resolution: u32, gutter: u32) -> Self {
         let h = resolution as usize;
         let scale = resolution as f32;
-        let tris: Vec<Prepared> = mesh
+        let tris: Vec<SetupTriangle> = mesh
             .triangles
             .iter()
             .filter_map(|tri| {
@@ -113,7 +113,7 @@ impl Rasterizer {
                 if !(world_area > 0.0) {
                     return None; // no surface behind these texels
                 }
-                Some(Prepared {
+                Some(SetupTriangle {
                     edges: [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])],
                     inv_area2: 1.0 / area2,
                     lo: p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO),
@@ -270,7 +270,7 @@ struct RowLine {
     d_normal: Vec3,
 }
 
-impl Prepared {
+impl SetupTriangle {
     fn row_line(&self, y: usize) -> RowLine {
         let (yc, origin) = (y as f32 + 0.5, self.edges[0].a.x);
         // e(origin + dx, yc) = d.x (yc - a.y) - d.y (origin - a.x) - d.y dx; over twice the

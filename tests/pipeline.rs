@@ -27,8 +27,8 @@ fn bake_all(model: &Model, set: &TexelSet, layer: &Layer, seed: u64) -> PerTexel
     PerTexel {
         luminance: (0..n).map(|i| [at(Quantity::R, i), at(Quantity::G, i), at(Quantity::B, i)]).collect(),
         mean: (0..n).map(|i| [at(Quantity::MeanR, i), at(Quantity::MeanG, i), at(Quantity::MeanB, i)]).collect(),
-        sparkles: maps.sparkles,
-        max_expected: maps.max_expected,
+        sparkles: maps.stats.sparkles,
+        max_expected: maps.stats.max_expected,
     }
 }
 use sparklebake::output::read_exr;
@@ -381,7 +381,7 @@ fn bands_bake_the_same_values_as_the_whole_atlas() {
         for flakes in [Flakes::Independent, Flakes::Coherent(FlakeGrid::for_light(2f64.to_radians(), 1.5))] {
             let draw = Draw { seed: 5, flakes, double_sided: false, half: false };
             let want = bake_layer(&model, &whole, &layer, 3, &Quantity::ALL, &draw, &mut Scratch::default());
-            assert!(want.sparkles > 20.0, "{flakes:?}: too few sparkles to compare ({})", want.sparkles);
+            assert!(want.stats.sparkles > 20.0, "{flakes:?}: too few sparkles to compare ({})", want.stats.sparkles);
             let raster = Rasterizer::new(&mesh, res, 4);
             let setup = LayerSetup::new(&model, &layer, 3, &Quantity::ALL, &draw);
             for height in [5u32, 64] {

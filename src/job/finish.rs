@@ -37,7 +37,7 @@ pub(super) fn finish(
         };
         let meta = serde_json::to_string(&record).expect("json of plain values");
         for f in outcome.files {
-            let bytes = f.writer.finish(&meta).map_err(|reason| WriteError { path: f.path.clone(), reason })?;
+            let bytes = f.writer.finish(&meta).map_err(|e| WriteError::encoding(&f.path, e))?;
             out.push((f.path, bytes));
         }
     } else {
@@ -48,7 +48,7 @@ pub(super) fn finish(
             let (r, g, b, mean) = (channel(0), channel(1), channel(2), channel(3));
             let white = mean.iter().copied().fold(0.0f32, f32::max);
             let png = output::encode_png(p.w as u32, p.h as u32, [&r, &g, &b], if white > 0.0 { white } else { 1.0 })
-                .map_err(|reason| WriteError { path: sibling(&job.out, "png"), reason })?;
+                .map_err(|e| WriteError::encoding(&sibling(&job.out, "png"), e))?;
             out.push((sibling(&job.out, "png"), png));
         }
         let meta = metadata(job, summary, None);
@@ -58,7 +58,7 @@ pub(super) fn finish(
                 Some(i) => metadata(job, summary, Some(i)),
                 None => meta.clone(),
             };
-            let bytes = f.writer.finish(&meta).map_err(|reason| WriteError { path: f.path.clone(), reason })?;
+            let bytes = f.writer.finish(&meta).map_err(|e| WriteError::encoding(&f.path, e))?;
             out.push((f.path, bytes));
         }
     }

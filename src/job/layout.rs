@@ -49,7 +49,7 @@ pub(super) fn plan(job: &BakeJob, layers: &[usize]) -> Result<Vec<OutFile>, Bake
     };
     let file = |path: PathBuf, width: u32, height: u32, names: Vec<String>, content: Content, layer: Option<usize>| {
         let writer = ExrWriter::new(width, height, &names, job.half)
-            .map_err(|reason| BakeError::Write(WriteError { path: path.clone(), reason }))?;
+            .map_err(|e| BakeError::Write(WriteError::encoding(&path, e)))?;
         Ok(OutFile { path, writer, content, layer })
     };
     let all: Vec<usize> = (0..layers.len()).collect();

@@ -27,7 +27,7 @@ mod summary;
 pub use debug::{LayerReport, TexelReport, debug_texel};
 pub use layout::{layer_file, sibling};
 pub use shard::merge;
-pub use summary::{BakeError, LayerStats, Summary};
+pub use summary::{BakeError, Summary};
 
 /// Times the stages of a bake.
 struct Clock(Instant);

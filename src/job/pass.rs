@@ -7,15 +7,16 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use crate::bake::{self, Quantity};
-use crate::output::{EncodedRows, WriteError};
+use crate::output::{EncodeError, EncodedRows, WriteError};
 use crate::raster::TexelSet;
 use crate::samples::Samples;
 use crate::scene::BakeJob;
 
 use super::layout::{Content, OutFile, Source, grid_shape};
 use super::prepare::{Prepared, check_cells};
-use super::summary::{BakeError, LayerStats, Summary};
+use super::summary::{BakeError, Summary};
 use super::{Clock, Progress};
+use crate::bake::LayerStats;
 use crate::output::UvReport;
 
 /// Atlas rows per band of the pass: a multiple of the EXR block height, small enough that a
@@ -111,7 +112,7 @@ pub(super) fn pass(
                 .iter()
                 .map(|setup| {
                     let m = bake::bake_band(&prepared.model, &set, setup, &quantities, draw, scratch);
-                    stats.push(LayerStats::from(&m));
+                    stats.push(m.stats);
                     m.planes
                 })
                 .collect(),
@@ -161,7 +162,7 @@ pub(super) fn pass(
             let out = out?;
             for (f, rows) in out.encoded {
                 let file = &mut files[f];
-                file.writer.add(rows).map_err(|reason| WriteError { path: file.path.clone(), reason })?;
+                file.writer.add(rows).map_err(|e| WriteError::encoding(&file.path, e))?;
             }
             for (total, s) in summary.layers.iter_mut().zip(&out.stats) {
                 total.add(s);
@@ -209,7 +210,7 @@ pub(super) fn encode_band(
     let (w, h) = (job.resolution as usize, job.resolution as usize);
     let mut encoded = Vec::new();
     for (f, file) in files.iter().enumerate() {
-        let err = |reason| BakeError::Write(WriteError { path: file.path.clone(), reason });
+        let err = |e: EncodeError| BakeError::Write(WriteError::encoding(&file.path, e));
         match &file.content {
             Content::Channels { coverage: with_coverage, layers: ks } => {
                 let mut planes: Vec<&Samples> = Vec::new();
@@ -233,7 +234,8 @@ pub(super) fn encode_band(
                         for (tile, src) in tiles.iter_mut().zip(sources.into_iter().chain([Some(coverage())])) {
                             let Some(src) = src else { continue };
                             for y in 0..n {
-                                tile.copy_from(y * cols * w + tx * w, src, y * w, w).map_err(err)?;
+                                tile.copy_from(y * cols * w + tx * w, src, y * w, w)
+                                    .map_err(|e| err(EncodeError::Shape(e)))?;
                             }
                         }
                     }

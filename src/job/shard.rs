@@ -15,7 +15,8 @@ use super::finish::finish;
 use super::layout::{Source, plan};
 use super::pass::pass;
 use super::prepare::prepare;
-use super::summary::{BakeError, LayerStats, Summary};
+use super::summary::{BakeError, Summary};
+use crate::bake::LayerStats;
 
 /// Which layers, and which atlas rows, a shard bakes: layers round-robin when there are at
 /// least as many layers as shards, else bands of rows of every layer.

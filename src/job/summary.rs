@@ -4,51 +4,11 @@
 use std::fmt;
 use std::path::PathBuf;
 
-use crate::bake;
+use crate::bake::LayerStats;
 use crate::config::ParamError;
 use crate::mesh::MeshError;
 use crate::output::{UvReport, WriteError};
 use crate::unwrap::{self, UnwrapError};
-
-/// Statistics of one layer, as the sidecar reports them.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct LayerStats {
-    pub sparkles: f64,
-    pub max_expected: f64,
-    pub clamped: u64,
-    /// Texels drawn from the central limit (`<N>` above the normal threshold).
-    pub central_limit: u64,
-}
-
-impl LayerStats {
-    /// Adds the statistics of another part of the same layer (a band, a shard).
-    pub(super) fn add(&mut self, other: &LayerStats) {
-        self.sparkles += other.sparkles;
-        self.max_expected = self.max_expected.max(other.max_expected);
-        self.clamped += other.clamped;
-        self.central_limit += other.central_limit;
-    }
-
-    /// As a shard's record holds it.
-    pub(super) fn to_tuple(self) -> (f64, f64, u64, u64) {
-        (self.sparkles, self.max_expected, self.clamped, self.central_limit)
-    }
-
-    pub(super) fn from_tuple((sparkles, max_expected, clamped, central_limit): (f64, f64, u64, u64)) -> Self {
-        LayerStats { sparkles, max_expected, clamped, central_limit }
-    }
-}
-
-impl From<&bake::LayerMaps> for LayerStats {
-    fn from(m: &bake::LayerMaps) -> Self {
-        LayerStats {
-            sparkles: m.sparkles,
-            max_expected: m.max_expected,
-            clamped: m.clamped,
-            central_limit: m.central_limit,
-        }
-    }
-}
 
 /// What a bake did.
 #[derive(Debug, Clone, Default)]

@@ -7,6 +7,8 @@ use rayon::prelude::*;
 
 use crate::samples::Samples;
 
+use super::EncodeError;
+
 use exr::prelude::{AttributeValue, Compression, FlatSamples, LayerAttributes, LineOrder, SmallVec, Text};
 
 /// One channel to write or read: name and values.
@@ -21,11 +23,11 @@ pub const METADATA: &str = "sparklebake";
 
 /// Encodes an EXR with ZIP compression, each channel in its own sample type, and `metadata`
 /// (JSON saying how the image was made) as a text attribute of the header.
-pub fn encode_exr(width: u32, height: u32, channels: Vec<Channel>, metadata: &str) -> Result<Vec<u8>, String> {
+pub fn encode_exr(width: u32, height: u32, channels: Vec<Channel>, metadata: &str) -> Result<Vec<u8>, EncodeError> {
     let names: Vec<String> = channels.iter().map(|c| c.name.clone()).collect();
     let half = channels.iter().all(|c| matches!(c.values, Samples::F16(_)));
     if channels.iter().any(|c| matches!(c.values, Samples::F16(_)) != half) {
-        return Err("half and single floats mixed in one image".into());
+        return Err(EncodeError::Shape("half and single floats mixed in one image".into()));
     }
     let mut writer = ExrWriter::new(width, height, &names, half)?;
     let planes: Vec<&Samples> = channels.iter().map(|c| &c.values).collect();
@@ -69,19 +71,19 @@ pub struct EncodedRows {
 
 impl ExrWriter {
     /// An image of `names` channels, all half or all single floats.
-    pub fn new(width: u32, height: u32, names: &[String], half: bool) -> Result<Self, String> {
+    pub fn new(width: u32, height: u32, names: &[String], half: bool) -> Result<Self, EncodeError> {
         use exr::meta::attribute::{ChannelDescription, SampleType};
         use exr::meta::header::Header;
         let mut order: Vec<usize> = (0..names.len()).collect();
         order.sort_by(|&a, &b| names[a].as_bytes().cmp(names[b].as_bytes()));
         if order.windows(2).any(|w| names[w[0]] == names[w[1]]) {
-            return Err("two channels of the same name".into());
+            return Err(EncodeError::Shape("two channels of the same name".into()));
         }
         let sample = if half { SampleType::F16 } else { SampleType::F32 };
         let mut list = SmallVec::new();
         for &i in &order {
-            let name =
-                Text::new_or_none(&names[i]).ok_or_else(|| format!("channel name `{}` is not ascii", names[i]))?;
+            let name = Text::new_or_none(&names[i])
+                .ok_or_else(|| EncodeError::Shape(format!("channel name `{}` is not ascii", names[i])))?;
             list.push(ChannelDescription::named(name, sample));
         }
         let size = (width as usize, height as usize);
@@ -104,13 +106,13 @@ impl ExrWriter {
     /// Encodes lines `y0..y0 + n`, given one plane of `n * width` samples per channel in the
     /// order of `names`. Blocks wholly inside are compressed (in parallel), the others' lines
     /// kept for [`ExrWriter::add`] to complete.
-    pub fn encode(&self, y0: usize, planes: &[&Samples]) -> Result<EncodedRows, String> {
+    pub fn encode(&self, y0: usize, planes: &[&Samples]) -> Result<EncodedRows, EncodeError> {
         let n = planes.first().map_or(0, |p| p.len() / self.width.max(1));
         if planes.len() != self.order.len()
             || planes.iter().any(|p| p.len() != n * self.width || matches!(p, Samples::F16(_)) != self.half)
             || y0 + n > self.height
         {
-            return Err(format!("rows {y0}..{} do not fit the image", y0 + n));
+            return Err(EncodeError::Shape(format!("rows {y0}..{} do not fit the image", y0 + n)));
         }
         let half_line = self.order.len() * self.width * if self.half { 1 } else { 2 };
         // OpenEXR's ZIP first splits a block's little-endian bytes into its even and its odd
@@ -163,7 +165,7 @@ impl ExrWriter {
                     self.compress(b, split).map(|c| (b, c))
                 })
             })
-            .collect::<Result<Vec<_>, String>>()?;
+            .collect::<Result<Vec<_>, EncodeError>>()?;
         let lines = blocks.filter(|&b| !whole(b)).flat_map(|b| self.lines(b)).filter(|y| (y0..y0 + n).contains(y));
         let line = |y: usize| {
             let mut halves = vec![0u8; 2 * half_line];
@@ -175,7 +177,7 @@ impl ExrWriter {
     }
 
     /// Keeps what [`ExrWriter::encode`] produced, compressing the blocks it completes.
-    pub fn add(&mut self, rows: EncodedRows) -> Result<(), String> {
+    pub fn add(&mut self, rows: EncodedRows) -> Result<(), EncodeError> {
         for (b, chunk) in rows.chunks {
             self.chunks[b] = Some(chunk);
         }
@@ -198,11 +200,11 @@ impl ExrWriter {
     }
 
     /// The file: the header with `metadata`, then every block. Fails if a row was never given.
-    pub fn finish(mut self, metadata: &str) -> Result<Vec<u8>, String> {
+    pub fn finish(mut self, metadata: &str) -> Result<Vec<u8>, EncodeError> {
         use exr::block::writer::ChunksWriter;
         let missing = self.chunks.iter().filter(|c| c.is_none()).count();
         if missing > 0 {
-            return Err(format!("{missing} blocks of rows of the image were never baked"));
+            return Err(EncodeError::Shape(format!("{missing} blocks of rows of the image were never baked")));
         }
         let chunks: Vec<_> = std::mem::take(&mut self.chunks).into_iter().flatten().collect();
         self.headers[0].own_attributes = layer_attributes(metadata);
@@ -213,7 +215,7 @@ impl ExrWriter {
             }
             Ok(())
         })
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| EncodeError::Codec(e.to_string()))?;
         Ok(buf.into_inner())
     }
 
@@ -222,7 +224,7 @@ impl ExrWriter {
     }
 
     /// Compresses block `block` given as its split bytes (see [`ExrWriter::encode`]).
-    fn compress(&self, block: usize, split: &[u8]) -> Result<exr::block::chunk::Chunk, String> {
+    fn compress(&self, block: usize, split: &[u8]) -> Result<exr::block::chunk::Chunk, EncodeError> {
         use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
         let lines = self.lines(block);
         let chunk = |compressed_pixels_le| Chunk {
@@ -255,7 +257,7 @@ const ZIP_LEVEL: i32 = 4;
 /// difference to the one before plus 128, then zlib. A block that would not shrink is stored as
 /// its bytes, which readers recognise by the size. A pure function of the bytes: zlib-rs's
 /// output does not depend on the CPU.
-fn zip_split(split: &[u8]) -> Result<Vec<u8>, String> {
+fn zip_split(split: &[u8]) -> Result<Vec<u8>, EncodeError> {
     /// Space kept from block to block on each thread: the differences and zlib's output
     /// (fresh megabyte buffers per block cost page faults and zeroing).
     #[derive(Default)]
@@ -278,7 +280,7 @@ fn zip_split(split: &[u8]) -> Result<Vec<u8>, String> {
         }
         let (written, code) = zlib_rs::compress_slice(out, predicted, zlib_rs::DeflateConfig::new(ZIP_LEVEL));
         if code != zlib_rs::ReturnCode::Ok {
-            return Err(format!("zlib failed to compress a block ({code:?})"));
+            return Err(EncodeError::Codec(format!("zlib failed to compress a block ({code:?})")));
         }
         if written.len() < n {
             return Ok(written.to_vec());
@@ -419,7 +421,7 @@ mod tests {
         let part: Vec<Samples> = planes.iter().map(|p| p.slice(0..(w * 20) as usize)).collect();
         let encoded = missing.encode(0, &part.iter().collect::<Vec<_>>()).unwrap();
         missing.add(encoded).unwrap();
-        assert!(missing.finish("{}").unwrap_err().contains("never baked"));
+        assert!(matches!(missing.finish("{}"), Err(EncodeError::Shape(s)) if s.contains("never baked")));
     }
 
     /// A block that shrinks undoes to its bytes through zlib, the predictor and the

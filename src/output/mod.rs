@@ -16,6 +16,32 @@ pub use glb::{encode_glb, encode_triangles_glb};
 pub use png::encode_png;
 pub use sidecar::{ShardPart, ShardRecord, Sidecar, SidecarLayer, UvReport};
 
+/// Why an image could not be encoded; nothing is written then.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EncodeError {
+    /// The planes or rows handed to a writer do not fit its image.
+    Shape(String),
+    /// The compressor, or the format's crate, failed.
+    Codec(String),
+}
+
+impl fmt::Display for EncodeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EncodeError::Shape(s) | EncodeError::Codec(s) => f.write_str(s),
+        }
+    }
+}
+
+impl std::error::Error for EncodeError {}
+
+impl WriteError {
+    /// The file at `path` could not be encoded.
+    pub fn encoding(path: &Path, e: EncodeError) -> Self {
+        WriteError { path: path.to_path_buf(), reason: e.to_string() }
+    }
+}
+
 /// Why an output could not be written.
 #[derive(Debug)]
 pub struct WriteError {

@@ -2,12 +2,14 @@
 
 use rayon::prelude::*;
 
+use super::EncodeError;
+
 /// Encodes a tone-mapped sRGB preview of a luminance map: `1 - exp(-L / white)` per channel,
 /// so the mean flake lobe shows as a dim glow and sparkles saturate.
-pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Result<Vec<u8>, String> {
+pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Result<Vec<u8>, EncodeError> {
     let n = (width * height) as usize;
     if rgb.iter().any(|c| c.len() < n) {
-        return Err(format!("a {width}x{height} preview needs {n} values per channel"));
+        return Err(EncodeError::Shape(format!("a {width}x{height} preview needs {n} values per channel")));
     }
     let mut pixels = vec![0u8; 3 * n];
     pixels.par_chunks_mut(3 * 4096).enumerate().for_each(|(k, chunk)| {
@@ -31,6 +33,6 @@ pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Resu
         image::codecs::png::FilterType::Sub,
     );
     image::ImageEncoder::write_image(encoder, &pixels, width, height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| EncodeError::Codec(e.to_string()))?;
     Ok(out)
 }

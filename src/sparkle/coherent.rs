@@ -45,7 +45,7 @@ const FLAKE_TAG: u64 = 0x666c_616b_6573; // "flakes"
 pub struct Cone {
     /// `n_f` and `v` in the frame of the paint normal (tangent, bitangent, normal), which is a
     /// function of the normal only, so that the population is attached to the surface.
-    half: DVec3,
+    flake_normal: DVec3,
     view: DVec3,
     /// Cosine of the half-angle of the admissible cone: its solid angle is `pi Delta'_b² / (4 cos alpha)`.
     cos_gamma: f64,
@@ -65,7 +65,7 @@ impl Model {
         let delta_in2 = delta2 * r.cos_theta_l / (self.eta * self.eta * r.cos_theta_lp);
         let one_minus = (delta_in2 / (8.0 * r.cos_alpha.max(1e-300))).min(2.0);
         let cone = Cone {
-            half: local(r.half),
+            flake_normal: local(r.flake_normal),
             view: local(r.view_in),
             cos_gamma: 1.0 - one_minus,
             scale: r.transmission / (PI * delta2 * g.area_m2 * r.cos_theta_vp),
@@ -104,10 +104,10 @@ impl Model {
         let h = grid.cell;
         // Projected centre of the cone and a radius that contains its projection: the map
         // stretches lengths by at most 1 / cos(beta / 2) <= sqrt(2) on the hemisphere.
-        let half = cone.half;
-        let sin_half_beta = ((1.0 - half.z) * 0.5).max(0.0).sqrt();
+        let flake_normal = cone.flake_normal;
+        let sin_half_beta = ((1.0 - flake_normal.z) * 0.5).max(0.0).sqrt();
         let r_c = 2.0 * sin_half_beta;
-        let planar = DVec2::new(half.x, half.y);
+        let planar = DVec2::new(flake_normal.x, flake_normal.y);
         let len = planar.length();
         let centre = if len > 0.0 { planar * (r_c / len) } else { DVec2::ZERO };
         let gamma = cone.cos_gamma.clamp(-1.0, 1.0).acos();
@@ -157,7 +157,7 @@ impl Model {
         if cell.expected_count > self.settings.normal_above {
             return (self.sample_normal(cell, &mut CellRng::from_key(pixel_key(layer_key, pixel))), true);
         }
-        let (h, half) = (plan.h, cone.half);
+        let (h, flake_normal) = (plan.h, cone.flake_normal);
         let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
         let seed_hash = mix64(seed);
         let mut l = [0.0; 3];
@@ -191,7 +191,7 @@ impl Model {
                 }
                 let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
                 let m = DVec3::new(x * k, y * k, cos_beta);
-                if m.dot(half) < cone.cos_gamma {
+                if m.dot(flake_normal) < cone.cos_gamma {
                     continue;
                 }
                 let mut own = CellRng::from_key(stream_key(key, FLAKE_TAG, f));

@@ -155,7 +155,7 @@ pub struct Refracted {
     /// The paint normal used (flipped for a double-sided surface seen from behind), unit.
     pub normal: DVec3,
     /// `n_f`: the specular flake normal, unit, same frame as the inputs.
-    pub half: DVec3,
+    pub flake_normal: DVec3,
     /// `v`: the view direction refracted into the binder, unit.
     pub view_in: DVec3,
 }
@@ -290,7 +290,7 @@ impl Model {
             cos_alpha,
             transmission,
             normal: n,
-            half: h * inv_len,
+            flake_normal: h * inv_len,
             view_in: vv,
         })
     }
