@@ -407,21 +407,12 @@ impl<'a> Band<'a> {
         if let Some((look, mean)) = look {
             // The table's `<N>`, doubled, stands as the bound (see `sparkle::NormalTable`).
             let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
-            let pixel = random::pixel_key(self.layer_key, t.pixel as u64);
-            if !self.want_sparkles || self.model.certainly_none(2.0 * expected, pixel) {
+            let key = || random::pixel_key(self.layer_key, t.pixel as u64);
+            if !self.want_sparkles || self.model.certainly_none(2.0 * expected, key()) {
                 return Value::Dark { mean, expected };
             }
         }
-        match texel(
-            self.model,
-            t,
-            &self.setup.layer,
-            self.layer_key,
-            self.draw,
-            self.want_sparkles,
-            self.want_mean,
-            memo,
-        ) {
+        match self.exact(t, memo) {
             Some((v, expected, clt)) => Value::Exact(v, expected, clt),
             None => Value::Nothing,
         }
@@ -552,66 +543,60 @@ pub fn geometry(t: &Texel, layer: &Layer, double_sided: bool) -> Option<(CellGeo
     Some((g, scale))
 }
 
-/// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
-/// central limit; `None` when it cannot sparkle.
-#[inline]
-#[allow(clippy::too_many_arguments)]
-fn texel(
-    model: &Model,
-    t: &Texel,
-    layer: &Layer,
-    layer_key: u64,
-    draw: &Draw,
-    want_sparkles: bool,
-    want_mean: bool,
-    memo: &mut Memo,
-) -> Option<([f32; 7], f64, bool)> {
-    let (g, scale) = geometry(t, layer, draw.double_sided)?;
-    let area_m2 = g.area_m2;
-    let (seed, pixel) = (draw.seed, t.pixel as u64);
-    // Under a distant light and viewer a cell's expectation is a pure function of its normal
-    // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
-    let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
-    if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
-        let evaluated = match draw.flakes {
-            Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
-            _ => model.cell(&g).map(|c| (c, None)),
-        };
-        let mean = match evaluated {
-            Some((c, _)) if want_mean => c.mean(),
-            _ => [0.0; 3],
-        };
-        if let (Flakes::Coherent(grid), Some((c, Some(cone)))) = (draw.flakes, evaluated) {
-            model.plan_coherent(&c, &cone, grid, area_m2, &mut memo.plan);
-        }
-        (memo.valid, memo.normal, memo.area, memo.evaluated, memo.mean) =
-            (position_free, t.normal, t.area_m2, evaluated, mean);
-    }
-    let (cell, cone) = memo.evaluated?;
-    let mean = memo.mean;
-    let mut v = [0.0f32; 7];
-    let mut clt = false;
-    if want_sparkles {
-        let s = match (draw.flakes, cone) {
-            (Flakes::Coherent(_), Some(cone)) => {
-                let (s, normal) = model.sample_planned(&cell, &cone, &memo.plan, seed, layer_key, pixel);
-                clt = normal;
-                s
+impl Band<'_> {
+    /// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
+    /// central limit; `None` when it cannot sparkle.
+    #[inline]
+    fn exact(&self, t: &Texel, memo: &mut Memo) -> Option<([f32; 7], f64, bool)> {
+        let (model, layer, layer_key, draw) = (self.model, &self.setup.layer, self.layer_key, self.draw);
+        let (want_sparkles, want_mean) = (self.want_sparkles, self.want_mean);
+        let (g, scale) = geometry(t, layer, draw.double_sided)?;
+        let area_m2 = g.area_m2;
+        let (seed, pixel) = (draw.seed, t.pixel as u64);
+        // Under a distant light and viewer a cell's expectation is a pure function of its normal
+        // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
+        let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
+        if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
+            let evaluated = match draw.flakes {
+                Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
+                _ => model.cell(&g).map(|c| (c, None)),
+            };
+            let mean = match evaluated {
+                Some((c, _)) if want_mean => c.mean(),
+                _ => [0.0; 3],
+            };
+            if let (Flakes::Coherent(grid), Some((c, Some(cone)))) = (draw.flakes, evaluated) {
+                model.plan_coherent(&c, &cone, grid, area_m2, &mut memo.plan);
             }
-            _ => {
-                clt = cell.expected_count > model.settings.normal_above;
-                model.sample(&cell, random::pixel_key(layer_key, pixel))
+            (memo.valid, memo.normal, memo.area, memo.evaluated, memo.mean) =
+                (position_free, t.normal, t.area_m2, evaluated, mean);
+        }
+        let (cell, cone) = memo.evaluated?;
+        let mean = memo.mean;
+        let mut v = [0.0f32; 7];
+        let mut clt = false;
+        if want_sparkles {
+            let s = match (draw.flakes, cone) {
+                (Flakes::Coherent(_), Some(cone)) => {
+                    let (s, normal) = model.sample_planned(&cell, &cone, &memo.plan, seed, layer_key, pixel);
+                    clt = normal;
+                    s
+                }
+                _ => {
+                    clt = cell.expected_count > model.settings.normal_above;
+                    model.sample(&cell, random::pixel_key(layer_key, pixel))
+                }
+            };
+            for c in 0..3 {
+                v[c] = (s.luminance[c] * scale) as f32;
             }
-        };
-        for c in 0..3 {
-            v[c] = (s.luminance[c] * scale) as f32;
+            v[3] = s.count as f32;
         }
-        v[3] = s.count as f32;
-    }
-    if want_mean {
-        for c in 0..3 {
-            v[4 + c] = (mean[c] * scale) as f32;
+        if want_mean {
+            for c in 0..3 {
+                v[4 + c] = (mean[c] * scale) as f32;
+            }
         }
+        Some((v, cell.expected_count, clt))
     }
-    Some((v, cell.expected_count, clt))
 }

@@ -39,8 +39,8 @@ pub struct LayerReport {
     pub refracted: Option<Refracted>,
     /// `<N>` and the analytic mean, as the model evaluates the cell.
     pub cell: Option<Cell>,
-    /// Every quantity the bake writes at the pixel, in [`Quantity::ALL`] order (`None` for a
-    /// channel the bake does not write), as written (after half-float rounding).
+    /// Every quantity the bake writes at the pixel, in [`Quantity::ALL`] order, as written
+    /// (after half-float rounding).
     pub written: Vec<(Quantity, f32)>,
 }
 

@@ -378,12 +378,18 @@ macro_rules! read_floats {
 fn texture_transform(material: &gltf::Material, set: u32) -> Option<glam::Affine2> {
     use serde_json::Value;
     let pbr = material.pbr_metallic_roughness();
+    // Five texture types of three Rust types, asked the same two things.
+    macro_rules! set_and_transform {
+        ($t:expr) => {
+            $t.map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned()))
+        };
+    }
     let textures = [
-        pbr.base_color_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
-        pbr.metallic_roughness_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
-        material.normal_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
-        material.occlusion_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
-        material.emissive_texture().map(|t| (t.tex_coord(), t.extension_value("KHR_texture_transform").cloned())),
+        set_and_transform!(pbr.base_color_texture()),
+        set_and_transform!(pbr.metallic_roughness_texture()),
+        set_and_transform!(material.normal_texture()),
+        set_and_transform!(material.occlusion_texture()),
+        set_and_transform!(material.emissive_texture()),
     ];
     let (_, transform) = textures.into_iter().flatten().find(|(tex_coord, t)| {
         let own = t.as_ref().and_then(|t| t.get("texCoord")).and_then(Value::as_u64);

@@ -65,10 +65,7 @@ macro_rules! options {
             /// its flag's help.
             pub fn show_defaults(mut cmd: clap::Command) -> clap::Command {
                 $($(
-                    let shown = match $default.to_string() {
-                        s if s.parse::<f64>().is_ok_and(|x| x != 0.0 && x.abs() < 1e-3) => format!("{:e}", s.parse::<f64>().unwrap_or(0.0)),
-                        s => s,
-                    };
+                    let shown = shown_default($default.to_string());
                     if shown != "false" {
                         cmd = cmd.mut_arg(stringify!($field), |a| {
                             let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
@@ -131,7 +128,10 @@ macro_rules! read_value {
         int($o, &mut $s, $key, $hi)?.map(|x| x as _)
     };
     ($o:expr, $s:expr, $key:literal, num) => {
-        num(&mut $s, $key)?
+        num(&mut $s, $key, Bounds::closed(f64::MIN, f64::MAX))?
+    };
+    ($o:expr, $s:expr, $key:literal, num($b:expr)) => {
+        num(&mut $s, $key, $b)?
     };
 }
 
@@ -187,7 +187,7 @@ options! {
     uv_set: u32, root."uv_set", int(31.0);
     /// Metres per unit of the file, e.g. 0.01 for a mesh authored in centimetres.
     #[arg(long, allow_negative_numbers = true)]
-    scale: f64 = 1.0, root."scale", num;
+    scale: f64 = 1.0, root."scale", num(Bounds::positive(1e6));
     /// Rings of gutter dilation around the charts, texels.
     #[arg(long)]
     gutter: u32 = 4u32, root."gutter", int(256.0);
@@ -275,6 +275,14 @@ options! {
     threads: u32, root."threads", int(1024.0);
 }
 
+/// A default as `--help` shows it: small numbers in exponent form (`1e-6`, not `0.000001`).
+fn shown_default(s: String) -> String {
+    match s.parse::<f64>() {
+        Ok(x) if x != 0.0 && x.abs() < 1e-3 => format!("{x:e}"),
+        _ => s,
+    }
+}
+
 /// A whole number in `[0, hi]` under `key`, if given.
 fn int(origin: &str, s: &mut Section, key: &'static str, hi: f64) -> Result<Option<u64>, ParamError> {
     if !s.has(key) {
@@ -288,10 +296,11 @@ fn int(origin: &str, s: &mut Section, key: &'static str, hi: f64) -> Result<Opti
     Ok(Some(x as u64))
 }
 
-/// A finite number under `key`, if given (its range is checked when the job is built).
-fn num(s: &mut Section, key: &'static str) -> Result<Option<f64>, ParamError> {
+/// A number in `bounds` under `key`, if given (most ranges are checked when the job is built,
+/// under the flag's name; the scale's here, under the scene file's key, as before).
+fn num(s: &mut Section, key: &'static str, bounds: Bounds) -> Result<Option<f64>, ParamError> {
     if s.has(key) {
-        s.f64(key, Bounds::closed(f64::MIN, f64::MAX), None).map(Some)
+        s.f64(key, bounds, None).map(Some)
     } else {
         s.allow(key);
         Ok(None)
