@@ -6,7 +6,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::raster::{Texel, TexelSet};
-use crate::samples::{HALF_MAX, Samples};
+use crate::samples::{HALF_MAX, HALF_MIN, Samples};
 use crate::sparkle::random;
 use crate::sparkle::{
     AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp,
@@ -85,6 +85,11 @@ pub struct LayerStats {
     pub clamped: u64,
     /// Texels whose `<N>` exceeded the normal threshold, drawn from the central limit.
     pub central_limit: u64,
+    /// Non-zero values below the smallest half float (`2^-24`), written as 0 or as it (half
+    /// output only).
+    pub underflow: u64,
+    /// The largest value written (half output only): underflow matters only when it is small.
+    pub largest: f64,
 }
 
 impl LayerStats {
@@ -94,15 +99,27 @@ impl LayerStats {
         self.max_expected = self.max_expected.max(other.max_expected);
         self.clamped += other.clamped;
         self.central_limit += other.central_limit;
+        self.underflow += other.underflow;
+        self.largest = self.largest.max(other.largest);
     }
 
-    /// As a shard's record holds it: sparkles, largest `<N>`, clamped, central-limit texels.
+    /// Whether the values below the smallest half float are not negligible against the layer's
+    /// largest: they are lost within four decades of it.
+    pub fn underflow_matters(&self) -> bool {
+        self.underflow > 0 && self.largest < 1e4 * f64::from(HALF_MIN)
+    }
+
+    /// As a shard's record holds it: sparkles, largest `<N>`, clamped, central-limit texels
+    /// (the underflow count is recorded beside it).
     pub fn to_tuple(self) -> (f64, f64, u64, u64) {
         (self.sparkles, self.max_expected, self.clamped, self.central_limit)
     }
 
-    pub fn from_tuple((sparkles, max_expected, clamped, central_limit): (f64, f64, u64, u64)) -> Self {
-        LayerStats { sparkles, max_expected, clamped, central_limit }
+    pub fn from_tuple(
+        (sparkles, max_expected, clamped, central_limit): (f64, f64, u64, u64),
+        (underflow, largest): (u64, f64),
+    ) -> Self {
+        LayerStats { sparkles, max_expected, clamped, central_limit, underflow, largest }
     }
 }
 
@@ -467,7 +484,7 @@ impl<'a> Band<'a> {
     }
 
     /// The planes in the output's type, in the order asked, and the layer's statistics.
-    fn finish(&self, planes: &[Vec<f32>], sparse: Vec<Samples>, runs: &[Run]) -> LayerMaps {
+    fn finish(&self, dense: &[Vec<f32>], sparse: Vec<Samples>, runs: &[Run]) -> LayerMaps {
         let mut sparse = sparse.into_iter();
         let planes = self
             .quantities
@@ -475,7 +492,7 @@ impl<'a> Band<'a> {
             .zip(&self.slots.of)
             .map(|(q, slot)| {
                 let values = match *slot {
-                    Slot::Dense(j) => Samples::from_f32(&planes[j], self.draw.half),
+                    Slot::Dense(j) => Samples::from_f32(&dense[j], self.draw.half),
                     Slot::Sparse(_) => sparse.next().expect("one plane per sparse quantity"),
                 };
                 (*q, values)
@@ -484,6 +501,22 @@ impl<'a> Band<'a> {
         let mut stats = LayerStats::default();
         for run in runs {
             stats.add(&run.stats);
+        }
+        if self.draw.half {
+            // In a pass of its own over the single-float planes, which vectorises, rather than
+            // a test per value in the texel loop.
+            for plane in dense {
+                let (largest, underflow) =
+                    plane.iter().fold((0.0f32, 0u64), |(m, u), &x| (m.max(x), u + u64::from(x > 0.0 && x < HALF_MIN)));
+                stats.largest = stats.largest.max(f64::from(largest));
+                stats.underflow += underflow;
+            }
+            for run in runs {
+                for &(_, _, x) in &run.sparse {
+                    stats.largest = stats.largest.max(f64::from(x));
+                    stats.underflow += u64::from(x > 0.0 && x < HALF_MIN);
+                }
+            }
         }
         LayerMaps { planes, stats }
     }
@@ -571,20 +604,21 @@ impl Band<'_> {
             (memo.valid, memo.normal, memo.area, memo.evaluated, memo.mean) =
                 (position_free, t.normal, t.area_m2, evaluated, mean);
         }
-        let (cell, cone) = memo.evaluated?;
+        // By reference: the cell and its cone are large, and most texels only read a little.
+        let (cell, cone) = memo.evaluated.as_ref()?;
         let mean = memo.mean;
         let mut v = [0.0f32; 7];
         let mut clt = false;
         if want_sparkles {
             let s = match (draw.flakes, cone) {
                 (Flakes::Coherent(_), Some(cone)) => {
-                    let (s, normal) = model.sample_planned(&cell, &cone, &memo.plan, seed, layer_key, pixel);
+                    let (s, normal) = model.sample_planned(cell, cone, &memo.plan, seed, layer_key, pixel);
                     clt = normal;
                     s
                 }
                 _ => {
-                    clt = cell.expected_count > model.settings.normal_above;
-                    model.sample(&cell, random::pixel_key(layer_key, pixel))
+                    clt = model.central_limit(cell);
+                    model.sample(cell, random::pixel_key(layer_key, pixel))
                 }
             };
             for c in 0..3 {

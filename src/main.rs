@@ -285,6 +285,8 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
             "f": b.f,
             "mean": b.mean,
             "count_per_m2": b.count_per_m2,
+            "count_per_m2_all_depths": b.count_per_m2_all_depths,
+            "finite_light": b.finite_light,
             "light_dir": light_dir.to_array(),
             "view_dir": view_dir.to_array(),
             "normal": normal.to_array(),
@@ -310,7 +312,15 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
     }
     println!("f_flake          {:.6e} {:.6e} {:.6e} 1/sr", b.f[0], b.f[1], b.f[2]);
     println!("f cos theta'     {:.6e} {:.6e} {:.6e} 1/sr (mean L / E_perp)", b.mean[0], b.mean[1], b.mean[2]);
-    println!("sparkles         {:.6e} per m^2 ({:.4} per mm^2, with masking)", b.count_per_m2, b.count_per_m2 * 1e-6);
+    println!(
+        "sparkles         {:.6e} per m^2 ({:.4} per mm^2): the N channel's count",
+        b.count_per_m2,
+        b.count_per_m2 * 1e-6
+    );
+    println!("at every depth   {:.6e} per m^2 (the depth cut-off leaves out the rest)", b.count_per_m2_all_depths);
+    if b.finite_light {
+        println!("light            counted exactly over its disc (too large for eq. (4))");
+    }
     Ok(())
 }
 

@@ -7,6 +7,9 @@ use exr::prelude::f16;
 
 /// The largest finite half float; larger values are clamped to it (and counted by the caller).
 pub const HALF_MAX: f32 = 65504.0;
+/// The smallest positive half float, `2^-24`: smaller values become 0 or it (counted by the
+/// caller, which warns).
+pub const HALF_MIN: f32 = 5.960_464_5e-8;
 
 /// The bits of `v` as a half float (clamped to the largest finite one), little-endian order
 /// left to the caller.

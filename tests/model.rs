@@ -58,6 +58,9 @@ fn geometry(l: (f64, f64), v: (f64, f64)) -> CellGeometry {
 /// Checks the identity at one geometry: the map mean equals `f cos theta'` within 4 standard
 /// errors, the analytic mean written per cell equals the reference, and the mean count is `<N>`.
 fn check_identity(paint: &Paint, settings: Settings, l: (f64, f64), v: (f64, f64), target_n: f64, m: u64) {
+    // The identity is that of the small-light limit, eq. (4), which grazing geometries would
+    // otherwise leave for the exact disc integral (tests/finite_lights.rs checks that one).
+    let settings = Settings { finite_light_tolerance: f64::MAX, ..settings };
     let model = Model::new(paint, settings).unwrap();
     let mut g = geometry(l, v);
     g.area_m2 = area_for(&model, &g, target_n);
@@ -134,6 +137,19 @@ fn identity_in_the_bernoulli_regime() {
 fn identity_in_the_central_limit_regime() {
     let s = Settings { normal_above: 50.0, ..Settings::default() };
     check_identity(&paint::preset("silver").unwrap(), s, (40.0, 0.0), (40.0, 180.0), 200.0, 200_000);
+}
+
+/// The central-limit draw is clamped at zero; at the lowest threshold allowed (1), and with a
+/// strongly attenuating binder that makes one sparkle's energy spread widely, the map mean
+/// stays unbiased, because cells whose normal would reach below zero are drawn one by one.
+#[test]
+fn central_limit_is_unbiased_at_every_allowed_threshold() {
+    let s = Settings { normal_above: 1.0, depth_cutoff: 0.0, ..Settings::default() };
+    let mut thick = paint::preset("gold").unwrap();
+    thick.absorption_per_m = [2e5, 6e5, 1.2e6];
+    for (p, n) in [(paint::preset("silver").unwrap(), 1.5), (paint::preset("silver").unwrap(), 6.0), (thick, 40.0)] {
+        check_identity(&p, s, (40.0, 0.0), (40.0, 180.0), n, 400_000);
+    }
 }
 
 #[test]

@@ -452,3 +452,34 @@ fn debug_texel_prints_what_the_bake_writes() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("outside the 48x48 atlas"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A paint so sparse that its whole map lies near the bottom of the half-float range: the bake
+/// warns, naming --float, and records the count in the sidecar; with --float it does not.
+#[test]
+fn half_float_underflow_is_reported_with_the_fix() {
+    let dir = scratch("underflow");
+    let paint = dir.join("faint.toml");
+    let faint = "name = \"faint\"\n[flakes]\narea_per_volume_per_mm = 1e-5\ndiameter_um = 20.0\n\
+                 orientation_sigma_deg = 10.0\nf0 = [0.9, 0.9, 0.9]\n[binder]\nior = 1.5\nthickness_um = 20.0\n";
+    std::fs::write(&paint, faint).unwrap();
+    let bake = |extra: &[&str], name: &str| {
+        let out = bin()
+            .args(["bake", "--resolution", "64", "--paint"])
+            .arg(&paint)
+            .arg("--out")
+            .arg(dir.join(name))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let sidecar = std::fs::read_to_string(dir.join(name).with_extension("json")).unwrap();
+        (String::from_utf8_lossy(&out.stderr).into_owned(), sidecar)
+    };
+    let (stderr, sidecar) = bake(&[], "half.exr");
+    let line = stderr.lines().find(|l| l.contains("below the smallest half float"));
+    assert!(line.is_some_and(|l| l.contains("--float")), "no underflow warning naming --float: {stderr}");
+    assert!(sidecar.contains("\"underflow\""), "the sidecar does not record the underflow");
+    let (stderr, sidecar) = bake(&["--float"], "float.exr");
+    assert!(!stderr.contains("below the smallest half float"), "a warning with --float: {stderr}");
+    assert!(!sidecar.contains("\"underflow\""));
+}

@@ -18,6 +18,7 @@ fn quick_report_has_every_knob_and_finite_stiff_cases() {
         "table size",
         "bernoulli threshold",
         "normal table step",
+        "finite-light tolerance",
         "central-limit threshold",
         "depth cut-off",
         "atlas resolution",
@@ -39,6 +40,20 @@ fn quick_report_has_every_knob_and_finite_stiff_cases() {
     // The table error falls as the table grows, to zero for direct evaluation.
     let table: Vec<f64> = rows.iter().filter(|r| r[0] == "table size").map(|r| r[3].parse().unwrap()).collect();
     assert!(table.windows(2).all(|w| w[1] <= w[0]) && *table.last().unwrap() == 0.0, "{table:?}");
+    // Eq. (4) errs by per cents on area lights and narrow spreads; every tolerance meets itself,
+    // and the exact setting is the reference.
+    let finite: Vec<(String, f64)> = rows
+        .iter()
+        .filter(|r| r[0] == "finite-light tolerance")
+        .map(|r| (r[1].clone(), r[3].parse().unwrap()))
+        .collect();
+    for (setting, error) in &finite {
+        match setting.parse::<f64>() {
+            Ok(tolerance) => assert!(*error <= tolerance, "tolerance {tolerance}: error {error}"),
+            Err(_) if setting == "exact" => assert_eq!(*error, 0.0),
+            Err(_) => assert!(*error > 0.01, "eq. (4) errs by only {error} on lights up to 15 degrees"),
+        }
+    }
     assert!(std::fs::read_to_string(dir.join("report.md")).unwrap().contains("## Stiff and extreme cases"));
     let png = std::fs::read(dir.join("report.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");

@@ -57,7 +57,9 @@ fn extreme_cases_are_finite_and_keep_the_identity() {
             for c in 0..3 {
                 let mean = cell.mean()[c];
                 assert!(mean.is_finite() && mean >= 0.0, "{what}: mean {mean}");
-                if let Some(f) = reference {
+                // The point-light identity is that of eq. (4); a cell counted over its light
+                // disc (a grazing sun, half below the horizon) keeps only its own mean below.
+                if let Some(f) = reference.filter(|_| !cell.finite_light) {
                     let want = f[c] * cos_l;
                     assert!(
                         (mean - want).abs() <= 1e-3 * want + 1e-300,

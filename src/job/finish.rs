@@ -27,6 +27,11 @@ pub(super) fn finish(
     if let Some(shard) = job.shard {
         let record = ShardRecord {
             layer_stats: summary.layers.iter().map(|s| s.to_tuple()).collect(),
+            layer_underflow: if summary.layers.iter().any(|s| s.underflow > 0) {
+                summary.layers.iter().map(|s| (s.underflow, s.largest)).collect()
+            } else {
+                Vec::new()
+            },
             scene: record(job),
             shard: ShardPart {
                 count: shard.count,
@@ -111,6 +116,7 @@ pub(super) fn metadata(job: &BakeJob, summary: &Summary, only: Option<usize>) ->
                 o.max_expected_per_texel = Some(s.max_expected);
                 o.clamped = Some(s.clamped);
                 o.central_limit_texels = Some(s.central_limit);
+                o.underflow = s.underflow_matters().then_some(s.underflow);
             }
             o
         })

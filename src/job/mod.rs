@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use crate::bake::LayerSetup;
 use crate::config::ParamError;
-use crate::samples::HALF_MAX;
+use crate::samples::{HALF_MAX, HALF_MIN};
 use crate::scene::{BakeJob, Layout};
 
 use finish::finish;
@@ -126,10 +126,18 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
     let files = plan(job, &layer_ids)?;
     let outcome = pass(job, &prepared, &layer_ids, rows.as_ref(), &source, files, &mut summary, &mut clock, observe)?;
     for (l, stats) in summary.layers.iter().enumerate() {
+        let name = &job.layers[layer_ids[l]].name;
         if stats.clamped > 0 {
             summary.warnings.push(format!(
-                "layer {}: {} values exceed the half-float range and were clamped to {HALF_MAX}; use --float",
-                job.layers[layer_ids[l]].name, stats.clamped
+                "layer {name}: {} values exceed the half-float range and were clamped to {HALF_MAX}; use --float",
+                stats.clamped
+            ));
+        }
+        if stats.underflow_matters() {
+            summary.warnings.push(format!(
+                "layer {name}: its largest value is {:.3e} and {} non-zero values are below the smallest half \
+                 float ({HALF_MIN:.3e}), written as 0 or as it; use --float",
+                stats.largest, stats.underflow
             ));
         }
     }

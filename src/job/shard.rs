@@ -103,7 +103,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Summary, BakeError> {
                 plane.values.copy_from(lo, src, lo, hi - lo).map_err(|e| merge_err(path, e))?;
             }
             let part = meta.layer_stats.get(k).copied().unwrap_or_default();
-            stats[i].add(&LayerStats::from_tuple(part));
+            stats[i].add(&LayerStats::from_tuple(part, meta.layer_underflow.get(k).copied().unwrap_or((0, 0.0))));
         }
     }
     let layer_ids: Vec<usize> = (0..job.layers.len()).collect();

@@ -76,6 +76,9 @@ pub struct SidecarLayer {
     /// `grid` layout: its tile, `[x, y, width, height]` in pixels.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tile: Option<[u32; 4]>,
+    /// Non-zero values below the smallest half float, written as 0 or as it; absent when none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub underflow: Option<u64>,
     /// A distant viewer's direction (towards it), world space, unit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub view_dir: Option<[f64; 3]>,
@@ -134,6 +137,10 @@ impl Sidecar {
 pub struct ShardRecord {
     /// Per layer of the shard: sparkles, largest `<N>`, clamped values, central-limit texels.
     pub layer_stats: Vec<(f64, f64, u64, u64)>,
+    /// Per layer of the shard: values below the smallest half float and the largest value
+    /// (absent when no layer has such values).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub layer_underflow: Vec<(u64, f64)>,
     pub scene: toml::Table,
     pub shard: ShardPart,
 }

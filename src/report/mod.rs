@@ -183,6 +183,7 @@ pub fn run(quick: bool, dir: &Path) -> Result<Vec<Row>, ReportError> {
     bernoulli_sweep(quick, &scratch, &mut rows)?;
     normal_table_sweep(quick, &scratch, &mut rows)?;
     normal_sweep(quick, &mut rows);
+    finite_light_sweep(quick, &mut rows);
     cutoff_sweep(quick, &mut rows);
     resolution_sweep(quick, &scratch, &mut rows)?;
     float_sweep(quick, &scratch, &mut rows)?;
@@ -375,6 +376,61 @@ fn normal_sweep(quick: bool, rows: &mut Vec<Row>) {
             seconds,
             error: ks_distance(approx, reference),
             error_kind: "KS distance of the texel sum at <N> = 1.01 threshold, two samples (noise floor 1.36 sqrt(2/K))",
+            non_finite: 0,
+        });
+    }
+}
+
+/// Eq. (4) against the exact integral over the light disc (docs/MODEL.md section 10), over
+/// suns and area lights on broad and narrow spreads, by the tolerance that chooses between them.
+fn finite_light_sweep(quick: bool, rows: &mut Vec<Row>) {
+    let repeat = if quick { 20 } else { 200 };
+    let mut cells = Vec::new();
+    for sigma in [0.3f64, 13.0] {
+        for delta in [0.267f64, 2.0, 8.0, 15.0] {
+            for (l, v) in [((0.0, 0.0), (0.5, 180.0)), ((30.0, 0.0), (29.0, 180.0)), ((60.0, 0.0), (58.0, 170.0))] {
+                let v = (l.0 + (v.0 - l.0) * sigma.min(2.0), v.1);
+                cells.push((
+                    sigma,
+                    CellGeometry {
+                        normal: DVec3::Y,
+                        to_light: polar(l.0, l.1),
+                        to_view: polar(v.0, v.1),
+                        light_radius: delta.to_radians(),
+                        area_m2: 1.0,
+                        double_sided: false,
+                    },
+                ));
+            }
+        }
+    }
+    let model = |sigma: f64, tolerance: f64| {
+        let mut p = paint::preset("silver").expect("preset");
+        p.orientation = Orientation::Gaussian { sigma_rad: sigma.to_radians() };
+        Model::new(&p, Settings { finite_light_tolerance: tolerance, ..Settings::default() }).expect("valid")
+    };
+    let exact = [model(0.3, 0.0), model(13.0, 0.0)];
+    for (setting, tolerance) in [("eq. (4)", f64::MAX), ("1e-2", 1e-2), ("1e-3", 1e-3), ("1e-4", 1e-4), ("exact", 0.0)]
+    {
+        let models = [model(0.3, tolerance), model(13.0, tolerance)];
+        let (mut error, mut seconds) = (0.0f64, 0.0);
+        for (sigma, g) in &cells {
+            let k = usize::from(*sigma > 1.0);
+            let (Some(want), Some(got)) = (exact[k].cell(g), models[k].cell(g)) else { continue };
+            let t0 = Instant::now();
+            for _ in 0..repeat {
+                std::hint::black_box(models[k].cell(std::hint::black_box(g)));
+            }
+            seconds += t0.elapsed().as_secs_f64();
+            let rel = |a: f64, b: f64| (a / b - 1.0).abs();
+            error = error.max(rel(got.expected_count, want.expected_count)).max(rel(got.mean()[1], want.mean()[1]));
+        }
+        rows.push(Row {
+            knob: "finite-light tolerance",
+            setting: setting.into(),
+            seconds,
+            error,
+            error_kind: "max relative error of <N> and mean.G against the disc integral, Delta 0.267-15 deg, sigma 0.3 and 13 deg",
             non_finite: 0,
         });
     }

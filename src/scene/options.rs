@@ -264,6 +264,10 @@ options! {
     /// width (accuracy knob; 0 evaluates every texel exactly).
     #[arg(long, allow_hyphen_values = true)]
     normal_table_step: f64 = Settings::default().normal_table_step, accuracy."normal_table_step", num;
+    /// Relative error of the small-light limit, eq. (4), below which it is used; elsewhere
+    /// sparkles are counted exactly over the light disc (accuracy knob; 0 is always exact).
+    #[arg(long, allow_hyphen_values = true)]
+    finite_light_tolerance: f64 = Settings::default().finite_light_tolerance, accuracy."finite_light_tolerance", num;
     /// Output EXR; X.glb, X.png and X.json are written beside it.
     #[arg(long)]
     out: PathBuf = DEFAULT_OUT, root."out", path;
@@ -384,6 +388,7 @@ impl Options {
             normal_above: self.normal_threshold(),
             depth_cutoff: self.depth_cutoff(),
             normal_table_step: self.normal_table_step(),
+            finite_light_tolerance: self.finite_light_tolerance(),
             ..defaults
         };
         settings.validate("--accuracy")?;

@@ -16,7 +16,7 @@ use glam::{DVec2, DVec3};
 use super::random::{
     POISSON_INVERSION_BELOW, key_uniform, mix64, pixel_key, poisson_inversion, seeded_stream_key, stream_key,
 };
-use super::{Cell, CellGeometry, CellRng, DepthModel, Model, Sample, schlick};
+use super::{Cell, CellGeometry, CellRng, DepthModel, ExactDisc, Model, Sample, schlick};
 
 /// The grid over flake normals: square cells of side `cell` in the equal-area projection
 /// (about `cell` radians near the paint normal). Set once per bake from the array's typical
@@ -51,6 +51,9 @@ pub struct Cone {
     cos_gamma: f64,
     /// `(1 - r_eta(theta'))(1 - r_eta(theta)) / (pi Delta² A cos theta_p)`, 1/(sr m²).
     scale: f64,
+    /// Where eq. (4) is not good enough (`Cell::finite_light`): each flake is tested against the
+    /// light disc exactly and shines with its own Fresnel and attenuation.
+    exact: Option<ExactDisc>,
 }
 
 impl Model {
@@ -64,11 +67,13 @@ impl Model {
         // Delta'_b² of eq. (7) along the light, then 1 - cos(gamma) = Omega / (2 pi).
         let delta_in2 = delta2 * r.cos_theta_l / (self.eta * self.eta * r.cos_theta_lp);
         let one_minus = (delta_in2 / (8.0 * r.cos_alpha.max(1e-300))).min(2.0);
+        let exact = cell.finite_light.then(|| self.exact_disc(&r, g.to_light, g.light_radius, g.area_m2, local));
         let cone = Cone {
             flake_normal: local(r.flake_normal),
             view: local(r.view_in),
             cos_gamma: 1.0 - one_minus,
             scale: r.transmission / (PI * delta2 * g.area_m2 * r.cos_theta_vp),
+            exact,
         };
         Some((cell, cone))
     }
@@ -98,8 +103,8 @@ impl Model {
     pub fn plan_coherent(&self, cell: &Cell, cone: &Cone, grid: FlakeGrid, area_m2: f64, plan: &mut CoherentPlan) {
         plan.cells.clear();
         plan.h = grid.cell;
-        if cell.expected_count > self.settings.normal_above {
-            return; // drawn from the central limit
+        if self.central_limit(cell) {
+            return;
         }
         let h = grid.cell;
         // Projected centre of the cone and a radius that contains its projection: the map
@@ -110,7 +115,10 @@ impl Model {
         let planar = DVec2::new(flake_normal.x, flake_normal.y);
         let len = planar.length();
         let centre = if len > 0.0 { planar * (r_c / len) } else { DVec2::ZERO };
-        let gamma = cone.cos_gamma.clamp(-1.0, 1.0).acos();
+        let gamma = match cone.exact {
+            Some(e) => e.reach,
+            None => cone.cos_gamma.clamp(-1.0, 1.0).acos(),
+        };
         // Lengths on the sphere near n_f map to at most 1 / cos(beta_max / 2) times themselves,
         // beta_max the largest polar angle the cone reaches.
         let beta_max = (2.0 * sin_half_beta.min(1.0).asin() + gamma).min(std::f64::consts::PI);
@@ -154,7 +162,7 @@ impl Model {
         layer_key: u64,
         pixel: u64,
     ) -> (Sample, bool) {
-        if cell.expected_count > self.settings.normal_above {
+        if self.central_limit(cell) {
             return (self.sample_normal(cell, &mut CellRng::from_key(pixel_key(layer_key, pixel))), true);
         }
         let (h, flake_normal) = (plan.h, cone.flake_normal);
@@ -191,9 +199,15 @@ impl Model {
                 }
                 let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
                 let m = DVec3::new(x * k, y * k, cos_beta);
-                if m.dot(flake_normal) < cone.cos_gamma {
-                    continue;
-                }
+                // The light path this flake mirrors: the cell's, or its own on a finite light.
+                let own_path = match cone.exact {
+                    None if m.dot(flake_normal) < cone.cos_gamma => continue,
+                    None => None,
+                    Some(e) => match e.admits(m, cone.view, self) {
+                        Some(path) => Some((e, path)),
+                        None => continue,
+                    },
+                };
                 let mut own = CellRng::from_key(stream_key(key, FLAKE_TAG, f));
                 let s = own.positive_normal(self.area.0, self.area.1);
                 let z = own.uniform() * self.thickness_m;
@@ -201,6 +215,13 @@ impl Model {
                 if z > cell.depth_m {
                     continue;
                 }
+                let (attenuation, t_min, scale) = match own_path {
+                    None => (cell.attenuation, t_min, cone.scale),
+                    Some((e, (cos_lp, transmission))) => {
+                        let t = self.attenuation_at(cos_lp, cone.view.z);
+                        (t, t[0].min(t[1]).min(t[2]), e.scale * transmission)
+                    }
+                };
                 let atten_base = match self.settings.depth_model {
                     DepthModel::Masking => 0.0,
                     DepthModel::NoMasking => {
@@ -212,9 +233,9 @@ impl Model {
                 };
                 let cos_alpha = m.dot(cone.view).clamp(0.0, 1.0);
                 let rp = schlick(self.f0, cos_alpha);
-                let e = cone.scale * s * cos_alpha;
+                let e = scale * s * cos_alpha;
                 for c in 0..3 {
-                    l[c] += rp[c] * e * (-(cell.attenuation[c] - atten_base) * z).exp();
+                    l[c] += rp[c] * e * (-(attenuation[c] - atten_base) * z).exp();
                 }
                 count += 1;
             }

@@ -10,6 +10,7 @@
 //! Lengths are metres, areas m², angles radians; directions are unit vectors in any one frame.
 
 mod coherent;
+mod disc;
 mod normals;
 pub mod random;
 pub mod tables;
@@ -21,10 +22,11 @@ use glam::DVec3;
 use crate::config::{Bounds, ParamError};
 use crate::paint::Paint;
 pub use coherent::{CoherentPlan, Cone, FlakeGrid};
+pub use disc::ExactDisc;
 pub use normals::{Interpolated, NormalTable, exp};
 use random::normal_cdf;
 pub use random::{CellRng, stream_key};
-pub use tables::{Evaluation, FlakeTables};
+pub use tables::{Evaluation, Feature, FlakeTables};
 
 /// How deeper flakes contribute (`docs/MODEL.md` section 4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -56,6 +58,9 @@ pub struct Settings {
     /// Node spacing of the per-layer table over normals (distant light and viewer), in units of
     /// the width of the flake-normal density; 0 evaluates every texel exactly.
     pub normal_table_step: f64,
+    /// Eq. (4), the small-light limit, is used where its relative error is estimated below this
+    /// (`docs/MODEL.md` section 10); elsewhere the exact integral over the light disc.
+    pub finite_light_tolerance: f64,
 }
 
 impl Default for Settings {
@@ -68,6 +73,7 @@ impl Default for Settings {
             normal_above: 1000.0,
             depth_cutoff: 1e-6,
             normal_table_step: 0.0625,
+            finite_light_tolerance: 1e-3,
         }
     }
 }
@@ -84,6 +90,7 @@ impl Settings {
         Bounds::closed(1.0, f64::MAX).check(origin, "normal-threshold", self.normal_above)?;
         Bounds::closed(0.0, 0.5).check(origin, "depth-cutoff", self.depth_cutoff)?;
         Bounds::closed(0.0, 1.0).check(origin, "normal-table-step", self.normal_table_step)?;
+        Bounds::closed(0.0, f64::MAX).check(origin, "finite-light-tolerance", self.finite_light_tolerance)?;
         Ok(())
     }
 }
@@ -179,6 +186,8 @@ pub struct Cell {
     pub attenuation: [f64; 3],
     /// `H`, m.
     pub thickness_m: f64,
+    /// `<N>` and the mean come from the exact integral over the light disc, not eq. (4).
+    pub finite_light: bool,
 }
 
 impl Cell {
@@ -228,6 +237,12 @@ pub struct Model {
     tau_flakes: [f64; 3],
     /// `-ln(depth_cutoff)`: the optical depth `T z` past which sparkles are not sampled.
     cutoff_depth_t: f64,
+    disc_rules: disc::DiscRules,
+    /// `max_c (k + c1 + DS (1 - t_p)) H`: the largest optical depth of the layer's thickness at
+    /// normal incidence, for the finite-light bound.
+    tau_max_h: f64,
+    /// `1 / sigma²` of a Gaussian density of flake normals (0 for a table), 1/rad².
+    inv_width2: f64,
 }
 
 impl Model {
@@ -236,6 +251,10 @@ impl Model {
         let (mean, sd) = (paint.flake_area_m2, paint.flake_area_sd_m2);
         let (mean_area, mean_area_sq) = truncated_normal_moments(mean, sd);
         let tables = FlakeTables::new(&paint.orientation, settings.p_evaluation, settings.sigma_table);
+        let inv_width2 = match tables.feature() {
+            Feature::Gaussian(sigma) => 1.0 / (sigma * sigma),
+            Feature::Table(_) => 0.0,
+        };
         Ok(Model {
             settings,
             tables,
@@ -251,6 +270,16 @@ impl Model {
             tau_fixed: std::array::from_fn(|c| paint.absorption_per_m[c] + paint.scattering_per_m[c]),
             tau_flakes: std::array::from_fn(|c| paint.ds_per_m * (1.0 - paint.transmittance[c])),
             cutoff_depth_t: if settings.depth_cutoff > 0.0 { -settings.depth_cutoff.ln() } else { f64::INFINITY },
+            disc_rules: disc::DiscRules::new(),
+            tau_max_h: (0..3)
+                .map(|c| {
+                    paint.absorption_per_m[c]
+                        + paint.scattering_per_m[c]
+                        + paint.ds_per_m * (1.0 - paint.transmittance[c])
+                })
+                .fold(0.0, f64::max)
+                * paint.thickness_m,
+            inv_width2,
         })
     }
 
@@ -299,7 +328,18 @@ impl Model {
     /// `1 / cos theta'_p` and `1 / cos theta_p`.
     #[inline]
     fn attenuation_with(&self, r: &Refracted, il: f64, iv: f64) -> [f64; 3] {
-        let (sl, sv) = (self.tables.sigma(r.cos_theta_lp), self.tables.sigma(r.cos_theta_vp));
+        self.attenuation_between(r.cos_theta_lp, r.cos_theta_vp, il, iv)
+    }
+
+    /// `T` per channel, 1/m, for a light path at `cos theta'_p` and a view at `cos theta_p`.
+    #[inline]
+    fn attenuation_at(&self, cos_lp: f64, cos_vp: f64) -> [f64; 3] {
+        self.attenuation_between(cos_lp, cos_vp, 1.0 / cos_lp, 1.0 / cos_vp)
+    }
+
+    #[inline]
+    fn attenuation_between(&self, cos_lp: f64, cos_vp: f64, il: f64, iv: f64) -> [f64; 3] {
+        let (sl, sv) = (self.tables.sigma(cos_lp), self.tables.sigma(cos_vp));
         std::array::from_fn(|c| {
             (self.tau_fixed[c] + self.tau_flakes[c] * sl) * il + (self.tau_fixed[c] + self.tau_flakes[c] * sv) * iv
         })
@@ -318,7 +358,13 @@ impl Model {
         let p = self.tables.p(r.cos_beta);
         // A cell of no area (a texel of a triangle degenerate in world space) or a light of no
         // size has no sparkle; the reciprocals below would make 0 * inf = NaN of it.
-        if !(p > 0.0 && r.transmission > 0.0 && r.cos_alpha > 0.0 && g.area_m2 > 0.0 && g.light_radius > 0.0) {
+        if !(r.transmission > 0.0 && r.cos_alpha > 0.0 && g.area_m2 > 0.0 && g.light_radius > 0.0) {
+            return None;
+        }
+        // Zero P at the specular flake normal ends a Gaussian here; a table may still have
+        // density within the admissible set, which the error bound sees.
+        let gaussian = matches!(self.tables.feature(), Feature::Gaussian(_));
+        if !(p > 0.0) && gaussian {
             return None;
         }
         let (clp, cvp, ca) = (r.cos_theta_lp, r.cos_theta_vp, r.cos_alpha);
@@ -328,6 +374,12 @@ impl Model {
         let q = 1.0 / (clp * cvp * ca * delta2_area);
         let inv_clp_cvp = ca * delta2_area * q; // 1 / (cos theta'_p cos theta_p)
         let (il, iv) = (cvp * inv_clp_cvp, clp * inv_clp_cvp);
+        if self.needs_disc(&r, g.light_radius, p, il, clp * cvp * delta2_area * q) {
+            return self.evaluate_disc(g, r).map(|cell| (cell, r));
+        }
+        if !(p > 0.0) {
+            return None;
+        }
         let t = self.attenuation_with(&r, il, iv);
         let t_min = t[0].min(t[1]).min(t[2]);
         let h = self.thickness_m;
@@ -354,8 +406,42 @@ impl Model {
             mean_scale: fresnel_flake.map(|f| m * f),
             attenuation: t,
             thickness_m: h,
+            finite_light: false,
         };
         Some((cell, r))
+    }
+
+    /// [`Model::evaluate`] by the exact integral over the light disc. The sparkles drawn are
+    /// Poisson in the exact `<N>`; each takes the disc's mean energy (the depth distribution of
+    /// the disc's mean light path), so that the mean drawn is the exact mean.
+    #[cold]
+    #[inline(never)]
+    fn evaluate_disc(&self, g: &CellGeometry, r: Refracted) -> Option<Cell> {
+        let d = self.disc_integral(&r, g.to_light, g.light_radius)?;
+        let cvp = r.cos_theta_vp;
+        let t = self.attenuation_between(1.0 / d.inv_cos_lp, cvp, d.inv_cos_lp, 1.0 / cvp);
+        let t_min = t[0].min(t[1]).min(t[2]);
+        let h = self.thickness_m;
+        let area_pr = d.pr * g.area_m2;
+        let depth_m = if t_min * h > self.cutoff_depth_t { self.cutoff_depth_t / t_min } else { h };
+        let (depth_rate, expected_count) = match self.settings.depth_model {
+            DepthModel::Masking => (0.0, area_pr * self.nu_per_m3 * depth_m),
+            DepthModel::NoMasking => (t_min, area_pr * self.nu_per_m3 * depth_integral(t_min, depth_m)),
+        };
+        // mean = <N> E[S] E[exp(-T z)] sparkle_scale over the full depth: with nu E[S] = DS,
+        // both depth models give the same scale.
+        let mean_scale: [f64; 3] = std::array::from_fn(|c| d.mean[c] / depth_integral(t[c], h));
+        Some(Cell {
+            expected_count,
+            sparkle_scale: mean_scale.map(|m| m / (area_pr * self.ds_per_m)),
+            depth_m,
+            depth_rate,
+            atten_rate: t.map(|tc| tc - depth_rate),
+            mean_scale,
+            attenuation: t,
+            thickness_m: h,
+            finite_light: true,
+        })
     }
 
     /// Whether a cell whose `<N>` is at most `bound` certainly draws no sparkle from the stream
@@ -373,7 +459,7 @@ impl Model {
     #[inline]
     pub fn sample(&self, cell: &Cell, key: u64) -> Sample {
         let mean_n = cell.expected_count;
-        if mean_n > self.settings.normal_above {
+        if self.central_limit(cell) {
             return self.sample_normal(cell, &mut CellRng::from_key(key));
         }
         // The count comes from one uniform hashed from the key; most cells draw none and never
@@ -454,9 +540,31 @@ impl Model {
         let cell = self.cell(&g);
         let mean = cell.map_or([0.0; 3], |c| c.mean());
         let cos_l = r.map_or(0.0, |r| r.cos_theta_l);
-        // Undo the depth cut-off and the no-masking depth weighting: nu H Pr with A = 1 m².
-        let count = cell.map_or(0.0, |c| c.expected_count * self.thickness_m / depth_integral(c.depth_rate, c.depth_m));
-        Brdf { f: mean.map(|m| if cos_l > 0.0 { m / cos_l } else { 0.0 }), mean, count_per_m2: count, refracted: r }
+        // Without the depth cut-off and the no-masking depth weighting: nu H Pr with A = 1 m².
+        let all = cell.map_or(0.0, |c| c.expected_count * self.thickness_m / depth_integral(c.depth_rate, c.depth_m));
+        Brdf {
+            f: mean.map(|m| if cos_l > 0.0 { m / cos_l } else { 0.0 }),
+            mean,
+            count_per_m2: cell.map_or(0.0, |c| c.expected_count),
+            count_per_m2_all_depths: all,
+            finite_light: cell.is_some_and(|c| c.finite_light),
+            refracted: r,
+        }
+    }
+
+    /// Whether the cell's sum is drawn from its central limit: above the threshold, and only
+    /// where the normal stays 5 standard deviations above zero in every channel, so that the
+    /// clamp at zero biases nothing; elsewhere the sparkles are drawn one by one.
+    #[inline]
+    pub fn central_limit(&self, cell: &Cell) -> bool {
+        cell.expected_count > self.settings.normal_above && self.central_limit_is_positive(cell)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn central_limit_is_positive(&self, cell: &Cell) -> bool {
+        let n = cell.expected_count;
+        self.second_moment_ratio(cell).iter().all(|&r| n >= 25.0 * r)
     }
 }
 
@@ -467,8 +575,14 @@ pub struct Brdf {
     pub f: [f64; 3],
     /// `f_flake cos theta'` = `E[L / E_perp]`, 1/sr.
     pub mean: [f64; 3],
-    /// Expected sparkles per m² of paint with masking/shadowing (eq. 5 with `A` = 1 m²).
+    /// Expected sparkles per m² of paint (eq. 5 or 6 with `A` = 1 m²): what the `N` channel
+    /// counts, down to the depth cut-off.
     pub count_per_m2: f64,
+    /// The same at every depth of the binder: the cut-off leaves out flakes whose light is
+    /// attenuated below it.
+    pub count_per_m2_all_depths: f64,
+    /// The light is too large for eq. (4): counted exactly over its disc.
+    pub finite_light: bool,
     pub refracted: Option<Refracted>,
 }
 

@@ -46,6 +46,17 @@ pub struct FlakeTables {
     /// maximum over this and all later nodes: with `P` at `s0` it bounds `P` over `s >= s0`.
     /// Empty for a direct Gaussian, which decreases monotonically.
     suffix_max: Vec<(f64, f64)>,
+    feature: Feature,
+}
+
+/// The finest angular feature of a density of flake normals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Feature {
+    /// A Gaussian of this `sigma`, rad: its curvature is known everywhere.
+    Gaussian(f64),
+    /// A table whose narrowest interval over which the density changes is this wide, rad:
+    /// nothing narrower can hide in it.
+    Table(f64),
 }
 
 impl FlakeTables {
@@ -69,6 +80,17 @@ impl FlakeTables {
             p: Vec::new(),
             sigma: Vec::new(),
             suffix_max: Vec::new(),
+            feature: match orientation {
+                Orientation::Gaussian { sigma_rad } => Feature::Gaussian(*sigma_rad),
+                Orientation::Table { beta_rad, density } => Feature::Table(
+                    beta_rad
+                        .windows(2)
+                        .zip(density.windows(2))
+                        .filter(|(_, d)| d[0] != d[1])
+                        .map(|(b, _)| b[1] - b[0])
+                        .fold(beta_max, f64::min),
+                ),
+            },
         };
         t.norm = simpson(0.0, beta_max, QUAD, |b| t.raw(b) * b.sin());
         if let Evaluation::Table(n) = evaluation {
@@ -168,6 +190,12 @@ impl FlakeTables {
     /// The largest polar angle of a flake normal that has non-zero density, rad.
     pub fn beta_max(&self) -> f64 {
         self.beta_max
+    }
+
+    /// The finest feature of the density, which sets where eq. (4)'s small-light limit holds
+    /// (`docs/MODEL.md` section 10).
+    pub fn feature(&self) -> Feature {
+        self.feature
     }
 
     /// Width of the density of flake normals, rad: `sigma` for a Gaussian, the root mean square

@@ -1,0 +1,454 @@
+//! Finite lights (`docs/MODEL.md` section 10): where eq. (4)'s small-light limit is good
+//! enough, and the exact integral over the light disc where it is not.
+//!
+//! Eq. (4) takes `P` constant over the admissible set of flake normals and that set as the
+//! first-order image of the disc. Its relative error has two parts, both second order:
+//! - `P` varies over the set, of angular half-width `gamma` in normal space: the average over a
+//!   disc is `P + gamma² Laplacian(P) / 8`;
+//! - the smooth factors (refraction's and the microfacet's Jacobians, Fresnel, attenuation, and
+//!   the disc's own solid angle against `pi Delta²`) vary over the disc, of angular radius `Delta`.
+//!
+//! [`Model::small_light_error`] bounds both per cell, and the exact integral runs only where the
+//! bound exceeds `Settings::finite_light_tolerance`.
+
+use std::f64::consts::PI;
+
+use glam::DVec3;
+
+use super::tables::Feature;
+use super::{Model, Refracted, depth_integral, fresnel_terms, refract, schlick};
+
+/// Radial Gauss-Legendre orders of the disc rule; the azimuthal rule has twice as many points.
+const ORDERS: [usize; 4] = [6, 12, 24, 48];
+
+/// Boundary points of the disc whose images bound the admissible set in coherent planning.
+const RIM: usize = 24;
+
+/// Gauss-Legendre rules on `[0, 1]` (nodes, weights summing to 1), one per entry of [`ORDERS`].
+#[derive(Debug, Clone)]
+pub(super) struct DiscRules(Vec<(Vec<f64>, Vec<f64>)>);
+
+impl DiscRules {
+    pub(super) fn new() -> Self {
+        DiscRules(ORDERS.iter().map(|&n| gauss_legendre(n)).collect())
+    }
+}
+
+/// The exact integrals of one cell over its light disc.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct DiscIntegral {
+    /// `Pr`: probability that one flake sparkles.
+    pub pr: f64,
+    /// `E[L / E_perp]` per channel, 1/sr, over the full binder depth.
+    pub mean: [f64; 3],
+    /// The `Pr`-weighted mean of `1 / cos theta'_p`: the light's path in the binder, for the
+    /// depth distribution of the sparkles drawn.
+    pub inv_cos_lp: f64,
+}
+
+/// What coherent flakes need to test a flake against the disc exactly: in the frame of the
+/// paint normal (`z` up), like the rest of [`super::Cone`].
+#[derive(Debug, Clone, Copy)]
+pub struct ExactDisc {
+    /// Unit vector to the light's centre, outside the paint.
+    to_light: DVec3,
+    cos_delta: f64,
+    /// `1 - r_eta(theta)` of the view.
+    view_transmission: f64,
+    /// `1 / (pi sin² Delta A cos theta_p)`, 1/(sr m²).
+    pub(super) scale: f64,
+    /// An angle around the specular flake normal that contains every admissible flake normal, rad.
+    pub(super) reach: f64,
+}
+
+impl Model {
+    /// A bound of the relative error of eq. (4) at this cell: see the module's doc. `p0` is `P`
+    /// at the specular flake normal.
+    pub fn small_light_error(&self, r: &Refracted, delta: f64, p0: f64) -> f64 {
+        let (rest, grazing) = self.small_light_terms(r, delta, p0, 1.0 / r.cos_theta_lp, 1.0 / r.cos_alpha);
+        rest + grazing / (r.cos_theta_l * r.cos_theta_l)
+    }
+
+    /// Whether [`Model::small_light_error`] exceeds the tolerance, given `1 / cos theta'_p` and
+    /// `1 / cos alpha`, without a division: it runs for every cell evaluated.
+    #[inline]
+    pub(super) fn needs_disc(&self, r: &Refracted, delta: f64, p0: f64, il: f64, ia: f64) -> bool {
+        let (rest, grazing) = self.small_light_terms(r, delta, p0, il, ia);
+        let room = self.settings.finite_light_tolerance - rest;
+        room < 0.0 || grazing > room * r.cos_theta_l * r.cos_theta_l
+    }
+
+    /// The bound as `rest + grazing / cos² theta'`.
+    #[inline]
+    fn small_light_terms(&self, r: &Refracted, delta: f64, p0: f64, il: f64, ia: f64) -> (f64, f64) {
+        let delta2 = delta * delta;
+        // The disc refracts into an ellipse of half-axes Delta cos theta' / (eta cos theta'_p)
+        // (in the plane of incidence) and Delta / eta; the half vector halves it, and stretches
+        // one direction by 1 / cos alpha. Over the image, the mean square distance from the
+        // specular normal is gamma_eff² / 2 (gamma² / 2 for a round cone of radius gamma), and no
+        // point is farther than gamma_max.
+        let (d_par, d_perp) = (delta * r.cos_theta_l * il * self.inv_eta, delta * self.inv_eta);
+        let ia2 = ia * ia;
+        let axes2 = d_par * d_par + d_perp * d_perp;
+        let gamma_eff2 = axes2 * ia2 * 0.125;
+        let e_p = match self.tables.feature() {
+            // Half the trace of P's relative Hessian times the second moment of the image; the
+            // Hessian of exp(-beta² / 2 sigma²) is bounded by (1 + beta² / sigma²) / sigma². A
+            // factor of two covers the terms of fourth order.
+            Feature::Gaussian(_) => {
+                let beta2 = 2.0 * (1.0 - r.cos_beta) * (1.0 + (1.0 - r.cos_beta) * 0.5);
+                0.5 * gamma_eff2 * (1.0 + beta2 * self.inv_width2) * self.inv_width2
+            }
+            Feature::Table(width) => self.table_curvature(r, p0, d_par.max(d_perp) * ia * 0.5, width),
+        };
+        // The smooth factors: the disc's solid angle against pi Delta² and the mean's
+        // 1 / sin² Delta (Delta² / 4), the cosines' curvature (1 / cos² of each angle), and the
+        // attenuation along the light's path, whose exponent bends as 1 / cos theta'_p.
+        let f = 0.5 * (1.0 + self.tau_max_h * il);
+        let rest = e_p + delta2 * 0.25 + f * (delta2 * il * il + gamma_eff2 * ia2);
+        (rest, delta2 * f)
+    }
+
+    /// A table's part of the bound: it may hide a feature between probes farther apart than
+    /// its narrowest interval; closer than that, the mean of P on the circle of radius
+    /// `gamma_max` around the specular normal measures its curvature (kinks included).
+    #[inline(never)]
+    fn table_curvature(&self, r: &Refracted, p0: f64, gamma_max: f64, width: f64) -> f64 {
+        if gamma_max >= 0.5 * width {
+            return f64::INFINITY;
+        }
+        let (c0, s0) = (r.cos_beta, (1.0 - r.cos_beta * r.cos_beta).max(0.0).sqrt());
+        let (sg, cg) = gamma_max.sin_cos();
+        let p = |c: f64| self.tables.p(c);
+        let circle = 0.25 * (p(c0 * cg - s0 * sg) + p(c0 * cg + s0 * sg) + 2.0 * p(c0 * cg));
+        if p0 > 0.0 {
+            (circle - p0).abs() / p0
+        } else if circle > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        }
+    }
+
+    /// `Pr` and the mean over the light disc by quadrature (`docs/MODEL.md` section 10), given the
+    /// refracted centre of the disc `r`; `None` when no part of the disc can make a sparkle.
+    /// The quadrature runs over the smaller of two domains: the disc, or, when the density of
+    /// flake normals is narrower than the disc's image, the flake normals where it is not zero.
+    pub(super) fn disc_integral(&self, r: &Refracted, to_light: DVec3, delta: f64) -> Option<DiscIntegral> {
+        let eta2 = self.eta * self.eta;
+        let (pv, sv) = fresnel_terms(r.cos_theta_v, r.cos_theta_vp, self.eta);
+        let view_transmission = 1.0 - pv / (sv * sv);
+        let gamma = delta * (r.cos_theta_l / (4.0 * eta2 * r.cos_theta_lp * r.cos_alpha)).sqrt();
+        let (pr, mean, inv_cos_lp) = if self.tables.beta_max() < 0.5 * gamma {
+            self.over_flake_normals(r, to_light, delta, view_transmission)
+        } else {
+            self.over_disc(r, to_light, delta, gamma, view_transmission)
+        };
+        if !(pr > 0.0) {
+            return None;
+        }
+        let e_perp = PI * delta.sin().powi(2);
+        Some(DiscIntegral { pr, mean: mean.map(|m| m / e_perp), inv_cos_lp: inv_cos_lp / pr })
+    }
+
+    /// The integrals over the light disc: `Pr`, the mean times `pi sin² Delta`, and the sum of
+    /// `Pr`'s integrand over `cos theta'_p`.
+    fn over_disc(
+        &self,
+        r: &Refracted,
+        to_light: DVec3,
+        delta: f64,
+        gamma: f64,
+        view_transmission: f64,
+    ) -> (f64, [f64; 3], f64) {
+        let n = r.normal;
+        let (vv, cvp) = (r.view_in, r.cos_theta_vp);
+        let eta2 = self.eta * self.eta;
+        // As many radial nodes as the admissible set has features of P across it.
+        let width = match self.tables.feature() {
+            Feature::Gaussian(w) | Feature::Table(w) => w,
+        };
+        let order = match gamma / width {
+            x if x < 0.25 => 0,
+            x if x < 1.0 => 1,
+            x if x < 4.0 => 2,
+            _ => 3,
+        };
+        let (nodes, weights) = &self.disc_rules.0[order];
+        let azimuths = 2 * nodes.len();
+        // The disc as 1 - cos(rho) in [0, 1 - cos Delta] by azimuth: dOmega = d(1 - cos rho) d phi.
+        let one_minus_cos = 2.0 * (0.5 * delta).sin().powi(2);
+        let (t1, t2) = to_light.any_orthonormal_pair();
+        let d_phi = 2.0 * PI / azimuths as f64;
+        let (mut pr, mut inv_cos_lp, mut mean) = (0.0, 0.0, [0.0; 3]);
+        for (&u, &w) in nodes.iter().zip(weights) {
+            let cos_rho = 1.0 - u * one_minus_cos;
+            let sin_rho = (1.0 - cos_rho * cos_rho).max(0.0).sqrt();
+            let w = w * one_minus_cos * d_phi;
+            for j in 0..azimuths {
+                let (sp, cp) = (d_phi * (j as f64 + 0.5)).sin_cos();
+                let l = to_light * cos_rho + (t1 * cp + t2 * sp) * sin_rho;
+                let cl = n.dot(l);
+                if !(cl > 0.0) {
+                    continue;
+                }
+                let Some((vl, clp)) = refract(l, n, cl, self.inv_eta) else { continue };
+                let h = vl + vv;
+                let inv_len = 1.0 / h.length();
+                let (cb, ca) = (h.dot(n) * inv_len, vv.dot(h) * inv_len);
+                let p = self.tables.p(cb);
+                if !(p > 0.0 && ca > 0.0) {
+                    continue;
+                }
+                let wp = w * p * cl / (8.0 * PI * eta2 * clp * ca);
+                pr += wp;
+                inv_cos_lp += wp / clp;
+                let (pl, sl) = fresnel_terms(cl, clp, self.eta);
+                let transmission = (1.0 - pl / (sl * sl)) * view_transmission;
+                let t = self.attenuation_at(clp, cvp);
+                let rp = schlick(self.f0, ca);
+                let m = w * self.ds_per_m * p * transmission * cl / (8.0 * PI * eta2 * cvp * clp);
+                for c in 0..3 {
+                    mean[c] += m * rp[c] * depth_integral(t[c], self.thickness_m);
+                }
+            }
+        }
+        (pr, mean, inv_cos_lp)
+    }
+
+    /// [`Model::over_disc`] as an integral over flake normals, within `beta_max` of the paint
+    /// normal, each tested against the disc exactly.
+    fn over_flake_normals(
+        &self,
+        r: &Refracted,
+        to_light: DVec3,
+        delta: f64,
+        view_transmission: f64,
+    ) -> (f64, [f64; 3], f64) {
+        let n = r.normal;
+        let (vv, cvp) = (r.view_in, r.cos_theta_vp);
+        let (nodes, weights) = &self.disc_rules.0[2];
+        let azimuths = 2 * nodes.len();
+        let one_minus_cos = 1.0 - self.tables.beta_max().cos();
+        let (t1, t2) = n.any_orthonormal_pair();
+        let d_phi = 2.0 * PI / azimuths as f64;
+        let cos_delta = delta.cos();
+        let (mut pr, mut inv_cos_lp, mut mean) = (0.0, 0.0, [0.0; 3]);
+        for (&u, &w) in nodes.iter().zip(weights) {
+            let cos_beta = 1.0 - u * one_minus_cos;
+            let sin_beta = (1.0 - cos_beta * cos_beta).max(0.0).sqrt();
+            let p = self.tables.p(cos_beta);
+            if !(p > 0.0) {
+                continue;
+            }
+            // dOmega / (2 pi) of the node, times P.
+            let wp = w * one_minus_cos * d_phi * p / (2.0 * PI);
+            for j in 0..azimuths {
+                let (sp, cp) = (d_phi * (j as f64 + 0.5)).sin_cos();
+                let m = n * cos_beta + (t1 * cp + t2 * sp) * sin_beta;
+                let Some((out, clp, cl)) = mirrored_light(self.eta, m, vv, n) else { continue };
+                if out.dot(to_light) < cos_delta {
+                    continue;
+                }
+                let ca = m.dot(vv);
+                pr += wp;
+                inv_cos_lp += wp / clp;
+                let (pl, sl) = fresnel_terms(cl, clp, self.eta);
+                let transmission = (1.0 - pl / (sl * sl)) * view_transmission;
+                let t = self.attenuation_at(clp, cvp);
+                let rp = schlick(self.f0, ca);
+                let e = wp * self.ds_per_m * transmission * ca / cvp;
+                for c in 0..3 {
+                    mean[c] += e * rp[c] * depth_integral(t[c], self.thickness_m);
+                }
+            }
+        }
+        (pr, mean, inv_cos_lp)
+    }
+
+    /// The exact disc test of coherent flakes for one cell, in the local frame `local`.
+    pub(super) fn exact_disc(
+        &self,
+        r: &Refracted,
+        to_light: DVec3,
+        delta: f64,
+        area_m2: f64,
+        local: impl Fn(DVec3) -> DVec3,
+    ) -> ExactDisc {
+        let n = r.normal;
+        let (pv, sv) = fresnel_terms(r.cos_theta_v, r.cos_theta_vp, self.eta);
+        // The admissible set is the image of the disc: its farthest point from the specular
+        // flake normal lies on the image of the rim. Where part of the rim has no image (below
+        // the horizon, or total internal reflection), the set is bounded by the hemisphere only.
+        let (t1, t2) = to_light.any_orthonormal_pair();
+        let (sd, cd) = delta.sin_cos();
+        let mut reach: f64 = 0.0;
+        for k in 0..RIM {
+            let (sp, cp) = (2.0 * PI * k as f64 / RIM as f64).sin_cos();
+            let l = to_light * cd + (t1 * cp + t2 * sp) * sd;
+            let cl = n.dot(l);
+            let image = if cl > 0.0 { refract(l, n, cl, self.inv_eta) } else { None };
+            match image {
+                Some((vl, _)) => {
+                    reach = reach.max((vl + r.view_in).normalize().dot(r.flake_normal).clamp(-1.0, 1.0).acos())
+                }
+                None => {
+                    reach = PI / 2.0;
+                    break;
+                }
+            }
+        }
+        ExactDisc {
+            to_light: local(to_light),
+            cos_delta: cd,
+            view_transmission: 1.0 - pv / (sv * sv),
+            scale: 1.0 / (PI * sd * sd * area_m2 * r.cos_theta_vp),
+            // The rim is sampled: a margin for the arcs between its points.
+            reach: reach * 1.1 + 1e-9,
+        }
+    }
+}
+
+impl ExactDisc {
+    /// Whether a flake of normal `m` mirrors the view `v` (refracted, local frame) into the disc:
+    /// `(cos theta'_p, transmission both ways)` of the light direction it mirrors if so.
+    #[inline]
+    pub(super) fn admits(&self, m: DVec3, v: DVec3, model: &Model) -> Option<(f64, f64)> {
+        let (out, clp, cl) = mirrored_light(model.eta, m, v, DVec3::Z)?;
+        if out.dot(self.to_light) < self.cos_delta {
+            return None;
+        }
+        let (pl, sl) = fresnel_terms(cl, clp, model.eta);
+        Some((clp, (1.0 - pl / (sl * sl)) * self.view_transmission))
+    }
+}
+
+/// The direction outside the paint that a flake of normal `m` mirrors the refracted view `v`
+/// into, with `cos theta'_p` and `cos theta'` of that light path; `None` when the mirrored ray
+/// goes down, or cannot leave the binder (total internal reflection). `n` is the paint normal.
+#[inline]
+fn mirrored_light(eta: f64, m: DVec3, v: DVec3, n: DVec3) -> Option<(DVec3, f64, f64)> {
+    let mv = m.dot(v);
+    let inside = m * (2.0 * mv) - v;
+    let clp = inside.dot(n);
+    if !(mv > 0.0 && clp > 0.0) {
+        return None;
+    }
+    let sin2_out = eta * eta * (1.0 - clp * clp);
+    if sin2_out >= 1.0 {
+        return None;
+    }
+    let cl = (1.0 - sin2_out).sqrt();
+    Some(((inside - n * clp) * eta + n * cl, clp, cl))
+}
+
+/// The Gauss-Legendre rule of order `n` on `[0, 1]`, by Newton's iteration on the Legendre
+/// polynomial from the usual first guesses.
+fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
+    let (mut nodes, mut weights) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for i in 0..n {
+        let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+        let mut dp = 0.0;
+        for _ in 0..100 {
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=n {
+                let k = k as f64;
+                (p0, p1) = (p1, ((2.0 * k - 1.0) * x * p1 - (k - 1.0) * p0) / k);
+            }
+            dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
+            let dx = p1 / dp;
+            x -= dx;
+            if dx.abs() < 1e-15 {
+                break;
+            }
+        }
+        nodes.push(0.5 * (1.0 - x));
+        weights.push(1.0 / ((1.0 - x * x) * dp * dp));
+    }
+    (nodes, weights)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::paint::{self, Orientation};
+    use crate::sparkle::{CellGeometry, Settings};
+
+    /// Wherever the bound lets eq. (4) stand, eq. (4) is within the tolerance of the exact
+    /// integral, in count and in every channel's mean: over random geometries, light sizes,
+    /// spreads and paints (thick coloured binders, eta below 1).
+    #[test]
+    fn the_small_light_bound_holds_wherever_it_keeps_eq_4() {
+        let tol = 1e-3;
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut kept, mut checked) = (0, 0);
+        // Models for each paint variant, built once: (cheap, exact).
+        let mut models = std::collections::HashMap::new();
+        for i in 0..20_000 {
+            let variant = (i % 4, (i / 4) % 5, i % 7 == 0, i % 5 == 0);
+            let sigma_deg: f64 = [0.1, 0.3, 1.0, 3.0, 13.0][variant.1];
+            let (cheap, exact) = models.entry(variant).or_insert_with(|| {
+                let mut p = paint::preset(["silver", "gold", "pearl", "fine-silver"][variant.0]).unwrap();
+                p.orientation = Orientation::Gaussian { sigma_rad: sigma_deg.to_radians() };
+                if variant.2 {
+                    p.ior = 0.7;
+                }
+                if variant.3 {
+                    p.absorption_per_m = [3e4, 6e4, 1.2e5];
+                }
+                let model = |tol: f64| Model::new(&p, Settings { finite_light_tolerance: tol, ..Settings::default() });
+                (model(f64::MAX).unwrap(), model(0.0).unwrap())
+            });
+            let angle = |max_deg: f64, u: f64| (max_deg * u).to_radians();
+            let (tl, pl) = (angle(88.0, uniform()), angle(360.0, uniform()));
+            let light = DVec3::new(tl.sin() * pl.cos(), tl.sin() * pl.sin(), tl.cos());
+            // The view near the mirror direction, within a few spreads, so that P matters.
+            let off = angle(4.0 * sigma_deg, uniform());
+            let (tv, pv) = ((tl + off * (uniform() - 0.5)).clamp(0.0, 1.55), pl + PI + off * (uniform() - 0.5));
+            let view = DVec3::new(tv.sin() * pv.cos(), tv.sin() * pv.sin(), tv.cos());
+            let delta = (0.05 + 20.0 * uniform().powi(3)).to_radians();
+            let g = CellGeometry {
+                normal: DVec3::Z,
+                to_light: light,
+                to_view: view,
+                light_radius: delta,
+                area_m2: 1.0,
+                double_sided: false,
+            };
+            let Some(r) = cheap.refract(g.normal, g.to_light, g.to_view, false) else { continue };
+            let p0 = cheap.tables.p(r.cos_beta);
+            // Cells whose mean is negligible against the paint's peak do not carry the bound.
+            if p0 < 1e-6 * cheap.tables.p(1.0) {
+                continue;
+            }
+            let sun_on_broad_flakes = delta < 0.3f64.to_radians() && sigma_deg >= 3.0 && tl < 1.2;
+            checked += usize::from(sun_on_broad_flakes);
+            if cheap.small_light_error(&r, delta, p0) > tol {
+                continue;
+            }
+            kept += usize::from(sun_on_broad_flakes);
+            let (Some(a), Some(b)) = (cheap.cell(&g), exact.cell(&g)) else { continue };
+            let rel = |x: f64, y: f64| (x / y - 1.0).abs();
+            let worst =
+                (0..3).map(|c| rel(a.mean()[c], b.mean()[c])).fold(rel(a.expected_count, b.expected_count), f64::max);
+            assert!(worst <= tol, "case {i}: {g:?} variant {variant:?}: eq. (4) off by {worst}");
+        }
+        // And it is not needlessly strict: the sun on ordinary flakes keeps the cheap path.
+        assert!(kept * 10 >= checked * 9, "the sun on broad flakes keeps eq. (4) in only {kept} of {checked} cases");
+    }
+
+    #[test]
+    fn gauss_legendre_integrates_polynomials_exactly() {
+        for (n, (nodes, weights)) in ORDERS.iter().zip(DiscRules::new().0) {
+            assert!((weights.iter().sum::<f64>() - 1.0).abs() < 1e-13, "order {n}");
+            for k in 0..2 * n {
+                let q: f64 = nodes.iter().zip(&weights).map(|(x, w)| w * x.powi(k as i32)).sum();
+                assert!((q - 1.0 / (k as f64 + 1.0)).abs() < 1e-12, "order {n}, x^{k}: {q}");
+            }
+        }
+    }
+}
