@@ -48,6 +48,37 @@ fn coherence() {
     }
 }
 
+/// Coherent against independent flakes under two lamps 10 cm above a 1 m plane 50 m from the
+/// origin: the coherent grid is sized from the lamps as the mesh sees them (issue 14 measured
+/// 50 to 400 times when it was sized from the origin).
+fn far_lamp() {
+    let dir = std::env::temp_dir().join(format!("sparklebake-far-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let mut gltf: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string("tests/gltf/plain.gltf").expect("corpus plane")).expect("json");
+    gltf["nodes"][0]["translation"] = serde_json::json!([50.0, 0.0, 0.0]);
+    let mesh = dir.join("far.gltf");
+    std::fs::write(&mesh, gltf.to_string()).expect("write mesh");
+    let mut times = Vec::new();
+    for flakes in ["independent", "coherent"] {
+        let (_, s) = bake(2, |o| {
+            o.mesh = Some(mesh.clone());
+            o.light_set = None;
+            o.light_pos = Some(vec![glam::DVec3::new(50.0, 0.1, 0.0), glam::DVec3::new(50.1, 0.1, 0.0)]);
+            o.light_radius_m = Some(0.02);
+            o.flakes = Some(flakes.into());
+        });
+        let b = stage(&s, "bake");
+        times.push(b);
+        println!(
+            "bake: lamps 10 cm above a plane 50 m from the origin, 512x512, 2 layers, {flakes:>11} flakes: {:7.1} ms per layer",
+            b / 2.0 * 1e3
+        );
+    }
+    println!("bake: lamps far from the origin: coherent / independent = {:.2}", times[1] / times[0]);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// A 4096² single-layer bake of the sample panel end to end, against the exr crate alone
 /// writing an EXR of the same size, channels, compression and content from memory (its own
 /// high-level writer, as an application would use it): the floor of this job. Best of three.
@@ -126,6 +157,10 @@ fn main() {
         floor();
         return;
     }
+    if std::env::args().skip(1).any(|a| a == "far") {
+        far_lamp();
+        return;
+    }
     let threads = rayon::current_num_threads();
     println!("bake: plane 512x512, all channels, half floats, layout layers, independent flakes, {threads} threads");
     for layers in [1usize, 16, 64] {
@@ -143,6 +178,7 @@ fn main() {
         );
     }
     coherence();
+    far_lamp();
     throughput();
     floor();
 }

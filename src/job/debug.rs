@@ -66,7 +66,7 @@ pub fn debug_texel(job: &BakeJob, x: u32, y: u32) -> Result<TexelReport, BakeErr
             (t, Some((t.pixel % w, t.pixel / w)))
         }),
     };
-    let (model, draw, quantities) = (&prepared.model, job.draw(), job.channels.quantities());
+    let (model, draw, quantities) = (&prepared.model, job.draw(prepared.centre), job.channels.quantities());
     let mut scratch = Scratch::default();
     let mut layers = Vec::new();
     for (i, named) in job.layers.iter().enumerate() {

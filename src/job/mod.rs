@@ -117,7 +117,7 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
     observe(Progress::Prepared);
     let (layer_ids, rows) = shard_part(job);
     let quantities = job.channels.quantities();
-    let draw = job.draw();
+    let draw = job.draw(prepared.centre);
     let setups: Vec<LayerSetup> = layer_ids
         .iter()
         .map(|&i| LayerSetup::new(&prepared.model, &job.layers[i].layer, i as u64, &quantities, &draw))

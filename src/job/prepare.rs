@@ -19,6 +19,8 @@ pub(super) struct Prepared {
     pub(super) uv_reason: String,
     /// The largest side of the mesh's bounding box, m.
     pub(super) extent_m: f32,
+    /// The centre of the mesh's bounding box, world space, m.
+    pub(super) centre: glam::DVec3,
 }
 
 /// Resolution at which `--uv auto` measures how much a mesh's own UVs overlap.
@@ -29,7 +31,12 @@ pub(super) fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -
     let (model, uv) = rayon::join(|| Model::new(&job.paint, job.settings), || load_and_unwrap(job, summary, clock));
     let (model, (uv_mesh, uv_reason, extent_m)) = (model?, uv?);
     let raster = Rasterizer::new(&uv_mesh, job.resolution, job.gutter);
-    Ok(Prepared { model, uv_mesh, raster, uv_reason, extent_m })
+    let (lo, hi) = uv_mesh
+        .positions
+        .iter()
+        .fold((glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let centre = if lo.is_finite() && hi.is_finite() { (0.5 * (lo + hi)).as_dvec3() } else { glam::DVec3::ZERO };
+    Ok(Prepared { model, uv_mesh, raster, uv_reason, extent_m, centre })
 }
 
 /// The mesh with the UVs the bake uses, why those, and the mesh's extent (m).

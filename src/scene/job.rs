@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use glam::DVec3;
+
 use crate::bake::{Draw, Flakes, Layer, Light, Quantity};
 use crate::config::ParamError;
 use crate::paint::Paint;
@@ -166,8 +168,10 @@ crate::config::named_choices!(FlakeMode { Coherent = "coherent", Independent = "
 
 impl BakeJob {
     /// The draw shared by all layers. The coherent grid follows the median light size of the
-    /// array (lamps: as seen from the origin), so it is the same for every shard.
-    pub fn draw(&self) -> Draw {
+    /// array, lamps as seen from `centre` (world space, m: the mesh's bounding-box centre), so
+    /// that a lamp near a mesh far from the origin gets the grid of its true size, and every
+    /// shard of the mesh the same grid.
+    pub fn draw(&self, centre: DVec3) -> Draw {
         let flakes = match self.flakes {
             FlakeMode::Independent => Flakes::Independent,
             FlakeMode::Coherent => {
@@ -176,7 +180,9 @@ impl BakeJob {
                     .iter()
                     .map(|l| match l.layer.light {
                         Light::Directional { radius, .. } => radius.rad(),
-                        Light::Sphere { position, radius_m } => (radius_m / position.length().max(radius_m)).asin(),
+                        Light::Sphere { position, radius_m } => {
+                            (radius_m / (position - centre).length().max(radius_m)).asin()
+                        }
                     })
                     .collect();
                 deltas.sort_by(f64::total_cmp);

@@ -169,8 +169,8 @@ impl Model {
             Feature::Gaussian(w) | Feature::Table(w) => w,
         };
         let order = match gamma / width {
-            x if x < 0.25 => 0,
-            x if x < 1.0 => 1,
+            x if x < 0.5 => 0,
+            x if x < 2.0 => 1,
             x if x < 4.0 => 2,
             _ => 3,
         };
