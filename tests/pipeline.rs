@@ -32,7 +32,7 @@ fn bake_all(model: &Model, set: &TexelSet, layer: &Layer, seed: u64) -> PerTexel
     }
 }
 use sparklebake::output::read_exr;
-use sparklebake::paint;
+use sparklebake::paint::{self, Orientation, Paint};
 use sparklebake::raster::rasterize;
 use sparklebake::shapes;
 use sparklebake::sparkle::{AngularRadius, CellGeometry, Model, Settings};
@@ -150,6 +150,46 @@ fn normal_table_keeps_the_exact_sparkles_and_bounds_the_mean_error() {
         .map(|(&t, &e)| (t as f64 / e as f64 - 1.0).abs())
         .fold(0.0, f64::max);
     assert!(worst > 0.0 && worst < bound, "mean error {worst:e} against the bound {bound:e}");
+}
+
+/// Orientation tables with a feature narrower than two table steps away from beta = 0 (a ring),
+/// a narrow core on a broad pedestal, and a binder of index 0.7 (total internal reflection near
+/// the critical angle): the table over normals decides "certainly none" only from a rigorous
+/// bound, so the sparkles are bit for bit those of exact evaluation.
+#[test]
+fn normal_table_keeps_the_exact_sparkles_for_any_table_and_index() {
+    let deg = |d: &[f64]| d.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
+    // A ring 0.5 degree wide at 5 degrees on a faint pedestal to 30 degrees: the table's step
+    // (1/16 of the density's root-mean-square angle) is wider than the ring.
+    let ring =
+        Orientation::Table { beta_rad: deg(&[0.0, 4.75, 5.0, 5.25, 30.0]), density: vec![0.02, 0.02, 1.0, 0.02, 0.02] };
+    let measured = Orientation::Table {
+        beta_rad: deg(&[0.0, 0.5, 1.0, 2.0, 10.0, 20.0, 30.0]),
+        density: vec![40.0, 30.0, 1.0, 0.8, 0.5, 0.1, 0.0],
+    };
+    let mut cases = Vec::new();
+    for o in [ring, measured] {
+        cases.push(Paint { orientation: o, ..paint::preset("silver").unwrap() });
+    }
+    cases.push(Paint { ior: 0.7, ..paint::preset("silver").unwrap() });
+    let set = rasterize(&uv_mesh(shapes::sphere(0.5, 64), Quat::IDENTITY), 256, 0);
+    let (light, view) = (DVec3::new(0.6, 0.8, 0.2).normalize(), DVec3::new(-0.3, 0.5, 0.8).normalize());
+    let layer = Layer {
+        light: Light::Directional { to_light: light, radius: AngularRadius::from_deg(0.267, "test").unwrap() },
+        view: View::Distant(view),
+    };
+    for (i, paint) in cases.iter().enumerate() {
+        let tabled = bake_all(&Model::new(&paint, Settings::default()).unwrap(), &set, &layer, 7);
+        let exact = bake_all(
+            &Model::new(&paint, Settings { normal_table_step: 0.0, ..Settings::default() }).unwrap(),
+            &set,
+            &layer,
+            7,
+        );
+        assert!(exact.sparkles > 100.0, "case {i}: too few sparkles to compare: {}", exact.sparkles);
+        assert_eq!(tabled.sparkles, exact.sparkles, "case {i}: the table lost sparkles");
+        assert!(tabled.luminance == exact.luminance, "case {i}: the table changed a sparkle");
+    }
 }
 
 /// Drawn and analytic green energy summed over two regions of texels (`region` gives 0 or 1),
