@@ -117,6 +117,15 @@ fn tilted_plane_map_mean_is_the_analytic_mean() {
 
 /// The table over normals changes no sparkle (it only skips texels that certainly draw none)
 /// and moves the mean by at most its interpolation bound, `(step / sigma)^2 / 8` in the log.
+/// One layer baked with the default table over normals and with every texel exact.
+fn with_and_without_table(paint: &Paint, set: &TexelSet, layer: &Layer) -> (PerTexel, PerTexel) {
+    let bake = |step: f64| {
+        let model = Model::new(paint, Settings { normal_table_step: step, ..Settings::default() }).unwrap();
+        bake_all(&model, set, layer, 7)
+    };
+    (bake(Settings::default().normal_table_step), bake(0.0))
+}
+
 #[test]
 fn normal_table_keeps_the_exact_sparkles_and_bounds_the_mean_error() {
     let paint = paint::preset("silver").unwrap();
@@ -127,13 +136,7 @@ fn normal_table_keeps_the_exact_sparkles_and_bounds_the_mean_error() {
         view: View::Distant(view),
     };
     let step = Settings::default().normal_table_step;
-    let tabled = bake_all(&Model::new(&paint, Settings::default()).unwrap(), &set, &layer, 7);
-    let exact = bake_all(
-        &Model::new(&paint, Settings { normal_table_step: 0.0, ..Settings::default() }).unwrap(),
-        &set,
-        &layer,
-        7,
-    );
+    let (tabled, exact) = with_and_without_table(&paint, &set, &layer);
     assert!(exact.sparkles > 100.0, "too few sparkles to compare: {}", exact.sparkles);
     assert_eq!(tabled.sparkles, exact.sparkles);
     assert!(tabled.luminance == exact.luminance, "the table changed a sparkle");
@@ -179,13 +182,7 @@ fn normal_table_keeps_the_exact_sparkles_for_any_table_and_index() {
         view: View::Distant(view),
     };
     for (i, paint) in cases.iter().enumerate() {
-        let tabled = bake_all(&Model::new(&paint, Settings::default()).unwrap(), &set, &layer, 7);
-        let exact = bake_all(
-            &Model::new(&paint, Settings { normal_table_step: 0.0, ..Settings::default() }).unwrap(),
-            &set,
-            &layer,
-            7,
-        );
+        let (tabled, exact) = with_and_without_table(paint, &set, &layer);
         assert!(exact.sparkles > 100.0, "case {i}: too few sparkles to compare: {}", exact.sparkles);
         assert_eq!(tabled.sparkles, exact.sparkles, "case {i}: the table lost sparkles");
         assert!(tabled.luminance == exact.luminance, "case {i}: the table changed a sparkle");

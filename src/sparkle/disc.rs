@@ -8,7 +8,7 @@
 //! - the smooth factors (refraction's and the microfacet's Jacobians, Fresnel, attenuation, and
 //!   the disc's own solid angle against `pi Delta²`) vary over the disc, of angular radius `Delta`.
 //!
-//! [`Model::small_light_error`] bounds both per cell, and the exact integral runs only where the
+//! [`Model::needs_disc`] bounds both per cell, and the exact integral runs only where the
 //! bound exceeds `Settings::finite_light_tolerance`.
 
 use std::f64::consts::PI;
@@ -46,6 +46,15 @@ pub(super) struct DiscIntegral {
     pub inv_cos_lp: f64,
 }
 
+/// The sums of one quadrature: `Pr`, the mean times `pi sin² Delta`, and `Pr`'s integrand over
+/// `cos theta'_p`.
+#[derive(Debug, Default)]
+struct Sums {
+    pr: f64,
+    mean: [f64; 3],
+    inv_cos_lp: f64,
+}
+
 /// What coherent flakes need to test a flake against the disc exactly: in the frame of the
 /// paint normal (`z` up), like the rest of [`super::Cone`].
 #[derive(Debug, Clone, Copy)]
@@ -63,8 +72,10 @@ pub struct ExactDisc {
 
 impl Model {
     /// A bound of the relative error of eq. (4) at this cell: see the module's doc. `p0` is `P`
-    /// at the specular flake normal.
-    pub fn small_light_error(&self, r: &Refracted, delta: f64, p0: f64) -> f64 {
+    /// at the specular flake normal. The bake asks [`Model::needs_disc`], the same bound without
+    /// its division; this is the number, for the test of the bound.
+    #[cfg(test)]
+    fn small_light_error(&self, r: &Refracted, delta: f64, p0: f64) -> f64 {
         let (rest, grazing) = self.small_light_terms(r, delta, p0, 1.0 / r.cos_theta_lp, 1.0 / r.cos_alpha);
         rest + grazing / (r.cos_theta_l * r.cos_theta_l)
     }
@@ -139,7 +150,7 @@ impl Model {
         let (pv, sv) = fresnel_terms(r.cos_theta_v, r.cos_theta_vp, self.eta);
         let view_transmission = 1.0 - pv / (sv * sv);
         let gamma = delta * (r.cos_theta_l / (4.0 * eta2 * r.cos_theta_lp * r.cos_alpha)).sqrt();
-        let (pr, mean, inv_cos_lp) = if self.tables.beta_max() < 0.5 * gamma {
+        let Sums { pr, mean, inv_cos_lp } = if self.tables.beta_max() < 0.5 * gamma {
             self.over_flake_normals(r, to_light, delta, view_transmission)
         } else {
             self.over_disc(r, to_light, delta, gamma, view_transmission)
@@ -151,16 +162,8 @@ impl Model {
         Some(DiscIntegral { pr, mean: mean.map(|m| m / e_perp), inv_cos_lp: inv_cos_lp / pr })
     }
 
-    /// The integrals over the light disc: `Pr`, the mean times `pi sin² Delta`, and the sum of
-    /// `Pr`'s integrand over `cos theta'_p`.
-    fn over_disc(
-        &self,
-        r: &Refracted,
-        to_light: DVec3,
-        delta: f64,
-        gamma: f64,
-        view_transmission: f64,
-    ) -> (f64, [f64; 3], f64) {
+    /// The integrals over the light disc.
+    fn over_disc(&self, r: &Refracted, to_light: DVec3, delta: f64, gamma: f64, view_transmission: f64) -> Sums {
         let n = r.normal;
         let (vv, cvp) = (r.view_in, r.cos_theta_vp);
         let eta2 = self.eta * self.eta;
@@ -180,7 +183,7 @@ impl Model {
         let one_minus_cos = 2.0 * (0.5 * delta).sin().powi(2);
         let (t1, t2) = to_light.any_orthonormal_pair();
         let d_phi = 2.0 * PI / azimuths as f64;
-        let (mut pr, mut inv_cos_lp, mut mean) = (0.0, 0.0, [0.0; 3]);
+        let mut sums = Sums::default();
         for (&u, &w) in nodes.iter().zip(weights) {
             let cos_rho = 1.0 - u * one_minus_cos;
             let sin_rho = (1.0 - cos_rho * cos_rho).max(0.0).sqrt();
@@ -201,30 +204,17 @@ impl Model {
                     continue;
                 }
                 let wp = w * p * cl / (8.0 * PI * eta2 * clp * ca);
-                pr += wp;
-                inv_cos_lp += wp / clp;
-                let (pl, sl) = fresnel_terms(cl, clp, self.eta);
-                let transmission = (1.0 - pl / (sl * sl)) * view_transmission;
-                let t = self.attenuation_at(clp, cvp);
-                let rp = schlick(self.f0, ca);
-                let m = w * self.ds_per_m * p * transmission * cl / (8.0 * PI * eta2 * cvp * clp);
-                for c in 0..3 {
-                    mean[c] += m * rp[c] * depth_integral(t[c], self.thickness_m);
-                }
+                self.add_path(&mut sums, wp, (cl, clp, cvp, ca), view_transmission, |transmission| {
+                    w * self.ds_per_m * p * transmission * cl / (8.0 * PI * eta2 * cvp * clp)
+                });
             }
         }
-        (pr, mean, inv_cos_lp)
+        sums
     }
 
     /// [`Model::over_disc`] as an integral over flake normals, within `beta_max` of the paint
     /// normal, each tested against the disc exactly.
-    fn over_flake_normals(
-        &self,
-        r: &Refracted,
-        to_light: DVec3,
-        delta: f64,
-        view_transmission: f64,
-    ) -> (f64, [f64; 3], f64) {
+    fn over_flake_normals(&self, r: &Refracted, to_light: DVec3, delta: f64, view_transmission: f64) -> Sums {
         let n = r.normal;
         let (vv, cvp) = (r.view_in, r.cos_theta_vp);
         let (nodes, weights) = &self.disc_rules.0[2];
@@ -233,7 +223,7 @@ impl Model {
         let (t1, t2) = n.any_orthonormal_pair();
         let d_phi = 2.0 * PI / azimuths as f64;
         let cos_delta = delta.cos();
-        let (mut pr, mut inv_cos_lp, mut mean) = (0.0, 0.0, [0.0; 3]);
+        let mut sums = Sums::default();
         for (&u, &w) in nodes.iter().zip(weights) {
             let cos_beta = 1.0 - u * one_minus_cos;
             let sin_beta = (1.0 - cos_beta * cos_beta).max(0.0).sqrt();
@@ -251,19 +241,35 @@ impl Model {
                     continue;
                 }
                 let ca = m.dot(vv);
-                pr += wp;
-                inv_cos_lp += wp / clp;
-                let (pl, sl) = fresnel_terms(cl, clp, self.eta);
-                let transmission = (1.0 - pl / (sl * sl)) * view_transmission;
-                let t = self.attenuation_at(clp, cvp);
-                let rp = schlick(self.f0, ca);
-                let e = wp * self.ds_per_m * transmission * ca / cvp;
-                for c in 0..3 {
-                    mean[c] += e * rp[c] * depth_integral(t[c], self.thickness_m);
-                }
+                self.add_path(&mut sums, wp, (cl, clp, cvp, ca), view_transmission, |transmission| {
+                    wp * self.ds_per_m * transmission * ca / cvp
+                });
             }
         }
-        (pr, mean, inv_cos_lp)
+        sums
+    }
+
+    /// Adds one light path of `Pr` weight `wp` at `(cos theta', cos theta'_p, cos theta_p,
+    /// cos alpha)` to `sums`; `weight(transmission)` is its share of the mean before the
+    /// flake's reflectance and the depth factor.
+    #[inline]
+    fn add_path(
+        &self,
+        sums: &mut Sums,
+        wp: f64,
+        (cl, clp, cvp, ca): (f64, f64, f64, f64),
+        view_transmission: f64,
+        weight: impl FnOnce(f64) -> f64,
+    ) {
+        sums.pr += wp;
+        sums.inv_cos_lp += wp / clp;
+        let (pl, sl) = fresnel_terms(cl, clp, self.eta);
+        let m = weight((1.0 - pl / (sl * sl)) * view_transmission);
+        let t = self.attenuation_at(clp, cvp);
+        let rp = schlick(self.f0, ca);
+        for c in 0..3 {
+            sums.mean[c] += m * rp[c] * depth_integral(t[c], self.thickness_m);
+        }
     }
 
     /// The exact disc test of coherent flakes for one cell, in the local frame `local`.
