@@ -23,6 +23,22 @@ pub struct Report {
     pub excess: Vec<f32>,
 }
 
+/// One line a channel, then the verdict: what `sparklebake diff` prints.
+impl std::fmt::Display for Report {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Some((sa, sb)) = self.size_mismatch {
+            return writeln!(f, "size differs: {}x{} vs {}x{}", sa.0, sa.1, sb.0, sb.1);
+        }
+        for m in &self.missing {
+            writeln!(f, "{m:<16} present in only one image")?;
+        }
+        for c in &self.channels {
+            writeln!(f, "{:<16} max abs error {:.6e}, {} texel(s) beyond tolerance", c.name, c.max_abs, c.beyond)?;
+        }
+        writeln!(f, "{}", if self.passed() { "same within tolerance" } else { "DIFFERENT beyond tolerance" })
+    }
+}
+
 impl Report {
     pub fn passed(&self) -> bool {
         self.size_mismatch.is_none() && self.missing.is_empty() && self.channels.iter().all(|c| c.beyond == 0)

@@ -154,11 +154,7 @@ struct MergeArgs {
 }
 
 fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let flags = args.options;
-    let options = match &args.scene {
-        Some(path) => Options::load(path)?.overlay(flags),
-        None => flags,
-    };
+    let options = args.options.over_scene(args.scene.as_deref())?;
     let job = options.build()?;
     set_threads(options.threads.map(|t| t as usize))?;
     if let Some((x, y)) = args.debug_texel {
@@ -178,23 +174,7 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
     bar.finish();
     let summary = result?;
     report(&summary, perf);
-    let stages: Vec<String> = summary.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
-    println!(
-        "baked {} layer(s) of {} texels ({:.3} mm each, {} gutter) of {}: uv {} ({}; {} charts, {:.0} % of the atlas); up to {:.3e} sparkles per texel, {} drawn; {}; wrote {}",
-        summary.layers.len(),
-        summary.texels,
-        summary.texel_mm,
-        summary.gutter_texels,
-        job.mesh.display(),
-        summary.uv.source,
-        summary.uv.reason,
-        summary.uv.charts,
-        100.0 * summary.uv.utilization,
-        summary.max_expected(),
-        summary.sparkles(),
-        stages.join(", "),
-        job.out.display()
-    );
+    println!("{}", summary.line(&job.mesh, &job.out));
     Ok(())
 }
 
@@ -252,21 +232,11 @@ fn diff(args: DiffArgs) -> Result<bool, Box<dyn std::error::Error>> {
     let a = output::read_exr(&args.a)?;
     let b = output::read_exr(&args.b)?;
     let r = diff::compare(&a, &b, args.atol, args.rtol);
-    if let Some((sa, sb)) = r.size_mismatch {
-        println!("size differs: {}x{} vs {}x{}", sa.0, sa.1, sb.0, sb.1);
-        return Ok(false);
-    }
-    for m in &r.missing {
-        println!("{m:<16} present in only one image");
-    }
-    for c in &r.channels {
-        println!("{:<16} max abs error {:.6e}, {} texel(s) beyond tolerance", c.name, c.max_abs, c.beyond);
-    }
-    if let Some(path) = &args.diff_image {
+    if let (Some(path), None) = (&args.diff_image, r.size_mismatch) {
         let png = diff::diff_image(&a, &b, &r)?;
         output::write_atomic(path, &png)?;
     }
-    println!("{}", if r.passed() { "same within tolerance" } else { "DIFFERENT beyond tolerance" });
+    print!("{r}");
     Ok(r.passed())
 }
 
@@ -274,52 +244,10 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
     let paint = paint::resolve(&args.paint)?;
     let light = AngularRadius::from_deg(args.light_radius_deg, "--light-radius-deg")?;
     let model = Model::new(&paint, Settings { depth_model: args.model, ..Settings::default() })?;
-    let (normal, light_dir, view_dir) =
-        (args.normal.normalize(), args.light_dir.normalize(), args.view_dir.normalize());
-    let b = model.brdf(normal, light_dir, view_dir, light);
-    let deg = |c: f64| c.clamp(-1.0, 1.0).acos().to_degrees();
-    if args.json {
-        let r = b.refracted;
-        let json = serde_json::json!({
-            "paint": paint.name,
-            "f": b.f,
-            "mean": b.mean,
-            "count_per_m2": b.count_per_m2,
-            "count_per_m2_all_depths": b.count_per_m2_all_depths,
-            "finite_light": b.finite_light,
-            "light_dir": light_dir.to_array(),
-            "view_dir": view_dir.to_array(),
-            "normal": normal.to_array(),
-            "light_radius_deg": args.light_radius_deg,
-            "theta_light_deg": r.map(|r| deg(r.cos_theta_l)),
-            "theta_view_deg": r.map(|r| deg(r.cos_theta_v)),
-            "beta_deg": r.map(|r| deg(r.cos_beta)),
-            "alpha_deg": r.map(|r| deg(r.cos_alpha)),
-        });
-        println!("{json}");
-        return Ok(());
-    }
-    println!("paint            {}", paint.name);
-    match b.refracted {
-        Some(r) => {
-            println!("theta' / theta   {:.3} / {:.3} deg (outside)", deg(r.cos_theta_l), deg(r.cos_theta_v));
-            println!("inside binder    {:.3} / {:.3} deg", deg(r.cos_theta_lp), deg(r.cos_theta_vp));
-            println!("flake normal     beta {:.3} deg, incidence alpha {:.3} deg", deg(r.cos_beta), deg(r.cos_alpha));
-        }
-        None => {
-            println!("geometry         no sparkle possible (opposite sides, grazing, or total internal reflection)")
-        }
-    }
-    println!("f_flake          {:.6e} {:.6e} {:.6e} 1/sr", b.f[0], b.f[1], b.f[2]);
-    println!("f cos theta'     {:.6e} {:.6e} {:.6e} 1/sr (mean L / E_perp)", b.mean[0], b.mean[1], b.mean[2]);
-    println!(
-        "sparkles         {:.6e} per m^2 ({:.4} per mm^2): the N channel's count",
-        b.count_per_m2,
-        b.count_per_m2 * 1e-6
-    );
-    println!("at every depth   {:.6e} per m^2 (the depth cut-off leaves out the rest)", b.count_per_m2_all_depths);
-    if b.finite_light {
-        println!("light            counted exactly over its disc (too large for eq. (4))");
+    let b = model.brdf(args.normal.normalize(), args.light_dir.normalize(), args.view_dir.normalize(), light);
+    match args.json {
+        true => println!("{}", b.to_json(&paint.name, args.light_radius_deg)),
+        false => print!("{}", b.table(&paint.name)),
     }
     Ok(())
 }

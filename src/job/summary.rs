@@ -2,7 +2,7 @@
 //! and why a bake failed.
 
 use std::fmt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::bake::LayerStats;
 use crate::config::ParamError;
@@ -32,6 +32,27 @@ impl Summary {
     }
     pub fn sparkles(&self) -> f64 {
         self.layers.iter().map(|l| l.sparkles).sum()
+    }
+
+    /// The one line a bake prints when it is done: what was baked from `mesh`, how, and into `out`.
+    pub fn line(&self, mesh: &Path, out: &Path) -> String {
+        let stages: Vec<String> = self.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
+        format!(
+            "baked {} layer(s) of {} texels ({:.3} mm each, {} gutter) of {}: uv {} ({}; {} charts, {:.0} % of the atlas); up to {:.3e} sparkles per texel, {} drawn; {}; wrote {}",
+            self.layers.len(),
+            self.texels,
+            self.texel_mm,
+            self.gutter_texels,
+            mesh.display(),
+            self.uv.source,
+            self.uv.reason,
+            self.uv.charts,
+            100.0 * self.uv.utilization,
+            self.max_expected(),
+            self.sparkles(),
+            stages.join(", "),
+            out.display()
+        )
     }
 }
 

@@ -242,15 +242,16 @@ options! {
     /// per layer, as in the paper) [default: coherent for arrays, independent for one layer].
     #[arg(long)]
     flakes: String, root."flakes", string;
-    /// Refuse a bake estimated to need more memory than this (e.g. 12G, 800M) [default: half the RAM].
+    /// Refuse a bake estimated to need more memory than this (e.g. 12G, 800M); the default is
+    /// half of this machine's RAM.
     #[arg(long)]
-    max_memory: String, root."max_memory", string;
+    max_memory: String = default_memory_limit(), root."max_memory", string;
     /// Bake only part I of N (layers round-robin, or bands of rows of a single layer).
     #[arg(long)]
     shard: String, root."shard", string;
-    /// Intervals of the P(beta) table (accuracy knob; 0 evaluates P directly) [default: 1024].
+    /// Intervals of the P(beta) table (accuracy knob; 0 evaluates P directly).
     #[arg(long)]
-    table_size: u32, accuracy."table_size", int(16_777_216.0);
+    table_size: u32 = Settings::default().p_evaluation.intervals(), accuracy."table_size", int(16_777_216.0);
     /// Below this expected count per texel, draw Bernoulli instead of Poisson.
     #[arg(long, allow_hyphen_values = true)]
     bernoulli_threshold: f64 = Settings::default().bernoulli_below, accuracy."bernoulli_threshold", num;
@@ -338,6 +339,14 @@ pub fn parse_point(s: &str) -> Result<DVec3, String> {
 }
 
 impl Options {
+    /// These options (flags) over those of the scene file at `scene`, if any.
+    pub fn over_scene(self, scene: Option<&Path>) -> Result<Options, ParamError> {
+        match scene {
+            Some(path) => Ok(Options::load(path)?.overlay(self)),
+            None => Ok(self),
+        }
+    }
+
     /// Reads a scene file; relative paths in it are relative to the file.
     pub fn load(path: &Path) -> Result<Options, ParamError> {
         let origin = path.display().to_string();
@@ -379,10 +388,9 @@ impl Options {
         let settings = Settings {
             depth_model,
             // Table size 0 asks for the defining formula (the reference the report measures against).
-            p_evaluation: match self.table_size {
-                None => defaults.p_evaluation,
-                Some(0) => Evaluation::Direct,
-                Some(n) => Evaluation::Table(n as usize),
+            p_evaluation: match self.table_size() {
+                0 => Evaluation::Direct,
+                n => Evaluation::Table(n as usize),
             },
             bernoulli_below: self.bernoulli_threshold(),
             normal_above: self.normal_threshold(),
@@ -485,21 +493,19 @@ impl Options {
             channels,
             shard,
             flakes,
-            max_memory: match &self.max_memory {
-                None => default_memory_limit(),
-                Some(m) => parse_bytes(m)?,
-            },
+            max_memory: parse_bytes(&self.max_memory())?,
             scene: self.to_table(),
         })
     }
 }
 
-/// Half of the physical memory (from /proc/meminfo), or 8 GiB where that cannot be read.
-fn default_memory_limit() -> u64 {
+/// Half of the physical memory (from /proc/meminfo), or 8 GiB where that cannot be read, in
+/// whole KiB as `--max-memory` takes it.
+fn default_memory_limit() -> String {
     let total_kib = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
         m.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
     });
-    total_kib.map_or(8 << 30, |k| k * 1024 / 2)
+    format!("{}K", total_kib.map_or(8 << 20, |k| k / 2))
 }
 
 /// `12G`, `800M`, `1.5T` or a plain number of bytes.

@@ -9,6 +9,7 @@
 //! Luminances are per unit illuminance `E_perp` of the light on a plane normal to it, in 1/sr.
 //! Lengths are metres, areas m², angles radians; directions are unit vectors in any one frame.
 
+mod brdf;
 mod coherent;
 mod disc;
 mod normals;
@@ -21,6 +22,7 @@ use glam::DVec3;
 
 use crate::config::{Bounds, ParamError};
 use crate::paint::Paint;
+pub use brdf::Brdf;
 pub use coherent::{CoherentPlan, Cone, FlakeGrid};
 pub use disc::ExactDisc;
 pub use normals::{Interpolated, NormalTable, exp};
@@ -532,26 +534,6 @@ impl Model {
         })
     }
 
-    /// The flake BRDF and expected sparkle density at one geometry, for people tuning paints.
-    pub fn brdf(&self, normal: DVec3, to_light: DVec3, to_view: DVec3, light: AngularRadius) -> Brdf {
-        let g =
-            CellGeometry { normal, to_light, to_view, light_radius: light.rad(), area_m2: 1.0, double_sided: false };
-        let r = self.refract(normal, to_light, to_view, false);
-        let cell = self.cell(&g);
-        let mean = cell.map_or([0.0; 3], |c| c.mean());
-        let cos_l = r.map_or(0.0, |r| r.cos_theta_l);
-        // Without the depth cut-off and the no-masking depth weighting: nu H Pr with A = 1 m².
-        let all = cell.map_or(0.0, |c| c.expected_count * self.thickness_m / depth_integral(c.depth_rate, c.depth_m));
-        Brdf {
-            f: mean.map(|m| if cos_l > 0.0 { m / cos_l } else { 0.0 }),
-            mean,
-            count_per_m2: cell.map_or(0.0, |c| c.expected_count),
-            count_per_m2_all_depths: all,
-            finite_light: cell.is_some_and(|c| c.finite_light),
-            refracted: r,
-        }
-    }
-
     /// Whether the cell's sum is drawn from its central limit: above the threshold, and only
     /// where the normal stays 5 standard deviations above zero in every channel, so that the
     /// clamp at zero biases nothing; elsewhere the sparkles are drawn one by one.
@@ -566,24 +548,6 @@ impl Model {
         let n = cell.expected_count;
         self.second_moment_ratio(cell).iter().all(|&r| n >= 25.0 * r)
     }
-}
-
-/// The result of [`Model::brdf`].
-#[derive(Debug, Clone, Copy)]
-pub struct Brdf {
-    /// `f_flake`, 1/sr.
-    pub f: [f64; 3],
-    /// `f_flake cos theta'` = `E[L / E_perp]`, 1/sr.
-    pub mean: [f64; 3],
-    /// Expected sparkles per m² of paint (eq. 5 or 6 with `A` = 1 m²): what the `N` channel
-    /// counts, down to the depth cut-off.
-    pub count_per_m2: f64,
-    /// The same at every depth of the binder: the cut-off leaves out flakes whose light is
-    /// attenuated below it.
-    pub count_per_m2_all_depths: f64,
-    /// The light is too large for eq. (4): counted exactly over its disc.
-    pub finite_light: bool,
-    pub refracted: Option<Refracted>,
 }
 
 /// Refracts the unit vector `d` (outside, `n . d = cos_theta > 0`) into a medium of relative

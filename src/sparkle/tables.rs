@@ -25,6 +25,16 @@ pub enum Evaluation {
     Direct,
 }
 
+impl Evaluation {
+    /// The table's intervals, as `--table-size` gives them: 0 for the defining formula.
+    pub fn intervals(self) -> u32 {
+        match self {
+            Evaluation::Table(n) => n as u32,
+            Evaluation::Direct => 0,
+        }
+    }
+}
+
 /// The density of flake normals, normalised so that `integral_0^1 P d(cos beta) = 1`.
 #[derive(Debug, Clone)]
 pub struct FlakeTables {
