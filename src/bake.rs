@@ -422,10 +422,11 @@ impl<'a> Band<'a> {
     #[inline(always)]
     fn value(&self, t: &Texel, look: Option<(Interpolated, [f32; 3])>, memo: &mut Memo) -> Value {
         if let Some((look, mean)) = look {
-            // The table's `<N>`, doubled, stands as the bound (see `sparkle::NormalTable`).
+            // The table's bound of `<N>` over the grid cell decides (see `sparkle::NormalTable`).
             let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
             let key = || random::pixel_key(self.layer_key, t.pixel as u64);
-            if !self.want_sparkles || self.model.certainly_none(2.0 * expected, key()) {
+            let bound = look.bound_per_m2 as f64 * t.area_m2 as f64;
+            if !self.want_sparkles || self.model.certainly_none(bound, key()) {
                 return Value::Dark { mean, expected };
             }
         }

@@ -181,11 +181,30 @@ fn normal_table_keeps_the_exact_sparkles_for_any_table_and_index() {
         light: Light::Directional { to_light: light, radius: AngularRadius::from_deg(0.267, "test").unwrap() },
         view: View::Distant(view),
     };
+    let step = Settings::default().normal_table_step;
     for (i, paint) in cases.iter().enumerate() {
         let (tabled, exact) = with_and_without_table(paint, &set, &layer);
         assert!(exact.sparkles > 100.0, "case {i}: too few sparkles to compare: {}", exact.sparkles);
         assert_eq!(tabled.sparkles, exact.sparkles, "case {i}: the table lost sparkles");
         assert!(tabled.luminance == exact.luminance, "case {i}: the table changed a sparkle");
+        // The stated error of the mean: (step / width)² / 2 for a table, / 8 for a Gaussian,
+        // wherever the mean is at least 1e-3 of the layer's peak (as for the Gaussian above).
+        let stated = step * step / if matches!(paint.orientation, Orientation::Table { .. }) { 2.0 } else { 8.0 };
+        let peak = exact.mean.iter().flatten().fold(0.0f32, |a, &b| a.max(b)) as f64;
+        let (mut worst, mut tabled_texels) = (0.0f64, 0);
+        for (&t, &e) in tabled.mean.iter().flatten().zip(exact.mean.iter().flatten()) {
+            if e as f64 >= 1e-3 * peak {
+                worst = worst.max((t as f64 / e as f64 - 1.0).abs());
+                tabled_texels += usize::from(t != e);
+            }
+        }
+        assert!(worst < stated, "case {i}: mean error {worst:e} against the stated {stated:e}");
+        // Above 1e-3 of the peak, the core's kinks leave no cell smooth enough, and at index
+        // 0.7 the sparkling normals see light or view past the table's grazing cut: those
+        // texels are all exact. The ring's pedestal is tabled.
+        if i == 0 {
+            assert!(tabled_texels > 1000, "case {i}: only {tabled_texels} texels took the table's mean");
+        }
     }
 }
 

@@ -54,6 +54,17 @@ fn quick_report_has_every_knob_and_finite_stiff_cases() {
             Err(_) => assert!(*error > 0.01, "eq. (4) errs by only {error} on lights up to 15 degrees"),
         }
     }
+    // The table over normals on a ring, a core on a pedestal and index 0.7 keeps every sparkle
+    // (an infinite error otherwise) and meets its stated error: (step / width)² / 2 for a
+    // tabulated density, / 8 for the Gaussian.
+    let step = sparklebake::sparkle::Settings::default().normal_table_step;
+    let paints: Vec<(String, f64)> =
+        rows.iter().filter(|r| r[0] == "normal table paints").map(|r| (r[1].clone(), r[3].parse().unwrap())).collect();
+    assert_eq!(paints.len(), 3, "{paints:?}");
+    for (paint, error) in &paints {
+        let stated = step * step / if paint.starts_with("index") { 8.0 } else { 2.0 };
+        assert!(*error <= stated, "normal table on {paint}: mean error {error} above the stated {stated}");
+    }
     assert!(std::fs::read_to_string(dir.join("report.md")).unwrap().contains("## Stiff and extreme cases"));
     let png = std::fs::read(dir.join("report.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");

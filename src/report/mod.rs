@@ -292,25 +292,9 @@ fn normal_table_sweep(quick: bool, scratch: &Path, rows: &mut Vec<Row>) -> Resul
         Ok((stage(&s, "bake"), read_scene(scratch)?))
     };
     let (exact_seconds, exact) = bake(0.0)?;
-    let peak =
-        ["mean.R", "mean.G", "mean.B"].iter().filter_map(|c| exact.channel(c)).flatten().fold(0.0f32, f32::max) as f64;
     for step in [0.25, 0.125, 0.0625, 0.03125] {
         let (seconds, got) = bake(step)?;
-        let mut error = 0.0f64;
-        for c in &exact.channels {
-            let (want, have) = (c.values.to_f32(), got.channel(&c.name).unwrap_or_default());
-            for (&w, &h) in want.iter().zip(&have) {
-                let (w, h) = (w as f64, h as f64);
-                // Anything but the mean differing means the table changed a sparkle.
-                let e = match c.name.starts_with("mean.") {
-                    true if w >= 1e-3 * peak => (h / w - 1.0).abs(),
-                    true => 0.0,
-                    false if h != w => f64::INFINITY,
-                    false => 0.0,
-                };
-                error = error.max(e);
-            }
-        }
+        let error = table_error(&exact, &got);
         rows.push(Row {
             knob: "normal table step",
             setting: format!("{step}"),
@@ -328,7 +312,75 @@ fn normal_table_sweep(quick: bool, scratch: &Path, rows: &mut Vec<Row>) -> Resul
         error_kind: "max |mean_table / mean - 1| where mean > 1e-3 peak, sphere (sparkles identical)",
         non_finite: 0,
     });
+    normal_table_paints(res, scratch, rows)
+}
+
+/// The table over normals at its default step for paints whose density is not a Gaussian, or
+/// whose binder has an index below 1: a ring narrower than the step, a narrow core on a
+/// pedestal, and index 0.7 (the critical angle on the sphere).
+fn normal_table_paints(res: u32, scratch: &Path, rows: &mut Vec<Row>) -> Result<(), ReportError> {
+    let silver = "[flakes]\narea_per_volume_per_mm = 40.0\ndiameter_um = 20.0\nf0 = 0.92\n";
+    let cases = [
+        ("ring 0.5 deg at 5 deg", "0,0.02\n4.75,0.02\n5,1\n5.25,0.02\n30,0.02\n", 1.5),
+        ("core on a pedestal", "0,40\n0.5,30\n1,1\n2,0.8\n10,0.5\n20,0.1\n30,0\n", 1.5),
+        ("index 0.7", "", 0.7),
+    ];
+    for (name, table, ior) in cases {
+        let paint = scratch.join("paint.toml");
+        let orientation = if table.is_empty() {
+            "orientation_sigma_deg = 10.0\n".to_string()
+        } else {
+            output::write_atomic(&scratch.join("p.csv"), format!("beta_deg,density\n{table}").as_bytes())
+                .map_err(ReportError::Write)?;
+            "orientation_table = \"p.csv\"\n".to_string()
+        };
+        output::write_atomic(
+            &paint,
+            format!("name = \"report\"\n{silver}{orientation}[binder]\nior = {ior}\n").as_bytes(),
+        )
+        .map_err(ReportError::Write)?;
+        let bake = |step: f64| -> Result<(f64, output::ExrImage), ReportError> {
+            let s = scene(scratch, res, |o| {
+                o.normal_table_step = Some(step);
+                o.float = Some(true);
+                o.paint = Some(paint.display().to_string());
+            })?;
+            Ok((stage(&s, "bake"), read_scene(scratch)?))
+        };
+        let (_, exact) = bake(0.0)?;
+        let (seconds, got) = bake(Settings::default().normal_table_step)?;
+        rows.push(Row {
+            knob: "normal table paints",
+            setting: name.into(),
+            seconds,
+            error: table_error(&exact, &got),
+            error_kind: "max |mean_table / mean - 1| where mean > 1e-3 peak, sphere (sparkles identical)",
+            non_finite: 0,
+        });
+    }
     Ok(())
+}
+
+/// The largest relative error of the mean where it is above 1e-3 of its peak; infinite where any
+/// other channel differs (the table changed a sparkle).
+fn table_error(exact: &output::ExrImage, got: &output::ExrImage) -> f64 {
+    let peak =
+        ["mean.R", "mean.G", "mean.B"].iter().filter_map(|c| exact.channel(c)).flatten().fold(0.0f32, f32::max) as f64;
+    let mut error = 0.0f64;
+    for c in &exact.channels {
+        let (want, have) = (c.values.to_f32(), got.channel(&c.name).unwrap_or_default());
+        for (&w, &h) in want.iter().zip(&have) {
+            let (w, h) = (w as f64, h as f64);
+            let e = match c.name.starts_with("mean.") {
+                true if w >= 1e-3 * peak => (h / w - 1.0).abs(),
+                true => 0.0,
+                false if h != w => f64::INFINITY,
+                false => 0.0,
+            };
+            error = error.max(e);
+        }
+    }
+    error
 }
 
 /// Two-sample Kolmogorov-Smirnov distance.

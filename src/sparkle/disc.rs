@@ -89,6 +89,17 @@ impl Model {
         room < 0.0 || grazing > room * r.cos_theta_l * r.cos_theta_l
     }
 
+    /// The part of the small-light bound that is not `P`'s: how far the disc's smooth factors
+    /// (solid angle, cosines, attenuation) take the exact count from eq. (4)'s with `P` fixed.
+    pub(super) fn smooth_light_error(&self, r: &Refracted, delta: f64) -> f64 {
+        let (il, ia) = (1.0 / r.cos_theta_lp, 1.0 / r.cos_alpha);
+        let (d_par, d_perp) = (delta * r.cos_theta_l * il * self.inv_eta, delta * self.inv_eta);
+        let gamma_eff2 = (d_par * d_par + d_perp * d_perp) * ia * ia * 0.125;
+        let f = 0.5 * (1.0 + self.tau_max_h * il);
+        let delta2 = delta * delta;
+        delta2 * 0.25 + f * (delta2 * il * il + gamma_eff2 * ia * ia) + delta2 * f / (r.cos_theta_l * r.cos_theta_l)
+    }
+
     /// The bound as `rest + grazing / cos² theta'`.
     #[inline]
     fn small_light_terms(&self, r: &Refracted, delta: f64, p0: f64, il: f64, ia: f64) -> (f64, f64) {

@@ -8,14 +8,23 @@
 //! equal-area projection around the half vector of light and view, where the density of flake
 //! normals peaks: smooth, without seams, and with nearly even spacing out to the horizon.
 //! The table interpolates:
-//! - `<N> / A` linearly. It only decides that a texel draws nothing: the count is Bernoulli
-//!   with `u < <N>` on the texel's hashed uniform `u`, and a texel is skipped only when
-//!   `u >= 2 <N>_table`, which is exact unless the interpolation is off by a factor of two. Every
-//!   other texel is evaluated exactly, so the sparkles drawn are those of the exact model.
+//! - an upper bound of `<N> / A` over each grid cell. It only decides that a texel draws
+//!   nothing: the count is Bernoulli with `u < <N>` on the texel's hashed uniform `u`, and a
+//!   texel is skipped only when `u >= bound`. Every other texel is evaluated exactly, so the
+//!   sparkles drawn are those of the exact model. The bound is `P`'s largest value over every
+//!   `beta` the cell's normals can reach (from the corners, widened by how fast `beta` turns
+//!   with the normal and by the light disc's image) times the rest of the count at its largest
+//!   corner and its spread over the corners; see [`NormalTable::bound`]. Within a degree of the
+//!   critical angle (index below 1) it is left unbounded: those texels are exact.
 //! - `ln` of the analytic mean, bilinearly (of the channel with the largest `f0`; the others as
 //!   their ratio to it, linearly): the density of flake normals is close to
 //!   a Gaussian in the angle, whose logarithm is smooth to second order, so the relative error is
-//!   about `(step / sigma)^2 / 8` everywhere, tails included. The report measures it.
+//!   about `(step / sigma)^2 / 8` everywhere, tails included. The report measures it. A table
+//!   of `P` is interpolated only over cells where `ln P` is no rougher (kinks and curvature
+//!   between its nodes) than a Gaussian of half its width, so its error is `(step / width)^2 / 2`
+//!   at most; cells across a sharp feature (a ring's edge, a narrow core) are exact. Under a
+//!   binder of index below 1 the grid is finer by how much faster `beta` moves than the normal
+//!   (no table past twice), and each cell's centre is checked against the exact value.
 //!
 //! Near the horizon (light or view more grazing than `cos theta = 2 width`) the logarithm of
 //! the mean bends fast, and nodes there are left out: such texels are evaluated exactly.
@@ -48,20 +57,42 @@ struct Node {
     ratio: [f32; 3],
 }
 
+/// What a node contributes to the bound of `<N>` over the cells it is a corner of.
+#[derive(Debug, Clone, Copy)]
+struct Reach {
+    /// `beta` of the specular flake normal, rad.
+    beta: f64,
+    /// `<N> / (A P)`, 1/m²: the count without the density of flake normals; infinite where the
+    /// count is not `P` times a smooth factor (over the light disc, or near the critical angle).
+    count_per_p: f64,
+    /// `|d beta / d n|`: how fast `beta` moves as the paint normal turns (1 for the normal
+    /// itself plus the specular flake normal's turn through both refractions).
+    spread: f64,
+    /// Half-width of the light disc's image among flake normals, rad.
+    image: f64,
+    /// Too near the critical angle for a cell to be smooth.
+    stiff: bool,
+    /// Counted over the light disc, not by eq. (4).
+    over_disc: bool,
+}
+
 /// One cell of the grid: its four corner nodes as bilinear coefficients `a + b fx + c fy + d fx fy`
 /// of `<N> / A`, `ln` of the reference mean and the three ratios, so that a lookup reads one
 /// struct and checks one flag.
 #[derive(Debug, Clone, Copy)]
 struct GridCell {
     coef: [[f32; 4]; 5],
-    /// All four corners have a cell and a mean: the values are smooth across it.
+    /// An upper bound of `<N> / A` over every normal of the cell, 1/m².
+    bound_per_m2: f32,
+    /// All four corners have a cell and a mean, and the density of flake normals is as smooth
+    /// over the cell's flake normals as the stated error assumes: the values are smooth across it.
     smooth: bool,
 }
 
 impl GridCell {
-    fn new(n00: &Node, n10: &Node, n01: &Node, n11: &Node) -> Self {
+    fn new(n00: &Node, n10: &Node, n01: &Node, n11: &Node, bound_per_m2: f32, rough: bool) -> Self {
         let valid = |n: &Node| n.count_per_m2 >= 0.0 && n.ln_mean > f32::NEG_INFINITY;
-        let smooth = valid(n00) && valid(n10) && valid(n01) && valid(n11);
+        let smooth = valid(n00) && valid(n10) && valid(n01) && valid(n11) && !rough;
         let field = |n: &Node, q: usize| {
             if q == 0 {
                 n.count_per_m2
@@ -75,7 +106,7 @@ impl GridCell {
             let (a, b, c, d) = (field(n00, q), field(n10, q), field(n01, q), field(n11, q));
             if smooth { [a, b - a, c - a, d - b - c + a] } else { [0.0; 4] }
         });
-        GridCell { coef, smooth }
+        GridCell { coef, bound_per_m2, smooth }
     }
 }
 
@@ -84,6 +115,9 @@ impl GridCell {
 pub struct Interpolated {
     /// `<N> / A`, 1/m².
     pub count_per_m2: f32,
+    /// An upper bound of the exact `<N> / A` at this normal, 1/m²: what decides that a texel
+    /// certainly draws nothing.
+    pub bound_per_m2: f32,
     /// `ln` of the analytic mean of the reference channel, ln(1/sr).
     pub ln_reference: f32,
     /// The mean of each channel over the reference channel's.
@@ -124,6 +158,10 @@ pub struct NormalTable {
     reference: usize,
     /// Cells per unit of projected coordinate.
     inv_step: f64,
+    /// Width of the density of flake normals, rad (the unit of the step).
+    width: f64,
+    /// The step in units of the width, as asked for (`Settings::normal_table_step`).
+    step_fraction: f64,
     /// Cells per side.
     cells: usize,
     tiles_per_side: usize,
@@ -150,6 +188,16 @@ impl NormalTable {
         // `beta_max` (inside) the density is zero, so no node is needed there.
         let angle = (model.tables.beta_max() * model.eta.max(1.0) * 1.25).min(MAX_ANGLE);
         let extent = 2.0 * (angle / 2.0).sin();
+        // The step is meant among flake normals; a binder of index below 1 turns the specular
+        // flake normal against the paint normal, so beta moves faster than the normal and the
+        // grid over normals is made finer by as much (never coarser: above 1 the step stands).
+        // Past twice, the table would need four times the nodes and more: every texel is
+        // evaluated exactly instead.
+        let rate = beta_rate(model, centre, to_light, to_view, width);
+        if rate > 2.0 {
+            return None;
+        }
+        let step = step / rate.max(1.0);
         let cells = ((2.0 * extent / step).ceil() as usize).clamp(TILE, 1 << 14).next_multiple_of(TILE);
         let tiles_per_side = cells / TILE;
         let t1 = centre.any_orthonormal_vector();
@@ -169,6 +217,8 @@ impl NormalTable {
             cos_grazing: (2.0 * width).clamp(0.1, 0.5),
             reference: (0..3).fold(0, |best, c| if model.f0[c] > model.f0[best] { c } else { best }),
             inv_step,
+            width,
+            step_fraction: model.settings.normal_table_step,
             cells,
             tiles_per_side,
             tiles: (0..tiles_per_side * tiles_per_side).map(|_| OnceLock::new()).collect(),
@@ -222,58 +272,187 @@ impl NormalTable {
             let [a, b, c, d] = cell.coef[q];
             a + b * fx + fy * (c + d * fx)
         };
-        Some(Interpolated { count_per_m2: at(0), ln_reference: at(1), ratio: [at(2), at(3), at(4)] })
+        Some(Interpolated {
+            count_per_m2: at(0),
+            bound_per_m2: cell.bound_per_m2,
+            ln_reference: at(1),
+            ratio: [at(2), at(3), at(4)],
+        })
     }
 
     fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[GridCell]> {
         let side = TILE + 1;
-        let nodes: Vec<Node> = (0..side * side)
-            .map(|i| {
-                let (gx, gy) = (tx * TILE + i % side, ty * TILE + i / side);
-                let a = gx as f64 / self.inv_step - self.extent;
-                let b = gy as f64 / self.inv_step - self.extent;
-                // The inverse projection; corners of the square past the sphere's antipode are
-                // clamped to it (never looked up: texels there fail `cos_max`).
-                let r2 = (a * a + b * b).min(4.0);
-                let normal = ((1.0 - 0.5 * r2) * self.centre + (1.0 - 0.25 * r2).sqrt() * (a * self.t1 + b * self.t2))
-                    .normalize();
-                let g = CellGeometry {
-                    normal,
-                    to_light: self.to_light,
-                    to_view: self.to_view,
-                    light_radius: self.light_radius,
-                    area_m2: 1.0,
-                    double_sided: self.double_sided,
-                };
-                // Towards the horizon the cosines and the transmission go to zero and their
-                // logarithms bend faster than the density's: those texels are evaluated exactly.
-                let grazing = normal.dot(self.to_light).abs().min(normal.dot(self.to_view).abs()) < self.cos_grazing;
-                match model.cell(&g).filter(|_| !grazing) {
-                    Some(cell) => {
-                        let mean = cell.mean();
-                        let reference = mean[self.reference];
-                        Node {
-                            count_per_m2: cell.expected_count as f32,
-                            ln_mean: if reference > 0.0 { reference.ln() as f32 } else { f32::NEG_INFINITY },
-                            ratio: mean.map(|m| if reference > 0.0 { (m / reference) as f32 } else { 0.0 }),
-                        }
-                    }
-                    None => Node { count_per_m2: -1.0, ln_mean: f32::NEG_INFINITY, ratio: [0.0; 3] },
-                }
-            })
+        let nodes: Vec<(Node, Option<Reach>)> = (0..side * side)
+            .map(|i| self.node(model, (tx * TILE + i % side) as f64, (ty * TILE + i / side) as f64))
             .collect();
+        // Under an index below 1 the map from paint normals to beta bends (the flake normal turns
+        // against the normal), so the mean's curvature is checked at each cell's centre, where
+        // bilinear interpolation misses a quadratic most.
+        let check_centre = model.eta < 1.0;
+        let stated = self.step_fraction * self.step_fraction / 8.0;
         (0..TILE * TILE)
             .map(|i| {
                 let at = (i / TILE) * side + i % TILE;
-                GridCell::new(&nodes[at], &nodes[at + 1], &nodes[at + side], &nodes[at + side + 1])
+                let corners = [at, at + 1, at + side, at + side + 1].map(|k| &nodes[k]);
+                let (bound, mut rough) = self.bound(model, corners.map(|(_, reach)| *reach));
+                let [n00, n10, n01, n11] = corners.map(|(node, _)| node);
+                if check_centre && !rough {
+                    let (cx, cy) = ((tx * TILE + i % TILE) as f64 + 0.5, (ty * TILE + i / TILE) as f64 + 0.5);
+                    let centre = self.node(model, cx, cy).0.ln_mean as f64;
+                    let interpolated = 0.25 * (n00.ln_mean + n10.ln_mean + n01.ln_mean + n11.ln_mean) as f64;
+                    rough = !((centre - interpolated).abs() <= stated);
+                }
+                GridCell::new(n00, n10, n01, n11, bound, rough)
             })
             .collect()
+    }
+
+    /// The node at grid coordinates `(gx, gy)` (in cells; whole numbers for the grid's nodes).
+    fn node(&self, model: &Model, gx: f64, gy: f64) -> (Node, Option<Reach>) {
+        let a = gx / self.inv_step - self.extent;
+        let b = gy / self.inv_step - self.extent;
+        // The inverse projection; corners of the square past the sphere's antipode are
+        // clamped to it (never looked up: texels there fail `cos_max`).
+        let r2 = (a * a + b * b).min(4.0);
+        let normal =
+            ((1.0 - 0.5 * r2) * self.centre + (1.0 - 0.25 * r2).sqrt() * (a * self.t1 + b * self.t2)).normalize();
+        let g = CellGeometry {
+            normal,
+            to_light: self.to_light,
+            to_view: self.to_view,
+            light_radius: self.light_radius,
+            area_m2: 1.0,
+            double_sided: self.double_sided,
+        };
+        // Towards the horizon the cosines and the transmission go to zero and their
+        // logarithms bend faster than the density's: those texels are evaluated exactly.
+        let grazing = normal.dot(self.to_light).abs().min(normal.dot(self.to_view).abs()) < self.cos_grazing;
+        match model.evaluate(&g).filter(|_| !grazing) {
+            Some((cell, r)) => {
+                let mean = cell.mean();
+                let reference = mean[self.reference];
+                let node = Node {
+                    count_per_m2: cell.expected_count as f32,
+                    ln_mean: if reference > 0.0 { reference.ln() as f32 } else { f32::NEG_INFINITY },
+                    ratio: mean.map(|m| if reference > 0.0 { (m / reference) as f32 } else { 0.0 }),
+                };
+                (node, Some(self.reach(model, &cell, &r)))
+            }
+            None => (Node { count_per_m2: -1.0, ln_mean: f32::NEG_INFINITY, ratio: [0.0; 3] }, None),
+        }
+    }
+
+    /// A node's part of the bound (`docs/MODEL.md` section 9).
+    fn reach(&self, model: &Model, cell: &super::Cell, r: &super::Refracted) -> Reach {
+        let p = model.tables.p(r.cos_beta);
+        // The refracted light turns by (1 + a) times the normal's turn, a the larger of
+        // d theta'_p / d theta' = cos theta' / (eta cos theta'_p) and the azimuth's 1 / eta;
+        // the half vector of the two refracted rays turns by their sum over 2 cos alpha.
+        let a = |c: f64, cp: f64| (c * model.inv_eta / cp).max(model.inv_eta);
+        let (al, av) = (a(r.cos_theta_l, r.cos_theta_lp), a(r.cos_theta_v, r.cos_theta_vp));
+        // Near the critical angle (eta < 1) ln cos theta'_p, and the transmission with it, bend
+        // as (d theta'_p / d theta')² / cos² theta'_p = (a / cos theta'_p)², past 1 / width² (a
+        // quarter of it: the transmission goes as its square root) where a / cos theta'_p
+        // passes 1 / (2 width): there neither the mean nor the count is smooth across a cell,
+        // and those cells are evaluated exactly. For eta >= 1 this never happens.
+        let limit = 1.0 / self.width;
+        let stiff = al / r.cos_theta_lp > limit || av / r.cos_theta_vp > limit;
+        let count_per_p = if !cell.finite_light {
+            cell.expected_count / p
+        } else {
+            // Over the disc: eq. (4)'s count with P = 1 (at the depth the disc's mean light path
+            // reaches), times four times what the disc's smooth factors can add to it.
+            let smooth = model.smooth_light_error(r, self.light_radius);
+            let delta2 = self.light_radius * self.light_radius;
+            let eq4 = delta2 * r.cos_theta_l / (8.0 * model.eta * model.eta * r.cos_theta_lp * r.cos_alpha)
+                * model.nu_per_m3
+                * super::depth_integral(cell.depth_rate, cell.depth_m);
+            if smooth < 0.25 { eq4 * (1.0 + 4.0 * smooth) } else { f64::INFINITY }
+        };
+        Reach {
+            beta: r.cos_beta.clamp(-1.0, 1.0).acos(),
+            count_per_p: if !(count_per_p >= 0.0) { f64::INFINITY } else { count_per_p },
+            stiff,
+            over_disc: cell.finite_light,
+            spread: 1.0 + (2.0 + al + av) / (2.0 * r.cos_alpha),
+            image: self.light_radius * al / (2.0 * r.cos_alpha),
+        }
+    }
+
+    /// An upper bound of `<N> / A` over a cell from its four corners, and whether the density
+    /// of flake normals is rougher over the cell's flake normals than the stated error allows
+    /// (then the cell is evaluated exactly). Any normal of the cell lies within one step (in
+    /// angle: the projection stretches by at most `1 / cos 40°` out to `MAX_ANGLE`, and the
+    /// half-diagonal is `0.71` steps) of a corner, so its `beta` lies within `step spread` of
+    /// that corner's, widened by the disc's image; `P` is bounded over that range exactly, and
+    /// the smooth factor by its largest corner times its spread over the corners. The spreads
+    /// are the corners' with a quarter more for their change across the cell.
+    fn bound(&self, model: &Model, corners: [Option<Reach>; 4]) -> (f32, bool) {
+        let Some(c) = corners.into_iter().collect::<Option<Vec<Reach>>>() else { return (f32::INFINITY, true) };
+        if c.iter().any(|r| r.stiff) {
+            return (f32::INFINITY, true);
+        }
+        let max = |f: fn(&Reach) -> f64| c.iter().map(f).fold(0.0, f64::max);
+        let min_count = c.iter().map(|r| r.count_per_p).fold(f64::INFINITY, f64::min);
+        let widen = 1.25 * (max(|r| r.spread) / self.inv_step + max(|r| r.image));
+        let beta_lo = (c.iter().map(|r| r.beta).fold(f64::INFINITY, f64::min) - widen).max(0.0);
+        let beta_hi = (max(|r| r.beta) + widen).min(std::f64::consts::PI);
+        // A Gaussian is as smooth as the stated error assumes by definition. Where eq. (4) gives
+        // way to the disc integral the values step by up to the finite-light tolerance: a cell
+        // with corners of both kinds is not smooth.
+        let mixed = c.iter().any(|r| r.over_disc) && !c.iter().all(|r| r.over_disc);
+        let rough = mixed
+            || matches!(model.tables.feature(), super::Feature::Table(_))
+                && model.tables.ln_roughness(beta_lo, beta_hi) > self.stated_roughness(beta_hi - beta_lo);
+        let count = max(|r| r.count_per_p);
+        let smooth_factor = count * (count / min_count) * (1.0 + 1e-3);
+        let p = model.tables.p_bound_between((beta_lo / 2.0).sin(), (beta_hi / 2.0).sin());
+        let bound = smooth_factor * p;
+        // Rounded up into a single float; a factor left unbounded leaves the texels exact.
+        let b32 = bound as f32;
+        (
+            if !bound.is_finite() {
+                f32::INFINITY
+            } else if (b32 as f64) < bound {
+                b32.next_up()
+            } else {
+                b32
+            },
+            rough,
+        )
+    }
+
+    /// The roughness of `ln P` over a range of `w` rad that a table's stated error,
+    /// `(step / width)² / 2` of the mean, allows: that of a Gaussian of half the density's
+    /// width (a Gaussian itself is held to a quarter of it, `(step / sigma)² / 8`).
+    fn stated_roughness(&self, w: f64) -> f64 {
+        w * w / (2.0 * self.width * self.width)
     }
 
     /// Nodes evaluated so far.
     pub fn nodes_built(&self) -> usize {
         self.tiles.iter().filter(|t| t.get().is_some()).count() * (TILE + 1) * (TILE + 1)
     }
+}
+
+/// The largest `|d beta / d n|` (rad per rad) at the half vector `centre` and one to three
+/// `width`s from it on either side in two directions, by central differences: how much faster than the paint
+/// normal the angle to the specular flake normal moves.
+fn beta_rate(model: &Model, centre: DVec3, to_light: DVec3, to_view: DVec3, width: f64) -> f64 {
+    let beta = |n: DVec3| model.refract(n, to_light, to_view, false).map(|r| r.cos_beta.clamp(-1.0, 1.0).acos());
+    let (t1, t2) = (centre.any_orthonormal_vector(), centre.cross(centre.any_orthonormal_vector()));
+    let eps = 1e-4;
+    let mut rate = 0.0f64;
+    for (at, k) in [DVec3::ZERO, t1, -t1, t2, -t2].into_iter().flat_map(|at| (1..=3).map(move |k| (at, k))) {
+        let n = (centre + at * (k as f64 * width).min(1.2).tan()).normalize();
+        for t in [t1, t2] {
+            let d = t - n * n.dot(t);
+            if let (Some(a), Some(b)) = (beta((n + d * eps).normalize()), beta((n - d * eps).normalize())) {
+                rate = rate.max((a - b).abs() / (2.0 * eps * d.length()));
+            }
+        }
+    }
+    rate
 }
 
 /// `e^x` in single floats to about one ulp, the same on every machine (libm's `expf` may differ
@@ -378,5 +557,75 @@ mod tests {
         let t = NormalTable::new(&m, DVec3::Y, DVec3::Y, 0.0047, false).unwrap();
         assert!(t.lookup(&m, -glam::Vec3::Y).is_none(), "a normal facing away is evaluated exactly");
         assert_eq!(t.nodes_built(), 0);
+    }
+
+    /// The bound that decides "certainly none" bounds the exact `<N>` at every normal the table
+    /// answers for, for a Gaussian, a ring narrower than the table's step, a narrow core on a
+    /// pedestal, a binder of index 0.85 (its critical angle at 58 degrees), and a light of 3 degrees,
+    /// at the default step and at a step of a whole width (where the widening by how fast `beta`
+    /// turns matters most). The interpolated count itself undershoots between nodes and fails.
+    #[test]
+    fn the_bound_holds_for_any_table_index_and_light() {
+        use crate::paint::{Orientation, Paint};
+        let deg = |d: &[f64]| d.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
+        let silver = crate::paint::preset("silver").unwrap();
+        let ring = Orientation::Table {
+            beta_rad: deg(&[0.0, 4.75, 5.0, 5.25, 30.0]),
+            density: vec![0.02, 0.02, 1.0, 0.02, 0.02],
+        };
+        let core = Orientation::Table {
+            beta_rad: deg(&[0.0, 0.5, 1.0, 2.0, 10.0, 20.0, 30.0]),
+            density: vec![40.0, 30.0, 1.0, 0.8, 0.5, 0.1, 0.0],
+        };
+        // A spike at beta = 0 narrower than a grid cell's range of beta.
+        let spike = Orientation::Table { beta_rad: deg(&[0.0, 0.1, 0.3, 30.0]), density: vec![50.0, 50.0, 0.5, 0.5] };
+        let step = Settings::default().normal_table_step;
+        let cases = [
+            (Paint { ..silver.clone() }, 0.267, step),
+            (Paint { orientation: spike, ..silver.clone() }, 0.267, step),
+            (Paint { orientation: ring, ..silver.clone() }, 0.267, step),
+            (Paint { ..silver.clone() }, 0.267, 1.0),
+            (Paint { orientation: core, ..silver.clone() }, 0.267, step),
+            (Paint { ior: 0.85, ..silver.clone() }, 0.267, step),
+            (Paint { ..silver.clone() }, 3.0, step),
+        ];
+        let (l, v) = (DVec3::new(0.6, 0.8, 0.2).normalize(), DVec3::new(-0.3, 0.5, 0.8).normalize());
+        for (i, (paint, radius_deg, step)) in cases.iter().enumerate() {
+            let m = Model::new(paint, Settings { normal_table_step: *step, ..Settings::default() }).unwrap();
+            let radius = f64::to_radians(*radius_deg);
+            let t = NormalTable::new(&m, l, v, radius, false).unwrap();
+            let centre = (l + v).normalize();
+            let (t1, t2) = (centre.any_orthonormal_vector(), centre.cross(centre.any_orthonormal_vector()));
+            let (mut answered, mut positive) = (0, 0);
+            for k in 0..200_000 {
+                // Normals within 50 degrees of the half vector, and half of them within 1 degree
+                // (where beta passes 0), from a fixed sequence.
+                let (u, w) = ((k as f64 + 0.5) / 200_000.0, (k as f64 * 0.618_033_988_75).fract());
+                let cap = if k % 2 == 0 { 50f64 } else { 1.0 };
+                let (th, ph) = (cap.to_radians() * u.sqrt(), std::f64::consts::TAU * w);
+                let n = centre * th.cos() + (t1 * ph.cos() + t2 * ph.sin()) * th.sin();
+                let g = CellGeometry {
+                    normal: n,
+                    to_light: l,
+                    to_view: v,
+                    light_radius: radius,
+                    area_m2: 1.0,
+                    double_sided: false,
+                };
+                let Some(got) = t.lookup(&m, n.as_vec3()) else { continue };
+                answered += 1;
+                let exact = m.cell(&g).map_or(0.0, |c| c.expected_count);
+                positive += usize::from(exact > 0.0);
+                assert!(
+                    got.bound_per_m2 as f64 >= exact,
+                    "case {i}: bound {} below <N> / A {exact} at {n}",
+                    got.bound_per_m2
+                );
+            }
+            assert!(
+                positive > 2_000,
+                "case {i}: the table answered for only {positive} normals with sparkles of {answered}"
+            );
+        }
     }
 }

@@ -56,6 +56,8 @@ pub struct FlakeTables {
     /// maximum over this and all later nodes: with `P` at `s0` it bounds `P` over `s >= s0`.
     /// Empty for a direct Gaussian, which decreases monotonically.
     suffix_max: Vec<(f64, f64)>,
+    /// The same nodes with their own `P`: the knots of the piecewise-linear `P` over `s`.
+    knots: Vec<(f64, f64)>,
     feature: Feature,
 }
 
@@ -90,6 +92,7 @@ impl FlakeTables {
             p: Vec::new(),
             sigma: Vec::new(),
             suffix_max: Vec::new(),
+            knots: Vec::new(),
             feature: match orientation {
                 Orientation::Gaussian { sigma_rad } => Feature::Gaussian(*sigma_rad),
                 Orientation::Table { beta_rad, density } => Feature::Table(
@@ -120,6 +123,7 @@ impl FlakeTables {
             }
             (Evaluation::Direct, Orientation::Gaussian { .. }) => Vec::new(),
         };
+        t.knots = nodes.clone();
         for i in (0..nodes.len().saturating_sub(1)).rev() {
             nodes[i].1 = nodes[i].1.max(nodes[i + 1].1);
         }
@@ -169,6 +173,57 @@ impl FlakeTables {
             Evaluation::Direct => self.suffix_max.partition_point(|&(s, _)| s < s0),
         };
         self.suffix_max.get(i).map_or(at, |&(_, m)| m.max(at))
+    }
+
+    /// An upper bound of `P` (as [`FlakeTables::p`] evaluates it) over all flake normals with
+    /// `sin(beta / 2)` in `[s_lo, s_hi]`: `P` is piecewise linear in `s` between its knots (or a
+    /// Gaussian, which decreases), so its largest value there is at an end or at a knot.
+    pub fn p_bound_between(&self, s_lo: f64, s_hi: f64) -> f64 {
+        if self.knots.is_empty() {
+            return self.p_bound(s_lo);
+        }
+        let from = self.knots.partition_point(|&(s, _)| s < s_lo);
+        let inner = self.knots[from..].iter().take_while(|&&(s, _)| s <= s_hi).map(|&(_, p)| p);
+        inner.fold(self.p_at(s_lo).max(self.p_at(s_hi)), f64::max)
+    }
+
+    /// How far the linear interpolation of `ln P` across `[beta_lo, beta_hi]` (rad) can miss it,
+    /// in units of `ln`: its kinks (the jump of the slope of `ln P` at a node, `J w / 4`) and
+    /// its curvature between them (`kappa w² / 8`). For a Gaussian `w² / (8 sigma²)`, which the
+    /// table over normals states as its error; infinite across a zero of `P`.
+    pub fn ln_roughness(&self, beta_lo: f64, beta_hi: f64) -> f64 {
+        let w = beta_hi - beta_lo;
+        let Orientation::Table { beta_rad, density } = &self.orientation else {
+            return w * w * self.inv_width2_gaussian() / 8.0;
+        };
+        let slope = |i: usize| (density[i + 1] - density[i]) / (beta_rad[i + 1] - beta_rad[i]);
+        let (mut kinks, mut kappa) = (0.0f64, 0.0f64);
+        let first = beta_rad.partition_point(|&b| b <= beta_lo).saturating_sub(1);
+        for i in first..beta_rad.len() - 1 {
+            if beta_rad[i] > beta_hi {
+                break;
+            }
+            let (s, low) = (slope(i), density[i].min(density[i + 1]));
+            // ln of a linear segment bends as (slope / density)²; a segment at zero has no log.
+            kappa = kappa.max(if s == 0.0 && low > 0.0 { 0.0 } else { (s / low).powi(2) });
+            if i > first && beta_rad[i] > beta_lo {
+                let jump = (s - slope(i - 1)).abs();
+                kinks += if jump == 0.0 { 0.0 } else { jump / density[i] };
+            }
+        }
+        // Past the last node P is zero.
+        if beta_hi > self.beta_max && density.last().is_some_and(|&d| d > 0.0) {
+            return f64::INFINITY;
+        }
+        kinks * w / 4.0 + kappa * w * w / 8.0
+    }
+
+    /// `1 / sigma²` of a Gaussian density.
+    fn inv_width2_gaussian(&self) -> f64 {
+        match self.orientation {
+            Orientation::Gaussian { sigma_rad } => 1.0 / (sigma_rad * sigma_rad),
+            Orientation::Table { .. } => 0.0,
+        }
     }
 
     /// `P` at `s = sin(beta / 2)`, as [`FlakeTables::p`] evaluates it.
