@@ -159,8 +159,7 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
     set_threads(options.threads.map(|t| t as usize))?;
     if let Some((x, y)) = args.debug_texel {
         let report = job::debug_texel(&job, x, y)?;
-        // A closed pipe (`| head`) ends the output, not the program with a panic.
-        let _ = std::io::Write::write_all(&mut std::io::stdout(), report.to_string().as_bytes());
+        print(&report.to_string());
         return Ok(());
     }
     let perf = options.perf();
@@ -176,6 +175,12 @@ fn bake(args: BakeArgs) -> Result<(), Box<dyn std::error::Error>> {
     report(&summary, perf);
     println!("{}", summary.line(&job.mesh, &job.out));
     Ok(())
+}
+
+/// Writes `text` to standard output; a closed pipe (`| head`) ends the output, not the program
+/// with a panic.
+fn print(text: &str) {
+    let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
 }
 
 fn set_threads(threads: Option<usize>) -> Result<(), Box<dyn std::error::Error>> {
@@ -236,7 +241,7 @@ fn diff(args: DiffArgs) -> Result<bool, Box<dyn std::error::Error>> {
         let png = diff::diff_image(&a, &b, &r)?;
         output::write_atomic(path, &png)?;
     }
-    print!("{r}");
+    print(&r.to_string());
     Ok(r.passed())
 }
 
@@ -246,8 +251,8 @@ fn brdf(args: BrdfArgs) -> Result<(), Box<dyn std::error::Error>> {
     let model = Model::new(&paint, Settings { depth_model: args.model, ..Settings::default() })?;
     let b = model.brdf(args.normal.normalize(), args.light_dir.normalize(), args.view_dir.normalize(), light);
     match args.json {
-        true => println!("{}", b.to_json(&paint.name, args.light_radius_deg)),
-        false => print!("{}", b.table(&paint.name)),
+        true => print(&format!("{}\n", b.to_json(&paint.name, args.light_radius_deg))),
+        false => print(&b.table(&paint.name)),
     }
     Ok(())
 }

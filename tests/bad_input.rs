@@ -168,3 +168,27 @@ fn the_input_mesh_is_never_overwritten_by_the_baked_one() {
     assert!(!dir.join("x.exr").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Output into a pipe closed by its reader (`| head`) ends the output, not the program with a
+/// panic, for every command that prints more than a line.
+#[test]
+fn a_closed_pipe_is_not_a_panic() {
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
+    let exr = std::fs::read_dir(&golden)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "exr"))
+        .expect("a golden EXR");
+    let exr = exr.to_str().unwrap();
+    let brdf = ["brdf", "--light-dir", "0.3,1,0.2", "--view-dir", "-0.2,1,0.1"];
+    for args in [&brdf[..], &["diff", exr, exr]] {
+        let mut child =
+            bin().args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+        // Closed before the program has started writing.
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {stderr}");
+    }
+}
