@@ -1,6 +1,7 @@
 //! Bake throughput: `cargo bench --bench bake`. Prints time per layer for arrays of 1, 16 and
 //! 64 layers on the 1 m plane at 512x512, with the per-mesh stages shown apart, the throughput
-//! target (2048x2048, 16 layers) and the 4096x4096 panel against the exr crate's write.
+//! target (2048x2048, 16 layers) and the 4096x4096 panel against the exr crate's write;
+//! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end.
 
 use std::time::Instant;
 
@@ -150,7 +151,54 @@ fn throughput() {
     }
 }
 
+/// The meshes of the floor: a generated closed mesh of 16k triangles with its own UVs (a UV
+/// sphere, 90 x 90 quads) at 2048², and the curved panel (unwrapped) at 1024² and 2048², end to
+/// end with the stage split (`cargo bench --bench bake -- meshes`).
+fn meshes() {
+    let dir = std::env::temp_dir().join(format!("sparklebake-meshes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("bench folder");
+    let s = sparklebake::shapes::sphere(0.5, 90);
+    let glb =
+        sparklebake::output::encode_triangles_glb(&s.positions, &s.normals, s.uvs.as_deref(), &s.triangles, "sphere");
+    let sphere = dir.join("sphere16k.glb");
+    sparklebake::output::write_atomic(&sphere, &glb).expect("bench mesh");
+    let cases = [
+        (format!("closed sphere of {} triangles, own UVs", s.triangles.len()), sphere.clone(), 2048),
+        ("curved panel, unwrapped".to_string(), "meshes/panel.glb".into(), 1024),
+        ("curved panel, unwrapped".to_string(), "meshes/panel.glb".into(), 2048),
+    ];
+    for (name, mesh, res) in cases {
+        let o =
+            Options { mesh: Some(mesh), resolution: Some(res), out: Some(dir.join("bench.exr")), ..Options::default() };
+        let job = o.build().expect("valid bench options");
+        let mut best: Option<(f64, job::Summary)> = None;
+        for _ in 0..5 {
+            let t0 = Instant::now();
+            let s = job::run(&job).expect("bench bake");
+            let secs = t0.elapsed().as_secs_f64();
+            if best.as_ref().is_none_or(|b| secs < b.0) {
+                best = Some((secs, s));
+            }
+        }
+        let (secs, s) = best.expect("five runs");
+        let stages: Vec<String> = s.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
+        let raster = stage(&s, "raster");
+        println!(
+            "bake: {name}, {res}x{res}, 1 layer: end to end {:.3} s (best of 5; {}); raster {:.0} M texels/s, bake stage {:.0} M texels/s",
+            secs,
+            stages.join(", "),
+            s.texels as f64 / raster / 1e6,
+            s.texels as f64 / stage(&s, "bake") / 1e6,
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 fn main() {
+    if std::env::args().skip(1).any(|a| a == "meshes") {
+        meshes();
+        return;
+    }
     // `cargo bench --bench bake -- panel` runs only the end-to-end panel against the floor (the
     // unwrap has a bench of its own: `cargo bench --bench unwrap`).
     if std::env::args().skip(1).any(|a| a == "panel") {
