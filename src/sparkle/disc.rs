@@ -421,7 +421,9 @@ mod tests {
                 (model(f64::MAX).unwrap(), model(0.0).unwrap())
             });
             let angle = |max_deg: f64, u: f64| (max_deg * u).to_radians();
-            let (tl, pl) = (angle(88.0, uniform()), angle(360.0, uniform()));
+            // A third of the lights within 10 degrees of the horizon, where the bound bends.
+            let tl = if i % 3 == 0 { angle(10.0, uniform()) + 80f64.to_radians() } else { angle(88.0, uniform()) };
+            let (tl, pl) = (tl.min(89.95f64.to_radians()), angle(360.0, uniform()));
             let light = DVec3::new(tl.sin() * pl.cos(), tl.sin() * pl.sin(), tl.cos());
             // The view near the mirror direction, within a few spreads, so that P matters.
             let off = angle(4.0 * sigma_deg, uniform());
