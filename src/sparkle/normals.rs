@@ -14,8 +14,8 @@
 //!   sparkles drawn are those of the exact model. The bound is `P`'s largest value over every
 //!   `beta` the cell's normals can reach (from the corners, widened by how fast `beta` turns
 //!   with the normal and by the light disc's image) times the rest of the count at its largest
-//!   corner and its spread over the corners; see [`NormalTable::bound`]. Within a degree of the
-//!   critical angle (index below 1) it is left unbounded: those texels are exact.
+//!   corner and its spread over the corners; see [`NormalTable::bound`]. Near the critical
+//!   angle (index below 1) it is left unbounded: those texels are exact.
 //! - `ln` of the analytic mean, bilinearly (of the channel with the largest `f0`; the others as
 //!   their ratio to it, linearly): the density of flake normals is close to
 //!   a Gaussian in the angle, whose logarithm is smooth to second order, so the relative error is
@@ -62,8 +62,8 @@ struct Node {
 struct Reach {
     /// `beta` of the specular flake normal, rad.
     beta: f64,
-    /// `<N> / (A P)`, 1/m²: the count without the density of flake normals; infinite where the
-    /// count is not `P` times a smooth factor (over the light disc, or near the critical angle).
+    /// `<N> / (A P)`, 1/m²: the count without the density of flake normals (over the light disc,
+    /// eq. (4)'s with a margin); infinite where it cannot be had (`P` zero at the node).
     count_per_p: f64,
     /// `|d beta / d n|`: how fast `beta` moves as the paint normal turns (1 for the normal
     /// itself plus the specular flake normal's turn through both refractions).
@@ -342,7 +342,7 @@ impl NormalTable {
         }
     }
 
-    /// A node's part of the bound (`docs/MODEL.md` section 9).
+    /// A node's part of the bound (`docs/MODEL.md` section 10, the normal table).
     fn reach(&self, model: &Model, cell: &super::Cell, r: &super::Refracted) -> Reach {
         let p = model.tables.p(r.cos_beta);
         // The refracted light turns by (1 + a) times the normal's turn, a the larger of
@@ -351,9 +351,8 @@ impl NormalTable {
         let a = |c: f64, cp: f64| (c * model.inv_eta / cp).max(model.inv_eta);
         let (al, av) = (a(r.cos_theta_l, r.cos_theta_lp), a(r.cos_theta_v, r.cos_theta_vp));
         // Near the critical angle (eta < 1) ln cos theta'_p, and the transmission with it, bend
-        // as (d theta'_p / d theta')² / cos² theta'_p = (a / cos theta'_p)², past 1 / width² (a
-        // quarter of it: the transmission goes as its square root) where a / cos theta'_p
-        // passes 1 / (2 width): there neither the mean nor the count is smooth across a cell,
+        // as (d theta'_p / d theta')² / cos² theta'_p = (a / cos theta'_p)². Where that passes
+        // the density's own 1 / width², neither the mean nor the count is smooth across a cell,
         // and those cells are evaluated exactly. For eta >= 1 this never happens.
         let limit = 1.0 / self.width;
         let stiff = al / r.cos_theta_lp > limit || av / r.cos_theta_vp > limit;

@@ -393,4 +393,49 @@ mod tests {
             assert!((azimuthal_mean_abs(a, b) - q).abs() < 1e-6, "a {a} b {b}");
         }
     }
+
+    /// `p_bound_between` is at least `P` at every point of its range, for a Gaussian and for a
+    /// ring table, evaluated directly and by the table, and no larger than `P`'s largest value.
+    #[test]
+    fn p_bound_between_bounds_p_over_its_range() {
+        let ring = Orientation::Table {
+            beta_rad: [0.0, 4.75, 5.0, 5.25, 30.0].map(f64::to_radians).to_vec(),
+            density: vec![0.02, 0.02, 1.0, 0.02, 0.02],
+        };
+        for o in [gauss(13.0), ring] {
+            for evaluation in [Evaluation::Table(1024), Evaluation::Direct] {
+                let t = FlakeTables::new(&o, evaluation, 64);
+                // P is largest at a knot (or at 0 for a Gaussian).
+                let peak = t.knots.iter().map(|&(s, _)| t.p_at(s)).fold(t.p_at(0.0), f64::max);
+                for k in 0..200 {
+                    let lo = t.s_max * (k as f64 * 0.618_033_988_75).fract();
+                    let hi = (lo + 0.05 * t.s_max * (k % 7) as f64 / 7.0).min(1.0);
+                    let bound = t.p_bound_between(lo, hi);
+                    assert!(bound <= peak * (1.0 + 1e-12), "{o:?}: bound {bound} above the peak {peak}");
+                    for j in 0..=100 {
+                        let s = lo + (hi - lo) * j as f64 / 100.0;
+                        assert!(t.p_at(s) <= bound, "{o:?} {evaluation:?}: P({s}) = {} above {bound}", t.p_at(s));
+                    }
+                }
+            }
+        }
+    }
+
+    /// A Gaussian's roughness is `w² / (8 sigma²)`; a table's counts its kinks, and is infinite
+    /// across a zero of the density.
+    #[test]
+    fn ln_roughness_sees_kinks_and_zeros() {
+        let g = FlakeTables::new(&gauss(10.0), Evaluation::Table(1024), 64);
+        let sigma = 10f64.to_radians();
+        assert!((g.ln_roughness(0.1, 0.2) - 0.01 / (8.0 * sigma * sigma)).abs() < 1e-12);
+        let deg = |d: &[f64]| d.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
+        let flat_then_ring =
+            Orientation::Table { beta_rad: deg(&[0.0, 4.0, 5.0, 6.0, 30.0]), density: vec![0.5, 0.5, 1.0, 0.5, 0.0] };
+        let t = FlakeTables::new(&flat_then_ring, Evaluation::Table(1024), 64);
+        let r = |a: f64, b: f64| t.ln_roughness(a.to_radians(), b.to_radians());
+        assert_eq!(r(1.0, 3.0), 0.0, "a flat segment is smooth");
+        assert!(r(3.5, 4.5) > 0.0 && r(3.5, 4.5).is_finite(), "the kink at 4 degrees");
+        assert!(r(3.5, 4.5) > r(3.8, 4.2), "wider ranges are rougher");
+        assert_eq!(r(20.0, 25.0), f64::INFINITY, "the density falls to zero at 30 degrees");
+    }
 }
