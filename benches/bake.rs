@@ -27,6 +27,21 @@ fn bake(layers: usize, extra: impl FnOnce(&mut Options)) -> (f64, job::Summary) 
     (secs, summary)
 }
 
+/// The fastest of `runs` whole bakes of `o`, seconds, with its summary.
+fn best_of(runs: usize, o: &Options) -> (f64, job::Summary) {
+    let job = o.build().expect("valid bench options");
+    let mut best: Option<(f64, job::Summary)> = None;
+    for _ in 0..runs {
+        let t0 = Instant::now();
+        let s = job::run(&job).expect("bench bake");
+        let secs = t0.elapsed().as_secs_f64();
+        if best.as_ref().is_none_or(|b| secs < b.0) {
+            best = Some((secs, s));
+        }
+    }
+    best.expect("at least one run")
+}
+
 fn stage(s: &job::Summary, name: &str) -> f64 {
     s.stages.iter().filter(|(n, _)| *n == name).map(|(_, t)| t).sum()
 }
@@ -88,17 +103,7 @@ fn floor() {
     let dir = std::env::temp_dir().join(format!("sparklebake-floor-{}", std::process::id()));
     let out = dir.join("panel.exr");
     let o = Options { resolution: Some(4096), out: Some(out.clone()), ..Options::default() };
-    let job = o.build().expect("valid bench options");
-    let mut best: Option<(f64, job::Summary)> = None;
-    for _ in 0..3 {
-        let t0 = Instant::now();
-        let s = job::run(&job).expect("bench bake");
-        let secs = t0.elapsed().as_secs_f64();
-        if best.as_ref().is_none_or(|b| secs < b.0) {
-            best = Some((secs, s));
-        }
-    }
-    let (bake, s) = best.expect("three runs");
+    let (bake, s) = best_of(3, &o);
     let image = sparklebake::output::read_exr(&out).expect("read back");
     let channels: Vec<AnyChannel<FlatSamples>> = image
         .channels
@@ -170,17 +175,7 @@ fn meshes() {
     for (name, mesh, res) in cases {
         let o =
             Options { mesh: Some(mesh), resolution: Some(res), out: Some(dir.join("bench.exr")), ..Options::default() };
-        let job = o.build().expect("valid bench options");
-        let mut best: Option<(f64, job::Summary)> = None;
-        for _ in 0..5 {
-            let t0 = Instant::now();
-            let s = job::run(&job).expect("bench bake");
-            let secs = t0.elapsed().as_secs_f64();
-            if best.as_ref().is_none_or(|b| secs < b.0) {
-                best = Some((secs, s));
-            }
-        }
-        let (secs, s) = best.expect("five runs");
+        let (secs, s) = best_of(5, &o);
         let stages: Vec<String> = s.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
         let raster = stage(&s, "raster");
         println!(
