@@ -126,39 +126,46 @@ fn with_and_without_table(paint: &Paint, set: &TexelSet, layer: &Layer) -> (PerT
     (bake(Settings::default().normal_table_step), bake(0.0))
 }
 
-#[test]
-fn normal_table_keeps_the_exact_sparkles_and_bounds_the_mean_error() {
-    let paint = paint::preset("silver").unwrap();
+/// Bakes `paint` on the 256² sphere under the sun with and without the table over normals,
+/// asserts that the sparkles are bit for bit the same, and returns the largest relative error of
+/// the mean and the number of texels whose mean the table gave, wherever the mean is at least
+/// 1e-3 of the layer's peak (in the far tail the log of the piecewise-linear P table is not
+/// smooth, but there the mean is negligible).
+fn table_against_exact(paint: &Paint, case: &str) -> (f64, usize) {
     let set = rasterize(&uv_mesh(shapes::sphere(0.5, 64), Quat::IDENTITY), 256, 0);
     let (light, view) = (DVec3::new(0.6, 0.8, 0.2).normalize(), DVec3::new(-0.3, 0.5, 0.8).normalize());
     let layer = Layer {
         light: Light::Directional { to_light: light, radius: AngularRadius::from_deg(0.267, "test").unwrap() },
         view: View::Distant(view),
     };
-    let step = Settings::default().normal_table_step;
-    let (tabled, exact) = with_and_without_table(&paint, &set, &layer);
-    assert!(exact.sparkles > 100.0, "too few sparkles to compare: {}", exact.sparkles);
-    assert_eq!(tabled.sparkles, exact.sparkles);
-    assert!(tabled.luminance == exact.luminance, "the table changed a sparkle");
-    // Relative, wherever the mean is at least 1e-3 of the layer's peak: in the far tail the
-    // log of the piecewise-linear P table is not smooth, but there the mean is negligible.
+    let (tabled, exact) = with_and_without_table(paint, &set, &layer);
+    assert!(exact.sparkles > 100.0, "{case}: too few sparkles to compare: {}", exact.sparkles);
+    assert_eq!(tabled.sparkles, exact.sparkles, "{case}: the table lost sparkles");
+    assert!(tabled.luminance == exact.luminance, "{case}: the table changed a sparkle");
     let peak = exact.mean.iter().flatten().fold(0.0f32, |a, &b| a.max(b)) as f64;
+    let (mut worst, mut tabled_texels) = (0.0f64, 0);
+    for (&t, &e) in tabled.mean.iter().flatten().zip(exact.mean.iter().flatten()) {
+        if e as f64 >= 1e-3 * peak {
+            worst = worst.max((t as f64 / e as f64 - 1.0).abs());
+            tabled_texels += usize::from(t != e);
+        }
+    }
+    (worst, tabled_texels)
+}
+
+#[test]
+fn normal_table_keeps_the_exact_sparkles_and_bounds_the_mean_error() {
+    let step = Settings::default().normal_table_step;
+    let (worst, _) = table_against_exact(&paint::preset("silver").unwrap(), "silver");
     let bound = step * step / 8.0;
-    let worst = tabled
-        .mean
-        .iter()
-        .flatten()
-        .zip(exact.mean.iter().flatten())
-        .filter(|&(_, &e)| e as f64 >= 1e-3 * peak)
-        .map(|(&t, &e)| (t as f64 / e as f64 - 1.0).abs())
-        .fold(0.0, f64::max);
     assert!(worst > 0.0 && worst < bound, "mean error {worst:e} against the bound {bound:e}");
 }
 
 /// Orientation tables with a feature narrower than two table steps away from beta = 0 (a ring),
 /// a narrow core on a broad pedestal, and a binder of index 0.7 (total internal reflection near
 /// the critical angle): the table over normals decides "certainly none" only from a rigorous
-/// bound, so the sparkles are bit for bit those of exact evaluation.
+/// bound, so the sparkles are bit for bit those of exact evaluation, and the mean is within
+/// its stated error: (step / width)² / 2 for a table, / 8 for a Gaussian.
 #[test]
 fn normal_table_keeps_the_exact_sparkles_for_any_table_and_index() {
     let deg = |d: &[f64]| d.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
@@ -170,40 +177,22 @@ fn normal_table_keeps_the_exact_sparkles_for_any_table_and_index() {
         beta_rad: deg(&[0.0, 0.5, 1.0, 2.0, 10.0, 20.0, 30.0]),
         density: vec![40.0, 30.0, 1.0, 0.8, 0.5, 0.1, 0.0],
     };
-    let mut cases = Vec::new();
-    for o in [ring, measured] {
-        cases.push(Paint { orientation: o, ..paint::preset("silver").unwrap() });
-    }
-    cases.push(Paint { ior: 0.7, ..paint::preset("silver").unwrap() });
-    let set = rasterize(&uv_mesh(shapes::sphere(0.5, 64), Quat::IDENTITY), 256, 0);
-    let (light, view) = (DVec3::new(0.6, 0.8, 0.2).normalize(), DVec3::new(-0.3, 0.5, 0.8).normalize());
-    let layer = Layer {
-        light: Light::Directional { to_light: light, radius: AngularRadius::from_deg(0.267, "test").unwrap() },
-        view: View::Distant(view),
-    };
+    let silver = paint::preset("silver").unwrap();
+    let cases = [
+        ("ring", Paint { orientation: ring, ..silver.clone() }),
+        ("core on a pedestal", Paint { orientation: measured, ..silver.clone() }),
+        ("index 0.7", Paint { ior: 0.7, ..silver.clone() }),
+    ];
     let step = Settings::default().normal_table_step;
-    for (i, paint) in cases.iter().enumerate() {
-        let (tabled, exact) = with_and_without_table(paint, &set, &layer);
-        assert!(exact.sparkles > 100.0, "case {i}: too few sparkles to compare: {}", exact.sparkles);
-        assert_eq!(tabled.sparkles, exact.sparkles, "case {i}: the table lost sparkles");
-        assert!(tabled.luminance == exact.luminance, "case {i}: the table changed a sparkle");
-        // The stated error of the mean: (step / width)² / 2 for a table, / 8 for a Gaussian,
-        // wherever the mean is at least 1e-3 of the layer's peak (as for the Gaussian above).
+    for (case, paint) in &cases {
+        let (worst, tabled_texels) = table_against_exact(paint, case);
         let stated = step * step / if matches!(paint.orientation, Orientation::Table { .. }) { 2.0 } else { 8.0 };
-        let peak = exact.mean.iter().flatten().fold(0.0f32, |a, &b| a.max(b)) as f64;
-        let (mut worst, mut tabled_texels) = (0.0f64, 0);
-        for (&t, &e) in tabled.mean.iter().flatten().zip(exact.mean.iter().flatten()) {
-            if e as f64 >= 1e-3 * peak {
-                worst = worst.max((t as f64 / e as f64 - 1.0).abs());
-                tabled_texels += usize::from(t != e);
-            }
-        }
-        assert!(worst < stated, "case {i}: mean error {worst:e} against the stated {stated:e}");
+        assert!(worst < stated, "{case}: mean error {worst:e} against the stated {stated:e}");
         // Above 1e-3 of the peak, the core's kinks leave no cell smooth enough, and at index
-        // 0.7 the sparkling normals see light or view past the table's grazing cut: those
-        // texels are all exact. The ring's pedestal is tabled.
-        if i == 0 {
-            assert!(tabled_texels > 1000, "case {i}: only {tabled_texels} texels took the table's mean");
+        // 0.7 the flake normal turns about 3 times faster than the paint normal here, so there
+        // is no table: those texels are all exact. The ring's pedestal is tabled.
+        if *case == "ring" {
+            assert!(tabled_texels > 1000, "{case}: only {tabled_texels} texels took the table's mean");
         }
     }
 }

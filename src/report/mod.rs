@@ -319,7 +319,7 @@ fn normal_table_sweep(quick: bool, scratch: &Path, rows: &mut Vec<Row>) -> Resul
 /// whose binder has an index below 1: a ring narrower than the step, a narrow core on a
 /// pedestal, and index 0.7 (the critical angle on the sphere).
 fn normal_table_paints(res: u32, scratch: &Path, rows: &mut Vec<Row>) -> Result<(), ReportError> {
-    let silver = "[flakes]\narea_per_volume_per_mm = 40.0\ndiameter_um = 20.0\nf0 = 0.92\n";
+    let flakes = "[flakes]\narea_per_volume_per_mm = 40.0\ndiameter_um = 20.0\nf0 = 0.92\n";
     let cases = [
         ("ring 0.5 deg at 5 deg", "0,0.02\n4.75,0.02\n5,1\n5.25,0.02\n30,0.02\n", 1.5),
         ("core on a pedestal", "0,40\n0.5,30\n1,1\n2,0.8\n10,0.5\n20,0.1\n30,0\n", 1.5),
@@ -336,7 +336,7 @@ fn normal_table_paints(res: u32, scratch: &Path, rows: &mut Vec<Row>) -> Result<
         };
         output::write_atomic(
             &paint,
-            format!("name = \"report\"\n{silver}{orientation}[binder]\nior = {ior}\n").as_bytes(),
+            format!("name = \"report\"\n{flakes}{orientation}[binder]\nior = {ior}\n").as_bytes(),
         )
         .map_err(ReportError::Write)?;
         let bake = |step: f64| -> Result<(f64, output::ExrImage), ReportError> {

@@ -76,16 +76,16 @@ impl Model {
     /// its division; this is the number, for the test of the bound.
     #[cfg(test)]
     fn small_light_error(&self, r: &Refracted, delta: f64, p0: f64) -> f64 {
-        let (rest, grazing) = self.small_light_terms(r, delta, p0, 1.0 / r.cos_theta_lp, 1.0 / r.cos_alpha);
-        rest + grazing / (r.cos_theta_l * r.cos_theta_l)
+        let (e_p, smooth, grazing) = self.small_light_terms(r, delta, p0, 1.0 / r.cos_theta_lp, 1.0 / r.cos_alpha);
+        e_p + smooth + grazing / (r.cos_theta_l * r.cos_theta_l)
     }
 
     /// Whether [`Model::small_light_error`] exceeds the tolerance, given `1 / cos theta'_p` and
     /// `1 / cos alpha`, without a division: it runs for every cell evaluated.
     #[inline]
     pub(super) fn needs_disc(&self, r: &Refracted, delta: f64, p0: f64, il: f64, ia: f64) -> bool {
-        let (rest, grazing) = self.small_light_terms(r, delta, p0, il, ia);
-        let room = self.settings.finite_light_tolerance - rest;
+        let (e_p, smooth, grazing) = self.small_light_terms(r, delta, p0, il, ia);
+        let room = self.settings.finite_light_tolerance - (e_p + smooth);
         room < 0.0 || grazing > room * r.cos_theta_l * r.cos_theta_l
     }
 
@@ -93,26 +93,15 @@ impl Model {
     /// (solid angle, cosines, attenuation) take the exact count from eq. (4)'s with `P` fixed.
     pub(super) fn smooth_light_error(&self, r: &Refracted, delta: f64) -> f64 {
         let (il, ia) = (1.0 / r.cos_theta_lp, 1.0 / r.cos_alpha);
-        let (d_par, d_perp) = (delta * r.cos_theta_l * il * self.inv_eta, delta * self.inv_eta);
-        let gamma_eff2 = (d_par * d_par + d_perp * d_perp) * ia * ia * 0.125;
-        let f = 0.5 * (1.0 + self.tau_max_h * il);
-        let delta2 = delta * delta;
-        delta2 * 0.25 + f * (delta2 * il * il + gamma_eff2 * ia * ia) + delta2 * f / (r.cos_theta_l * r.cos_theta_l)
+        let (_, gamma_eff2) = self.disc_image(r, delta, il, ia);
+        let (smooth, grazing) = self.smooth_terms(delta, il, ia, gamma_eff2);
+        smooth + grazing / (r.cos_theta_l * r.cos_theta_l)
     }
 
-    /// The bound as `rest + grazing / cos² theta'`.
+    /// The bound as `e_p + smooth + grazing / cos² theta'`: `P`'s part and the smooth factors'.
     #[inline]
-    fn small_light_terms(&self, r: &Refracted, delta: f64, p0: f64, il: f64, ia: f64) -> (f64, f64) {
-        let delta2 = delta * delta;
-        // The disc refracts into an ellipse of half-axes Delta cos theta' / (eta cos theta'_p)
-        // (in the plane of incidence) and Delta / eta; the half vector halves it, and stretches
-        // one direction by 1 / cos alpha. Over the image, the mean square distance from the
-        // specular normal is gamma_eff² / 2 (gamma² / 2 for a round cone of radius gamma), and no
-        // point is farther than gamma_max.
-        let (d_par, d_perp) = (delta * r.cos_theta_l * il * self.inv_eta, delta * self.inv_eta);
-        let ia2 = ia * ia;
-        let axes2 = d_par * d_par + d_perp * d_perp;
-        let gamma_eff2 = axes2 * ia2 * 0.125;
+    fn small_light_terms(&self, r: &Refracted, delta: f64, p0: f64, il: f64, ia: f64) -> (f64, f64, f64) {
+        let (gamma_max, gamma_eff2) = self.disc_image(r, delta, il, ia);
         let e_p = match self.tables.feature() {
             // Half the trace of P's relative Hessian times the second moment of the image; the
             // Hessian of exp(-beta² / 2 sigma²) is bounded by (1 + beta² / sigma²) / sigma². A
@@ -121,14 +110,34 @@ impl Model {
                 let beta2 = 2.0 * (1.0 - r.cos_beta) * (1.0 + (1.0 - r.cos_beta) * 0.5);
                 0.5 * gamma_eff2 * (1.0 + beta2 * self.inv_width2) * self.inv_width2
             }
-            Feature::Table(width) => self.table_curvature(r, p0, d_par.max(d_perp) * ia * 0.5, width),
+            Feature::Table(width) => self.table_curvature(r, p0, gamma_max, width),
         };
-        // The smooth factors: the disc's solid angle against pi Delta² and the mean's
-        // 1 / sin² Delta (Delta² / 4), the cosines' curvature (1 / cos² of each angle), and the
-        // attenuation along the light's path, whose exponent bends as 1 / cos theta'_p.
+        let (smooth, grazing) = self.smooth_terms(delta, il, ia, gamma_eff2);
+        (e_p, smooth, grazing)
+    }
+
+    /// The light disc's image among flake normals: its largest distance `gamma_max` from the
+    /// specular normal and its mean square distance times two, `gamma_eff²`. The disc refracts
+    /// into an ellipse of half-axes Delta cos theta' / (eta cos theta'_p) (in the plane of
+    /// incidence) and Delta / eta; the half vector halves it, and stretches one direction by
+    /// 1 / cos alpha. Over the image, the mean square distance from the specular normal is
+    /// gamma_eff² / 2 (gamma² / 2 for a round cone of radius gamma).
+    #[inline]
+    fn disc_image(&self, r: &Refracted, delta: f64, il: f64, ia: f64) -> (f64, f64) {
+        let (d_par, d_perp) = (delta * r.cos_theta_l * il * self.inv_eta, delta * self.inv_eta);
+        let axes2 = d_par * d_par + d_perp * d_perp;
+        (d_par.max(d_perp) * ia * 0.5, axes2 * (ia * ia) * 0.125)
+    }
+
+    /// The smooth factors' part, and the grazing part to be divided by cos² theta': the disc's
+    /// solid angle against pi Delta² and the mean's 1 / sin² Delta (Delta² / 4), the cosines'
+    /// curvature (1 / cos² of each angle), and the attenuation along the light's path, whose
+    /// exponent bends as 1 / cos theta'_p.
+    #[inline]
+    fn smooth_terms(&self, delta: f64, il: f64, ia: f64, gamma_eff2: f64) -> (f64, f64) {
+        let delta2 = delta * delta;
         let f = 0.5 * (1.0 + self.tau_max_h * il);
-        let rest = e_p + delta2 * 0.25 + f * (delta2 * il * il + gamma_eff2 * ia2);
-        (rest, delta2 * f)
+        (delta2 * 0.25 + f * (delta2 * il * il + gamma_eff2 * (ia * ia)), delta2 * f)
     }
 
     /// A table's part of the bound: it may hide a feature between probes farther apart than

@@ -253,6 +253,8 @@ impl Model {
         let (mean, sd) = (paint.flake_area_m2, paint.flake_area_sd_m2);
         let (mean_area, mean_area_sq) = truncated_normal_moments(mean, sd);
         let tables = FlakeTables::new(&paint.orientation, settings.p_evaluation, settings.sigma_table);
+        let tau_fixed: [f64; 3] = std::array::from_fn(|c| paint.absorption_per_m[c] + paint.scattering_per_m[c]);
+        let tau_flakes: [f64; 3] = std::array::from_fn(|c| paint.ds_per_m * (1.0 - paint.transmittance[c]));
         let inv_width2 = match tables.feature() {
             Feature::Gaussian(sigma) => 1.0 / (sigma * sigma),
             Feature::Table(_) => 0.0,
@@ -269,18 +271,11 @@ impl Model {
             mean_area_m2: mean_area,
             mean_area_sq_m4: mean_area_sq,
             area: (mean, sd),
-            tau_fixed: std::array::from_fn(|c| paint.absorption_per_m[c] + paint.scattering_per_m[c]),
-            tau_flakes: std::array::from_fn(|c| paint.ds_per_m * (1.0 - paint.transmittance[c])),
+            tau_fixed,
+            tau_flakes,
             cutoff_depth_t: if settings.depth_cutoff > 0.0 { -settings.depth_cutoff.ln() } else { f64::INFINITY },
             disc_rules: disc::DiscRules::new(),
-            tau_max_h: (0..3)
-                .map(|c| {
-                    paint.absorption_per_m[c]
-                        + paint.scattering_per_m[c]
-                        + paint.ds_per_m * (1.0 - paint.transmittance[c])
-                })
-                .fold(0.0, f64::max)
-                * paint.thickness_m,
+            tau_max_h: (0..3).map(|c| tau_fixed[c] + tau_flakes[c]).fold(0.0, f64::max) * paint.thickness_m,
             inv_width2,
         })
     }

@@ -160,8 +160,6 @@ pub struct NormalTable {
     inv_step: f64,
     /// Width of the density of flake normals, rad (the unit of the step).
     width: f64,
-    /// The step in units of the width, as asked for (`Settings::normal_table_step`).
-    step_fraction: f64,
     /// Cells per side.
     cells: usize,
     tiles_per_side: usize,
@@ -218,7 +216,6 @@ impl NormalTable {
             reference: (0..3).fold(0, |best, c| if model.f0[c] > model.f0[best] { c } else { best }),
             inv_step,
             width,
-            step_fraction: model.settings.normal_table_step,
             cells,
             tiles_per_side,
             tiles: (0..tiles_per_side * tiles_per_side).map(|_| OnceLock::new()).collect(),
@@ -289,7 +286,7 @@ impl NormalTable {
         // against the normal), so the mean's curvature is checked at each cell's centre, where
         // bilinear interpolation misses a quadratic most.
         let check_centre = model.eta < 1.0;
-        let stated = self.step_fraction * self.step_fraction / 8.0;
+        let stated = model.settings.normal_table_step.powi(2) / 8.0;
         (0..TILE * TILE)
             .map(|i| {
                 let at = (i / TILE) * side + i % TILE;
@@ -439,7 +436,8 @@ impl NormalTable {
 /// normal the angle to the specular flake normal moves.
 fn beta_rate(model: &Model, centre: DVec3, to_light: DVec3, to_view: DVec3, width: f64) -> f64 {
     let beta = |n: DVec3| model.refract(n, to_light, to_view, false).map(|r| r.cos_beta.clamp(-1.0, 1.0).acos());
-    let (t1, t2) = (centre.any_orthonormal_vector(), centre.cross(centre.any_orthonormal_vector()));
+    let t1 = centre.any_orthonormal_vector();
+    let t2 = centre.cross(t1);
     let eps = 1e-4;
     let mut rate = 0.0f64;
     for (at, k) in [DVec3::ZERO, t1, -t1, t2, -t2].into_iter().flat_map(|at| (1..=3).map(move |k| (at, k))) {
@@ -594,7 +592,8 @@ mod tests {
             let radius = f64::to_radians(*radius_deg);
             let t = NormalTable::new(&m, l, v, radius, false).unwrap();
             let centre = (l + v).normalize();
-            let (t1, t2) = (centre.any_orthonormal_vector(), centre.cross(centre.any_orthonormal_vector()));
+            let t1 = centre.any_orthonormal_vector();
+            let t2 = centre.cross(t1);
             let (mut answered, mut positive) = (0, 0);
             for k in 0..200_000 {
                 // Normals within 50 degrees of the half vector, and half of them within 1 degree

@@ -193,8 +193,9 @@ impl FlakeTables {
     /// table over normals states as its error; infinite across a zero of `P`.
     pub fn ln_roughness(&self, beta_lo: f64, beta_hi: f64) -> f64 {
         let w = beta_hi - beta_lo;
-        let Orientation::Table { beta_rad, density } = &self.orientation else {
-            return w * w * self.inv_width2_gaussian() / 8.0;
+        let (beta_rad, density) = match &self.orientation {
+            Orientation::Gaussian { sigma_rad } => return w * w / (8.0 * sigma_rad * sigma_rad),
+            Orientation::Table { beta_rad, density } => (beta_rad, density),
         };
         let slope = |i: usize| (density[i + 1] - density[i]) / (beta_rad[i + 1] - beta_rad[i]);
         let (mut kinks, mut kappa) = (0.0f64, 0.0f64);
@@ -216,14 +217,6 @@ impl FlakeTables {
             return f64::INFINITY;
         }
         kinks * w / 4.0 + kappa * w * w / 8.0
-    }
-
-    /// `1 / sigma²` of a Gaussian density.
-    fn inv_width2_gaussian(&self) -> f64 {
-        match self.orientation {
-            Orientation::Gaussian { sigma_rad } => 1.0 / (sigma_rad * sigma_rad),
-            Orientation::Table { .. } => 0.0,
-        }
     }
 
     /// `P` at `s = sin(beta / 2)`, as [`FlakeTables::p`] evaluates it.
