@@ -54,12 +54,16 @@ fn explicit_flakes(paint: &Paint, model: &Model, g: &CellGeometry, seed: u64) ->
         (tangent * tp.sin() + n * tp.cos(), t, tp)
     };
     let (v, tv, tvp) = inside(g.to_view);
-    let (lc, tl, tlp) = inside(g.to_light);
+    let (lc, tl, _) = inside(g.to_light);
     let h0 = (lc + v).normalize();
     let delta = g.light_radius;
     // A cap around the specular flake normal three times the first-order cone; hits must stay
     // well inside it (asserted), so that it holds the whole admissible set.
-    let gamma = delta * (tl.cos() / (eta * eta * tlp.cos())).sqrt() / (2.0 * h0.dot(v).sqrt());
+    // The image's longer half-axis, taken at the disc's highest point, where it is longest:
+    // near the horizon the image is a thin ellipse, far longer than its mean radius.
+    let t_top = (tl - delta).max(0.0);
+    let tp_top = (t_top.sin() / eta).asin();
+    let gamma = delta * (t_top.cos() / tp_top.cos()).max(1.0) / (2.0 * eta * h0.dot(v));
     let cap = (3.0 * gamma).min(0.5 * PI);
     let cap_solid_angle = 2.0 * PI * (1.0 - cap.cos());
     let (a, b) = h0.any_orthonormal_pair();
@@ -118,7 +122,11 @@ fn agrees(x: &Estimate, want: &Estimate) -> bool {
     (x.value - want.value).abs() <= 4.0 * x.se.hypot(want.se) + 2e-3 * want.value
 }
 
-fn check(name: &str, paint: &Paint, mut g: CellGeometry) {
+fn check(name: &str, paint: &Paint, g: CellGeometry) {
+    check_modes(name, paint, g, &["independent", "coherent"]);
+}
+
+fn check_modes(name: &str, paint: &Paint, mut g: CellGeometry, modes: &[&str]) {
     let model = Model::new(paint, Settings { depth_cutoff: 0.0, ..Settings::default() }).unwrap();
     // One sparkle per texel on average: counts are Poisson, far from the central limit.
     g.area_m2 = 1.0;
@@ -135,7 +143,7 @@ fn check(name: &str, paint: &Paint, mut g: CellGeometry) {
     }
     let grid = FlakeGrid::for_light(g.light_radius, paint.ior);
     let (cc, cone) = model.coherent_cell(&g).unwrap();
-    for mode in ["independent", "coherent"] {
+    for &mode in modes {
         let (mut n, mut n2, mut l, mut l2) = (0.0, 0.0, 0.0, 0.0);
         for texel in 0..TEXELS {
             let s = if mode == "independent" {
@@ -210,4 +218,21 @@ fn lamp_above_a_plane_against_explicit_flakes() {
         double_sided: false,
     };
     check("lamp 5 cm above a plane", &paint::preset("silver").unwrap(), g);
+}
+
+#[test]
+fn lights_cut_by_the_horizon_against_explicit_flakes() {
+    // The sun half set (its centre 0.1 degrees up), and a 3-degree lamp 1 degree up: the
+    // horizon runs across the disc, and only the part above it lights the flakes. Independent
+    // flakes only: where the horizon cuts the rim, coherent flakes bound the admissible set by
+    // the whole hemisphere, and a million texels of it take minutes.
+    for (delta, elevation) in [(0.267, 0.1), (3.0, 1.0)] {
+        let g = distant(delta, (90.0 - elevation, 0.0), (80.0, 180.0));
+        check_modes(
+            &format!("Delta {delta} deg, {elevation} deg above the horizon"),
+            &gaussian(13.0),
+            g,
+            &["independent"],
+        );
+    }
 }

@@ -24,13 +24,46 @@ const ORDERS: [usize; 4] = [6, 12, 24, 48];
 /// Boundary points of the disc whose images bound the admissible set in coherent planning.
 const RIM: usize = 24;
 
-/// Gauss-Legendre rules on `[0, 1]` (nodes, weights summing to 1), one per entry of [`ORDERS`].
+/// A Gauss-Legendre rule on `[0, 1]`, and the polar rule's azimuths to go with it.
 #[derive(Debug, Clone)]
-pub(super) struct DiscRules(Vec<(Vec<f64>, Vec<f64>)>);
+struct Rule {
+    nodes: Vec<f64>,
+    /// Summing to 1.
+    weights: Vec<f64>,
+    /// `(sin, cos)` of twice as many azimuths as nodes, at the midpoints of equal arcs: the
+    /// same for every cell, so computed once.
+    azimuths: Vec<(f64, f64)>,
+}
+
+impl Rule {
+    fn new(n: usize) -> Self {
+        let (nodes, weights) = gauss_legendre(n);
+        let d_phi = 2.0 * PI / (2 * n) as f64;
+        let azimuths = (0..2 * n).map(|j| (d_phi * (j as f64 + 0.5)).sin_cos()).collect();
+        Rule { nodes, weights, azimuths }
+    }
+}
+
+/// The quadrature rules of the light disc.
+#[derive(Debug, Clone)]
+pub(super) struct DiscRules {
+    /// Radial rules of the polar rule, one per entry of [`ORDERS`].
+    polar: Vec<Rule>,
+    /// Radial rules of discs over which `P` and the smooth factors vary slowly, and very slowly.
+    polar_smooth: Rule,
+    polar_smoothest: Rule,
+    /// Across and along the chords of a disc that the horizon cuts.
+    chords: (Rule, Rule),
+}
 
 impl DiscRules {
     pub(super) fn new() -> Self {
-        DiscRules(ORDERS.iter().map(|&n| gauss_legendre(n)).collect())
+        DiscRules {
+            polar: ORDERS.iter().map(|&n| Rule::new(n)).collect(),
+            polar_smooth: Rule::new(4),
+            polar_smoothest: Rule::new(3),
+            chords: (Rule::new(12), Rule::new(6)),
+        }
     }
 }
 
@@ -53,6 +86,15 @@ struct Sums {
     pr: f64,
     mean: [f64; 3],
     inv_cos_lp: f64,
+}
+
+/// The view's share of every light path of a cell: the same for all of them.
+#[derive(Debug, Clone, Copy)]
+struct ViewPath {
+    /// `1 - r_eta(theta)`.
+    transmission: f64,
+    /// The view's part of `T` per channel, 1/m: `tau(theta_p) / cos theta_p`.
+    attenuation: [f64; 3],
 }
 
 /// What coherent flakes need to test a flake against the disc exactly: in the frame of the
@@ -168,12 +210,12 @@ impl Model {
     pub(super) fn disc_integral(&self, r: &Refracted, to_light: DVec3, delta: f64) -> Option<DiscIntegral> {
         let eta2 = self.eta * self.eta;
         let (pv, sv) = fresnel_terms(r.cos_theta_v, r.cos_theta_vp, self.eta);
-        let view_transmission = 1.0 - pv / (sv * sv);
+        let view = self.view_path(r.cos_theta_vp, 1.0 - pv / (sv * sv));
         let gamma = delta * (r.cos_theta_l / (4.0 * eta2 * r.cos_theta_lp * r.cos_alpha)).sqrt();
         let Sums { pr, mean, inv_cos_lp } = if self.tables.beta_max() < 0.5 * gamma {
-            self.over_flake_normals(r, to_light, delta, view_transmission)
+            self.over_flake_normals(r, to_light, delta, &view)
         } else {
-            self.over_disc(r, to_light, delta, gamma, view_transmission)
+            self.over_disc(r, to_light, delta, &view)
         };
         if !(pr > 0.0) {
             return None;
@@ -182,69 +224,149 @@ impl Model {
         Some(DiscIntegral { pr, mean: mean.map(|m| m / e_perp), inv_cos_lp: inv_cos_lp / pr })
     }
 
-    /// The integrals over the light disc.
-    fn over_disc(&self, r: &Refracted, to_light: DVec3, delta: f64, gamma: f64, view_transmission: f64) -> Sums {
-        let n = r.normal;
-        let (vv, cvp) = (r.view_in, r.cos_theta_vp);
-        let eta2 = self.eta * self.eta;
-        // As many radial nodes as the admissible set has features of P across it.
-        let width = match self.tables.feature() {
-            Feature::Gaussian(w) | Feature::Table(w) => w,
-        };
-        let order = match gamma / width {
+    /// The integrals over the light disc, by the rule its geometry needs.
+    /// - As many radial nodes as the admissible set has features of `P` across it: by the
+    ///   image's longer half-axis at the disc's highest point. The mean radius at the centre
+    ///   (which the rule went by before) is far too small for a lamp near the horizon, whose
+    ///   image is a thin ellipse, and the rule came out too coarse: errors of tens of percent
+    ///   on a 6-degree lamp at grazing light.
+    /// - Where the horizon cuts the disc, the integrand ends along a line across it, which a
+    ///   polar rule does not see (errors of 1 % at 6 x 12 nodes): the disc is integrated by
+    ///   chords parallel to the horizon, from the horizon up.
+    /// - Where neither `P` nor the smooth factors vary much over the disc (the disc's radius
+    ///   below a fifth of the light's elevation), 4 x 8 nodes do as well as 6 x 12.
+    fn over_disc(&self, r: &Refracted, to_light: DVec3, delta: f64, view: &ViewPath) -> Sums {
+        let image = self.disc_image_over_width(r, delta);
+        let order = match image {
             x if x < 0.5 => 0,
             x if x < 2.0 => 1,
             x if x < 4.0 => 2,
             _ => 3,
         };
-        let (nodes, weights) = &self.disc_rules.0[order];
-        let azimuths = 2 * nodes.len();
+        // The sine of the centre's elevation.
+        let elevation = r.cos_theta_l;
+        let rules = &self.disc_rules;
+        let rule = if order > 0 {
+            &rules.polar[order]
+        } else if elevation < delta.sin() {
+            return self.over_disc_chords(r, to_light, delta, &rules.chords, view);
+        } else if delta < 0.05 * elevation && image < 0.1 {
+            &rules.polar_smoothest
+        } else if delta < 0.2 * elevation {
+            &rules.polar_smooth
+        } else {
+            &rules.polar[0]
+        };
+        self.over_disc_polar(r, to_light, delta, rule, view)
+    }
+
+    /// The admissible set's largest distance from the specular flake normal (the longer
+    /// half-axis of the disc's image, as [`Model::disc_image`]), taken at the disc's highest
+    /// point, against `P`'s width: it sets the rule's order.
+    fn disc_image_over_width(&self, r: &Refracted, delta: f64) -> f64 {
+        let width = match self.tables.feature() {
+            Feature::Gaussian(w) | Feature::Table(w) => w,
+        };
+        let cos_top = (r.cos_theta_l.min(1.0).acos() - delta).max(0.0).cos();
+        let cos_top_p = (1.0 - (1.0 - cos_top * cos_top) * self.inv_eta * self.inv_eta).max(0.0).sqrt();
+        delta * self.inv_eta * (cos_top / cos_top_p).max(1.0) / (2.0 * r.cos_alpha * width)
+    }
+
+    /// The disc by a polar product rule: Gauss-Legendre in `1 - cos rho`, the midpoint rule in
+    /// azimuth.
+    fn over_disc_polar(&self, r: &Refracted, to_light: DVec3, delta: f64, rule: &Rule, view: &ViewPath) -> Sums {
         // The disc as 1 - cos(rho) in [0, 1 - cos Delta] by azimuth: dOmega = d(1 - cos rho) d phi.
         let one_minus_cos = 2.0 * (0.5 * delta).sin().powi(2);
         let (t1, t2) = to_light.any_orthonormal_pair();
-        let d_phi = 2.0 * PI / azimuths as f64;
+        let d_phi = 2.0 * PI / rule.azimuths.len() as f64;
         let mut sums = Sums::default();
-        for (&u, &w) in nodes.iter().zip(weights) {
+        for (&u, &w) in rule.nodes.iter().zip(&rule.weights) {
             let cos_rho = 1.0 - u * one_minus_cos;
             let sin_rho = (1.0 - cos_rho * cos_rho).max(0.0).sqrt();
             let w = w * one_minus_cos * d_phi;
-            for j in 0..azimuths {
-                let (sp, cp) = (d_phi * (j as f64 + 0.5)).sin_cos();
+            for &(sp, cp) in &rule.azimuths {
                 let l = to_light * cos_rho + (t1 * cp + t2 * sp) * sin_rho;
-                let cl = n.dot(l);
-                if !(cl > 0.0) {
-                    continue;
-                }
-                let Some((vl, clp)) = refract(l, n, cl, self.inv_eta) else { continue };
-                let h = vl + vv;
-                let inv_len = 1.0 / h.length();
-                let (cb, ca) = (h.dot(n) * inv_len, vv.dot(h) * inv_len);
-                let p = self.tables.p(cb);
-                if !(p > 0.0 && ca > 0.0) {
-                    continue;
-                }
-                let wp = w * p * cl / (8.0 * PI * eta2 * clp * ca);
-                self.add_path(&mut sums, wp, (cl, clp, cvp, ca), view_transmission, |transmission| {
-                    w * self.ds_per_m * p * transmission * cl / (8.0 * PI * eta2 * cvp * clp)
-                });
+                self.add_light(&mut sums, r, l, w, view);
             }
         }
         sums
     }
 
-    /// [`Model::over_disc`] as an integral over flake normals, within `beta_max` of the paint
-    /// normal, each tested against the disc exactly.
-    fn over_flake_normals(&self, r: &Refracted, to_light: DVec3, delta: f64, view_transmission: f64) -> Sums {
+    /// The disc by chords parallel to the paint's horizon: Gauss-Legendre across the chords in
+    /// `psi` (`a = sin Delta sin psi` towards the normal, from the horizon or the disc's edge,
+    /// whichever is higher), and along each chord.
+    fn over_disc_chords(
+        &self,
+        r: &Refracted,
+        to_light: DVec3,
+        delta: f64,
+        (across, along): &(Rule, Rule),
+        view: &ViewPath,
+    ) -> Sums {
+        let n = r.normal;
+        let cos_c = n.dot(to_light);
+        let up = n - to_light * cos_c;
+        let e1 = up.try_normalize().unwrap_or_else(|| to_light.any_orthonormal_vector());
+        let e2 = to_light.cross(e1);
+        let s = delta.sin();
+        // At b = 0 the horizon is at a = -cos_c; elsewhere on the chord it is higher, and the
+        // nodes below it are skipped.
+        let a_lo = (-cos_c).max(-s);
+        let psi_lo = (a_lo / s).clamp(-1.0, 1.0).asin();
+        let span = 0.5 * PI - psi_lo;
+        let mut sums = Sums::default();
+        for (&u, &wu) in across.nodes.iter().zip(&across.weights) {
+            let psi = psi_lo + u * span;
+            let (sp, cp) = psi.sin_cos();
+            let (a, half) = (s * sp, s * cp);
+            for (&t, &wt) in along.nodes.iter().zip(&along.weights) {
+                let b = half * (2.0 * t - 1.0);
+                let c2 = 1.0 - a * a - b * b;
+                let c = c2.max(0.0).sqrt();
+                let l = to_light * c + e1 * a + e2 * b;
+                let w = wu * span * wt * 2.0 * half * half / c;
+                self.add_light(&mut sums, r, l, w, view);
+            }
+        }
+        sums
+    }
+
+    /// Adds the light direction `l` of the disc, of solid angle `w`, to the sums.
+    #[inline(always)]
+    fn add_light(&self, sums: &mut Sums, r: &Refracted, l: DVec3, w: f64, view: &ViewPath) {
         let n = r.normal;
         let (vv, cvp) = (r.view_in, r.cos_theta_vp);
-        let (nodes, weights) = &self.disc_rules.0[2];
-        let azimuths = 2 * nodes.len();
+        let eta2 = self.eta * self.eta;
+        let cl = n.dot(l);
+        if !(cl > 0.0) {
+            return;
+        }
+        let Some((vl, clp)) = refract(l, n, cl, self.inv_eta) else { return };
+        let h = vl + vv;
+        let inv_len = 1.0 / h.length();
+        let (cb, ca) = (h.dot(n) * inv_len, vv.dot(h) * inv_len);
+        let p = self.tables.p(cb);
+        if !(p > 0.0 && ca > 0.0) {
+            return;
+        }
+        let wp = w * p * cl / (8.0 * PI * eta2 * clp * ca);
+        self.add_path(sums, wp, (cl, clp, ca), view, |transmission| {
+            w * self.ds_per_m * p * transmission * cl / (8.0 * PI * eta2 * cvp * clp)
+        });
+    }
+
+    /// [`Model::over_disc`] as an integral over flake normals, within `beta_max` of the paint
+    /// normal, each tested against the disc exactly.
+    fn over_flake_normals(&self, r: &Refracted, to_light: DVec3, delta: f64, view: &ViewPath) -> Sums {
+        let n = r.normal;
+        let (vv, cvp) = (r.view_in, r.cos_theta_vp);
+        let rule = &self.disc_rules.polar[2];
         let one_minus_cos = 1.0 - self.tables.beta_max().cos();
         let (t1, t2) = n.any_orthonormal_pair();
-        let d_phi = 2.0 * PI / azimuths as f64;
+        let d_phi = 2.0 * PI / rule.azimuths.len() as f64;
         let cos_delta = delta.cos();
         let mut sums = Sums::default();
-        for (&u, &w) in nodes.iter().zip(weights) {
+        for (&u, &w) in rule.nodes.iter().zip(&rule.weights) {
             let cos_beta = 1.0 - u * one_minus_cos;
             let sin_beta = (1.0 - cos_beta * cos_beta).max(0.0).sqrt();
             let p = self.tables.p(cos_beta);
@@ -253,15 +375,14 @@ impl Model {
             }
             // dOmega / (2 pi) of the node, times P.
             let wp = w * one_minus_cos * d_phi * p / (2.0 * PI);
-            for j in 0..azimuths {
-                let (sp, cp) = (d_phi * (j as f64 + 0.5)).sin_cos();
+            for &(sp, cp) in &rule.azimuths {
                 let m = n * cos_beta + (t1 * cp + t2 * sp) * sin_beta;
                 let Some((out, clp, cl)) = mirrored_light(self.eta, m, vv, n) else { continue };
                 if out.dot(to_light) < cos_delta {
                     continue;
                 }
                 let ca = m.dot(vv);
-                self.add_path(&mut sums, wp, (cl, clp, cvp, ca), view_transmission, |transmission| {
+                self.add_path(&mut sums, wp, (cl, clp, ca), view, |transmission| {
                     wp * self.ds_per_m * transmission * ca / cvp
                 });
             }
@@ -269,26 +390,37 @@ impl Model {
         sums
     }
 
-    /// Adds one light path of `Pr` weight `wp` at `(cos theta', cos theta'_p, cos theta_p,
-    /// cos alpha)` to `sums`; `weight(transmission)` is its share of the mean before the
-    /// flake's reflectance and the depth factor.
+    /// The view's share of the light paths of a cell seen at `cos theta_p`, with `1 - r_eta(theta)`.
+    fn view_path(&self, cos_vp: f64, transmission: f64) -> ViewPath {
+        let (sv, iv) = (self.tables.sigma(cos_vp), 1.0 / cos_vp);
+        ViewPath {
+            transmission,
+            attenuation: std::array::from_fn(|c| (self.tau_fixed[c] + self.tau_flakes[c] * sv) * iv),
+        }
+    }
+
+    /// Adds one light path of `Pr` weight `wp` at `(cos theta', cos theta'_p, cos alpha)` to
+    /// `sums`; `weight(transmission)` is its share of the mean before the flake's reflectance
+    /// and the depth factor.
     #[inline]
     fn add_path(
         &self,
         sums: &mut Sums,
         wp: f64,
-        (cl, clp, cvp, ca): (f64, f64, f64, f64),
-        view_transmission: f64,
+        (cl, clp, ca): (f64, f64, f64),
+        view: &ViewPath,
         weight: impl FnOnce(f64) -> f64,
     ) {
         sums.pr += wp;
         sums.inv_cos_lp += wp / clp;
         let (pl, sl) = fresnel_terms(cl, clp, self.eta);
-        let m = weight((1.0 - pl / (sl * sl)) * view_transmission);
-        let t = self.attenuation_at(clp, cvp);
+        let m = weight((1.0 - pl / (sl * sl)) * view.transmission);
+        // T as Model::attenuation_between sums it: the light's part, then the view's.
+        let (s_l, il) = (self.tables.sigma(clp), 1.0 / clp);
         let rp = schlick(self.f0, ca);
         for c in 0..3 {
-            sums.mean[c] += m * rp[c] * depth_integral(t[c], self.thickness_m);
+            let t = (self.tau_fixed[c] + self.tau_flakes[c] * s_l) * il + view.attenuation[c];
+            sums.mean[c] += m * rp[c] * depth_integral(t, self.thickness_m);
         }
     }
 
@@ -469,9 +601,75 @@ mod tests {
         assert!(kept * 10 >= checked * 9, "the sun on broad flakes keeps eq. (4) in only {kept} of {checked} cases");
     }
 
+    /// The rules the disc integral picks for a disc on which `P` is smooth (the sun, lamps of a
+    /// few degrees) are within a quarter of the default finite-light tolerance of a fine rule
+    /// (96 x 48 chords), in `Pr`, each channel's mean and the light's mean path, wherever the
+    /// light stands: the horizon cutting the disc included. A polar rule there is off by 1 %.
+    #[test]
+    fn the_disc_rules_agree_with_a_fine_rule() {
+        let fine = (Rule::new(96), Rule::new(48));
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut models = std::collections::HashMap::new();
+        let (mut checked, mut cut, mut worst) = (0, 0, 0.0f64);
+        for i in 0..20_000 {
+            let variant = (i % 4, (i / 4) % 4, i % 3 == 0);
+            let sigma_deg = [0.5, 1.0, 3.0, 13.0][variant.1];
+            let m = models.entry(variant).or_insert_with(|| {
+                let mut p = paint::preset(["silver", "gold", "pearl", "fine-silver"][variant.0]).unwrap();
+                p.orientation = Orientation::Gaussian { sigma_rad: f64::to_radians(sigma_deg) };
+                if variant.2 {
+                    p.ior = 1.35;
+                }
+                Model::new(&p, Settings::default()).unwrap()
+            });
+            let angle = |max_deg: f64, u: f64| (max_deg * u).to_radians();
+            // Half of the lights within 8 degrees of the horizon.
+            let tl = if i % 2 == 0 { angle(8.0, uniform()) + 82f64.to_radians() } else { angle(90.0, uniform()) };
+            let (tl, pl) = (tl.min(89.99f64.to_radians()), angle(360.0, uniform()));
+            let light = DVec3::new(tl.sin() * pl.cos(), tl.sin() * pl.sin(), tl.cos());
+            let off = angle(3.0 * sigma_deg, uniform());
+            let (tv, pv) = ((tl + off * (uniform() - 0.5)).clamp(0.0, 1.5), pl + PI + off * (uniform() - 0.5));
+            let view = DVec3::new(tv.sin() * pv.cos(), tv.sin() * pv.sin(), tv.cos());
+            let delta =
+                if i % 2 == 0 { 0.2666f64.to_radians() } else { angle(5.0, uniform()).max(0.5f64.to_radians()) };
+            let Some(r) = m.refract(DVec3::Z, light, view, false) else { continue };
+            let gamma = delta * (r.cos_theta_l / (4.0 * m.eta * m.eta * r.cos_theta_lp * r.cos_alpha)).sqrt();
+            if m.disc_image_over_width(&r, delta) >= 0.5 || m.tables.beta_max() < 0.5 * gamma {
+                continue;
+            }
+            let (pv, sv) = fresnel_terms(r.cos_theta_v, r.cos_theta_vp, m.eta);
+            let reference =
+                m.over_disc_chords(&r, light, delta, &fine, &m.view_path(r.cos_theta_vp, 1.0 - pv / (sv * sv)));
+            // Cells whose count is negligible against the paint's peak do not carry the rule.
+            if !(reference.pr > 1e-6 * m.tables.p(1.0) * delta * delta) {
+                continue;
+            }
+            let got = m.disc_integral(&r, light, delta).expect("a disc that the fine rule sees");
+            let e_perp = PI * delta.sin().powi(2);
+            let rel = |x: f64, y: f64| (x / y - 1.0).abs();
+            let error = (0..3)
+                .map(|c| rel(got.mean[c] * e_perp, reference.mean[c]))
+                .fold(rel(got.pr, reference.pr), f64::max)
+                .max(rel(got.inv_cos_lp, reference.inv_cos_lp / reference.pr));
+            assert!(
+                error <= 2.5e-4,
+                "case {i}: light {light} view {view} delta {delta} variant {variant:?}: off by {error}"
+            );
+            worst = worst.max(error);
+            checked += 1;
+            cut += usize::from(light.z < delta.sin());
+        }
+        assert!(checked > 5_000 && cut > 300, "{checked} discs checked, {cut} of them cut by the horizon");
+        eprintln!("{checked} discs ({cut} cut by the horizon): worst relative error {worst:.2e}");
+    }
+
     #[test]
     fn gauss_legendre_integrates_polynomials_exactly() {
-        for (n, (nodes, weights)) in ORDERS.iter().zip(DiscRules::new().0) {
+        for (n, Rule { nodes, weights, .. }) in ORDERS.iter().zip(DiscRules::new().polar) {
             assert!((weights.iter().sum::<f64>() - 1.0).abs() < 1e-13, "order {n}");
             for k in 0..2 * n {
                 let q: f64 = nodes.iter().zip(&weights).map(|(x, w)| w * x.powi(k as i32)).sum();
