@@ -135,7 +135,7 @@ impl Model {
     /// (solid angle, cosines, attenuation) take the exact count from eq. (4)'s with `P` fixed.
     pub(super) fn smooth_light_error(&self, r: &Refracted, delta: f64) -> f64 {
         let (il, ia) = (1.0 / r.cos_theta_lp, 1.0 / r.cos_alpha);
-        let (_, gamma_eff2) = self.disc_image(r, delta, il, ia);
+        let (_, gamma_eff2) = self.disc_image(r.cos_theta_l, delta, il, ia);
         let (smooth, grazing) = self.smooth_terms(delta, il, ia, gamma_eff2);
         smooth + grazing / (r.cos_theta_l * r.cos_theta_l)
     }
@@ -143,7 +143,7 @@ impl Model {
     /// The bound as `e_p + smooth + grazing / cos² theta'`: `P`'s part and the smooth factors'.
     #[inline]
     fn small_light_terms(&self, r: &Refracted, delta: f64, p0: f64, il: f64, ia: f64) -> (f64, f64, f64) {
-        let (gamma_max, gamma_eff2) = self.disc_image(r, delta, il, ia);
+        let (gamma_max, gamma_eff2) = self.disc_image(r.cos_theta_l, delta, il, ia);
         let e_p = match self.tables.feature() {
             // Half the trace of P's relative Hessian times the second moment of the image; the
             // Hessian of exp(-beta² / 2 sigma²) is bounded by (1 + beta² / sigma²) / sigma². A
@@ -163,10 +163,11 @@ impl Model {
     /// into an ellipse of half-axes Delta cos theta' / (eta cos theta'_p) (in the plane of
     /// incidence) and Delta / eta; the half vector halves it, and stretches one direction by
     /// 1 / cos alpha. Over the image, the mean square distance from the specular normal is
-    /// gamma_eff² / 2 (gamma² / 2 for a round cone of radius gamma).
+    /// gamma_eff² / 2 (gamma² / 2 for a round cone of radius gamma). Given `cos theta'`,
+    /// `1 / cos theta'_p` and `1 / cos alpha`.
     #[inline]
-    fn disc_image(&self, r: &Refracted, delta: f64, il: f64, ia: f64) -> (f64, f64) {
-        let (d_par, d_perp) = (delta * r.cos_theta_l * il * self.inv_eta, delta * self.inv_eta);
+    fn disc_image(&self, cos_l: f64, delta: f64, il: f64, ia: f64) -> (f64, f64) {
+        let (d_par, d_perp) = (delta * cos_l * il * self.inv_eta, delta * self.inv_eta);
         let axes2 = d_par * d_par + d_perp * d_perp;
         (d_par.max(d_perp) * ia * 0.5, axes2 * (ia * ia) * 0.125)
     }
@@ -234,7 +235,8 @@ impl Model {
     ///   polar rule does not see (errors of 1 % at 6 x 12 nodes): the disc is integrated by
     ///   chords parallel to the horizon, from the horizon up.
     /// - Where neither `P` nor the smooth factors vary much over the disc (the disc's radius
-    ///   below a fifth of the light's elevation), 4 x 8 nodes do as well as 6 x 12.
+    ///   below a fifth of the light's elevation), 4 x 8 nodes do as well as 6 x 12; below a
+    ///   twentieth, with the image under a tenth of `P`'s width, 3 x 6.
     fn over_disc(&self, r: &Refracted, to_light: DVec3, delta: f64, view: &ViewPath) -> Sums {
         let image = self.disc_image_over_width(r, delta);
         let order = match image {
@@ -260,16 +262,16 @@ impl Model {
         self.over_disc_polar(r, to_light, delta, rule, view)
     }
 
-    /// The admissible set's largest distance from the specular flake normal (the longer
-    /// half-axis of the disc's image, as [`Model::disc_image`]), taken at the disc's highest
-    /// point, against `P`'s width: it sets the rule's order.
+    /// The admissible set's largest distance from the specular flake normal ([`Model::disc_image`]'s
+    /// `gamma_max`), taken at the disc's highest point, against `P`'s width: it sets the rule's
+    /// order.
     fn disc_image_over_width(&self, r: &Refracted, delta: f64) -> f64 {
         let width = match self.tables.feature() {
             Feature::Gaussian(w) | Feature::Table(w) => w,
         };
         let cos_top = (r.cos_theta_l.min(1.0).acos() - delta).max(0.0).cos();
         let cos_top_p = (1.0 - (1.0 - cos_top * cos_top) * self.inv_eta * self.inv_eta).max(0.0).sqrt();
-        delta * self.inv_eta * (cos_top / cos_top_p).max(1.0) / (2.0 * r.cos_alpha * width)
+        self.disc_image(cos_top, delta, 1.0 / cos_top_p, 1.0 / r.cos_alpha).0 / width
     }
 
     /// The disc by a polar product rule: Gauss-Legendre in `1 - cos rho`, the midpoint rule in
