@@ -1,7 +1,8 @@
 //! Bake throughput: `cargo bench --bench bake`. Prints time per layer for arrays of 1, 16 and
 //! 64 layers on the 1 m plane at 512x512, with the per-mesh stages shown apart, the throughput
 //! target (2048x2048, 16 layers) and the 4096x4096 panel against the exr crate's write;
-//! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end.
+//! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end; `-- raster`: the
+//! rasteriser alone on those meshes.
 
 use std::time::Instant;
 
@@ -189,7 +190,46 @@ fn meshes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The rasteriser alone, band by band as the pass runs it (bands of 32 rows in parallel, each
+/// with its gutter), on the 16k-triangle sphere and the unwrapped panel at 2048²: covered
+/// texels per second of wall time.
+fn raster() {
+    let res = 2048;
+    let s = sparklebake::shapes::sphere(0.5, 90);
+    let sphere = sparklebake::unwrap::UvMesh {
+        positions: s.positions,
+        normals: s.normals,
+        uvs: s.uvs.expect("the sphere has UVs"),
+        triangles: s.triangles,
+        source: sparklebake::unwrap::UvSource::Existing { set: 0 },
+    };
+    let panel = sparklebake::mesh::load("meshes/panel.glb".as_ref()).expect("the sample panel");
+    let panel = sparklebake::unwrap::unwrap(&panel, res, 4);
+    for (name, mesh) in [("closed sphere, own UVs", &sphere), ("curved panel, unwrapped", &panel)] {
+        let r = sparklebake::raster::Rasterizer::new(mesh, res, 4);
+        let bands: Vec<std::ops::Range<u32>> = (0..res).step_by(32).map(|y| y..(y + 32).min(res)).collect();
+        let (mut best, mut texels) = (f64::INFINITY, 0);
+        for _ in 0..7 {
+            let t0 = std::time::Instant::now();
+            use rayon::prelude::*;
+            texels = bands.par_iter().map(|b| r.band(b.clone()).cells().len()).sum::<usize>();
+            best = best.min(t0.elapsed().as_secs_f64());
+        }
+        println!(
+            "raster: {name}, {} triangles, {res}x{res}: {:.1} ms (best of 7) for {texels} texels = {:.0} M texels/s on {} threads",
+            mesh.triangles.len(),
+            best * 1e3,
+            texels as f64 / best / 1e6,
+            rayon::current_num_threads()
+        );
+    }
+}
+
 fn main() {
+    if std::env::args().skip(1).any(|a| a == "raster") {
+        raster();
+        return;
+    }
     if std::env::args().skip(1).any(|a| a == "meshes") {
         meshes();
         return;

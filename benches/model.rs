@@ -52,4 +52,21 @@ fn main() {
         });
         println!("model: <N> ~ {target:>5}: {rate:>6.2} M cells/s on one core, coherent flakes ({cells} cells)");
     }
+    // The sun low over the cell, where eq. (4) is not good enough and the cell is integrated
+    // over the light disc (a curved mesh's band along its terminator): 1, 3 and 5 degrees up.
+    for elevation_deg in [1.0f64, 3.0, 5.0] {
+        let e = elevation_deg.to_radians();
+        let low = CellGeometry { to_light: DVec3::new(-e.cos(), e.sin(), 0.0), ..probe };
+        let cells = 200_000;
+        let rate = (0..5)
+            .map(|_| {
+                time_cells(cells, 1e-6, &low, |g, i| {
+                    let cell = model.cell(g)?;
+                    assert!(cell.finite_light, "the bench's low sun is integrated over its disc");
+                    Some(model.sample(&cell, stream_key(1, 0, i)).luminance[0] + cell.mean()[0])
+                })
+            })
+            .fold(0.0, f64::max);
+        println!("model: sun {elevation_deg} degrees up, over the disc: {rate:>6.3} M cells/s on one core (best of 5)");
+    }
 }
