@@ -301,6 +301,8 @@ struct Band<'a> {
     size: usize,
     want_sparkles: bool,
     want_mean: bool,
+    /// Towards a distant light and a distant viewer, when the layer has both.
+    distant: Option<(DVec3, DVec3)>,
 }
 
 impl<'a> Band<'a> {
@@ -325,7 +327,22 @@ impl<'a> Band<'a> {
             size: set.rows.len() * width,
             want_sparkles: quantities.iter().any(|q| !q.is_mean()),
             want_mean: quantities.iter().any(|q| q.is_mean()),
+            distant: match (setup.layer.light, setup.layer.view) {
+                (Light::Directional { to_light, .. }, View::Distant(to_view)) => Some((to_light, to_view)),
+                _ => None,
+            },
         }
+    }
+
+    /// Whether texel `t` faces away from the distant light or viewer: [`Model::refract`]'s
+    /// first test on the same numbers, so it decides as the evaluation would, before any of it.
+    #[inline(always)]
+    fn faces_away(&self, t: &Texel) -> bool {
+        let Some((to_light, to_view)) = self.distant else { return false };
+        let n = t.normal.as_dvec3();
+        let (cl, cv) = (n.dot(to_light), n.dot(to_view));
+        let (cl, cv) = if cl < 0.0 && cv < 0.0 && self.draw.double_sided { (-cl, -cv) } else { (cl, cv) };
+        !(cl > 0.0 && cv > 0.0)
     }
 
     /// Bakes every cell into the dense `planes` and the runs' sparse lists. Texels are sorted by
@@ -406,7 +423,8 @@ impl<'a> Band<'a> {
         let Some(tb) = self.setup.table.as_ref() else { return };
         let cells = self.set.cells();
         for (k, (g, t)) in grid.iter_mut().zip(batch).enumerate() {
-            *g = (!on_flat_run(cells, start + k, self.width)).then(|| tb.coordinates(t.normal)).flatten();
+            let looked_up = !on_flat_run(cells, start + k, self.width) && !self.faces_away(t);
+            *g = looked_up.then(|| tb.coordinates(t.normal)).flatten();
         }
         for (look, g) in looks.iter_mut().zip(&grid[..batch.len()]) {
             *look = g.and_then(|g| tb.at(self.model, g));
@@ -421,6 +439,9 @@ impl<'a> Band<'a> {
     /// never depend on which texel came before it.
     #[inline(always)]
     fn value(&self, t: &Texel, look: Option<(Interpolated, [f32; 3])>, memo: &mut Memo) -> Value {
+        if self.faces_away(t) {
+            return Value::Nothing;
+        }
         if let Some((look, mean)) = look {
             // The table's bound of `<N>` over the grid cell decides (see `sparkle::NormalTable`).
             let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
