@@ -19,7 +19,7 @@ use super::tables::Feature;
 use super::{Model, Refracted, depth_integral, fresnel_terms, refract, schlick};
 
 /// Radial Gauss-Legendre orders of the disc rule; the azimuthal rule has twice as many points.
-const ORDERS: [usize; 4] = [6, 12, 24, 48];
+const ORDERS: [usize; 4] = [4, 12, 24, 48];
 
 /// Boundary points of the disc whose images bound the admissible set in coherent planning.
 const RIM: usize = 24;
@@ -49,9 +49,8 @@ impl Rule {
 pub(super) struct DiscRules {
     /// Radial rules of the polar rule, one per entry of [`ORDERS`].
     polar: Vec<Rule>,
-    /// Radial rules of discs over which `P` and the smooth factors vary slowly, and very slowly.
+    /// The radial rule of a small disc high over the horizon, on which `P` is smooth.
     polar_smooth: Rule,
-    polar_smoothest: Rule,
     /// Across and along the chords of a disc that the horizon cuts.
     chords: (Rule, Rule),
 }
@@ -60,8 +59,7 @@ impl DiscRules {
     pub(super) fn new() -> Self {
         DiscRules {
             polar: ORDERS.iter().map(|&n| Rule::new(n)).collect(),
-            polar_smooth: Rule::new(4),
-            polar_smoothest: Rule::new(3),
+            polar_smooth: Rule::new(3),
             chords: (Rule::new(12), Rule::new(6)),
         }
     }
@@ -234,9 +232,11 @@ impl Model {
     /// - Where the horizon cuts the disc, the integrand ends along a line across it, which a
     ///   polar rule does not see (errors of 1 % at 6 x 12 nodes): the disc is integrated by
     ///   chords parallel to the horizon, from the horizon up.
-    /// - Where neither `P` nor the smooth factors vary much over the disc (the disc's radius
-    ///   below a fifth of the light's elevation), 4 x 8 nodes do as well as 6 x 12; below a
-    ///   twentieth, with the image under a tenth of `P`'s width, 3 x 6.
+    /// - Where `P` is smooth over the image (its half-axis under half of `P`'s width), 4 x 8
+    ///   nodes are within 4e-6 of the fine rule, and so are 3 x 6 where the disc's radius is
+    ///   below a fifth of the light's elevation, so that the smooth factors vary little over
+    ///   it. (The 6 x 12 nodes taken there before gave nothing but time, and a sunlit
+    ///   terminator is all such cells.)
     fn over_disc(&self, r: &Refracted, to_light: DVec3, delta: f64, view: &ViewPath) -> Sums {
         let image = self.disc_image_over_width(r, delta);
         let order = match image {
@@ -252,8 +252,6 @@ impl Model {
             &rules.polar[order]
         } else if elevation < delta.sin() {
             return self.over_disc_chords(r, to_light, delta, &rules.chords, view);
-        } else if delta < 0.05 * elevation && image < 0.1 {
-            &rules.polar_smoothest
         } else if delta < 0.2 * elevation {
             &rules.polar_smooth
         } else {
@@ -420,9 +418,14 @@ impl Model {
         // T as Model::attenuation_between sums it: the light's part, then the view's.
         let (s_l, il) = (self.tables.sigma(clp), 1.0 / clp);
         let rp = schlick(self.f0, ca);
+        let t: [f64; 3] =
+            std::array::from_fn(|c| (self.tau_fixed[c] + self.tau_flakes[c] * s_l) * il + view.attenuation[c]);
+        // A grey binder has one T for all channels: one exponential serves them (the same
+        // number, so the same sums).
+        let d0 = depth_integral(t[0], self.thickness_m);
+        let d = |c: usize| if t[c] == t[0] { d0 } else { depth_integral(t[c], self.thickness_m) };
         for c in 0..3 {
-            let t = (self.tau_fixed[c] + self.tau_flakes[c] * s_l) * il + view.attenuation[c];
-            sums.mean[c] += m * rp[c] * depth_integral(t, self.thickness_m);
+            sums.mean[c] += m * rp[c] * d(c);
         }
     }
 
