@@ -146,64 +146,8 @@ impl Rasterizer {
         let g = self.gutter as usize;
         let (ya, yb) = ((rows.start as usize).saturating_sub(g), (rows.end as usize + g).min(h));
         let (core_a, core_b) = (rows.start as usize - ya, rows.end as usize - ya); // band-local rows
-        // Pieces of the band: its rows cut at the bin boundaries.
-        let mut pieces = Vec::new();
-        let mut y = ya;
-        while y < yb {
-            let end = ((y / BIN + 1) * BIN).min(yb);
-            pieces.push(y..end);
-            y = end;
-        }
-        // Pass 1, pieces in parallel: which triangle owns each texel centre, and the covered
-        // subsamples of every texel.
-        let mut owner = vec![EMPTY; (yb - ya) * w];
-        let mut subsamples = vec![0u8; (yb - ya) * w];
-        let sub_pieces = split_rows(&mut subsamples, &pieces, w);
-        let per_piece: Vec<(usize, usize)> = split_rows(&mut owner, &pieces, w)
-            .into_par_iter()
-            .zip(sub_pieces)
-            .zip(pieces.par_iter())
-            .map(|((owner, subsamples), r)| {
-                let mut overlapping = 0;
-                for &ti in &self.bins[r.start / BIN] {
-                    let t = &self.tris[ti as usize];
-                    for y in (t.lo.y as usize).max(r.start)..(t.hi.y as usize).min(r.end) {
-                        let in_core = (core_a..core_b).contains(&(y - ya));
-                        let Some((x0, x1)) = t.span(y as f32) else { continue };
-                        let (x0, x1) = (x0.max(t.lo.x as usize), x1.min(t.hi.x as usize).max(x0));
-                        let (i0, i1) = t.inner(y as f32);
-                        let (i0, i1) = (i0.clamp(x0, x1), i1.clamp(x0, x1));
-                        let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
-                        let row = (y - r.start) * w;
-                        let mut claim = |pix: usize, owner: &mut [u32]| {
-                            if owner[pix] != EMPTY {
-                                overlapping += usize::from(in_core);
-                            } else {
-                                owner[pix] = ti;
-                            }
-                        };
-                        // Wholly inside: every subsample and the centre are covered.
-                        for pix in row + i0..row + i1 {
-                            subsamples[pix] = subsamples[pix].saturating_add((SUB * SUB) as u8);
-                            claim(pix, owner);
-                        }
-                        for x in (x0..i0).chain(i1..x1) {
-                            let pix = row + x;
-                            let corner = Vec2::new(x as f32, y as f32);
-                            let count = coverage(&t.edges, corner);
-                            if count == 0 {
-                                continue;
-                            }
-                            subsamples[pix] = subsamples[pix].saturating_add(count);
-                            if t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))) {
-                                claim(pix, owner);
-                            }
-                        }
-                    }
-                }
-                (owner.iter().filter(|&&o| o != EMPTY).count(), overlapping)
-            })
-            .collect();
+        let pieces = pieces(ya, yb);
+        let (mut owner, subsamples, per_piece) = self.claim(&pieces, ya, core_a..core_b);
         let overlapping = per_piece.iter().map(|b| b.1).sum();
         // Pass 2: the cells, written in place into their final slots (pieces in order give the
         // texels in pixel order); the owner map then holds texel indices for the gutter.
@@ -251,6 +195,78 @@ impl Rasterizer {
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
         let core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
         TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping }
+    }
+
+    /// Texel centres of atlas rows `pieces` (consecutive, from row `ya`) and which triangle owns
+    /// each, the first in triangle order; the covered subsamples of every texel; and per piece
+    /// the owned texels and the claims, in band-local rows `core`, that found the centre taken.
+    #[allow(clippy::type_complexity)]
+    fn claim(
+        &self,
+        pieces: &[std::ops::Range<usize>],
+        ya: usize,
+        core: std::ops::Range<usize>,
+    ) -> (Vec<u32>, Vec<u8>, Vec<(usize, usize)>) {
+        // Pass 1, pieces in parallel: which triangle owns each texel centre, and the covered
+        // subsamples of every texel.
+        let (w, rows) = (self.resolution as usize, pieces.last().map_or(ya, |r| r.end) - ya);
+        let mut owner = vec![EMPTY; rows * w];
+        let mut subsamples = vec![0u8; rows * w];
+        let sub_pieces = split_rows(&mut subsamples, pieces, w);
+        let per_piece: Vec<(usize, usize)> = split_rows(&mut owner, pieces, w)
+            .into_par_iter()
+            .zip(sub_pieces)
+            .zip(pieces.par_iter())
+            .map(|((owner, subsamples), r)| {
+                let mut overlapping = 0;
+                for &ti in &self.bins[r.start / BIN] {
+                    let t = &self.tris[ti as usize];
+                    for y in (t.lo.y as usize).max(r.start)..(t.hi.y as usize).min(r.end) {
+                        let in_core = core.contains(&(y - ya));
+                        let Some((x0, x1)) = t.span(y as f32) else { continue };
+                        let (x0, x1) = (x0.max(t.lo.x as usize), x1.min(t.hi.x as usize).max(x0));
+                        let (i0, i1) = t.inner(y as f32);
+                        let (i0, i1) = (i0.clamp(x0, x1), i1.clamp(x0, x1));
+                        let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
+                        let row = (y - r.start) * w;
+                        let mut claim = |pix: usize, owner: &mut [u32]| {
+                            if owner[pix] != EMPTY {
+                                overlapping += usize::from(in_core);
+                            } else {
+                                owner[pix] = ti;
+                            }
+                        };
+                        // Wholly inside: every subsample and the centre are covered.
+                        for pix in row + i0..row + i1 {
+                            subsamples[pix] = subsamples[pix].saturating_add((SUB * SUB) as u8);
+                            claim(pix, owner);
+                        }
+                        for x in (x0..i0).chain(i1..x1) {
+                            let pix = row + x;
+                            let corner = Vec2::new(x as f32, y as f32);
+                            let count = coverage(&t.edges, corner);
+                            if count == 0 {
+                                continue;
+                            }
+                            subsamples[pix] = subsamples[pix].saturating_add(count);
+                            if t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))) {
+                                claim(pix, owner);
+                            }
+                        }
+                    }
+                }
+                (owner.iter().filter(|&&o| o != EMPTY).count(), overlapping)
+            })
+            .collect();
+        (owner, subsamples, per_piece)
+    }
+
+    /// How many texel centres of the whole atlas are covered, and how many of them more than one
+    /// triangle claims (overlapping UVs): the counts of `band(0..resolution)` without its cells.
+    pub fn claims(&self) -> (usize, usize) {
+        let h = self.resolution as usize;
+        let per_piece = self.claim(&pieces(0, h), 0, 0..h).2;
+        per_piece.iter().fold((0, 0), |(n, o), &(pn, po)| (n + pn, o + po))
     }
 }
 
@@ -352,6 +368,18 @@ impl SetupTriangle {
         }
         (first.max(0.0) as usize, (last + 1.0).min(u32::MAX as f64) as usize)
     }
+}
+
+/// Atlas rows `ya..yb` cut at the bin boundaries.
+fn pieces(ya: usize, yb: usize) -> Vec<std::ops::Range<usize>> {
+    let mut pieces = Vec::new();
+    let mut y = ya;
+    while y < yb {
+        let end = ((y / BIN + 1) * BIN).min(yb);
+        pieces.push(y..end);
+        y = end;
+    }
+    pieces
 }
 
 /// `v` (rows of `w` pixels from the first piece's start) cut into the rows of each piece.
@@ -647,6 +675,13 @@ mod tests {
         let set = rasterize(&m, 16, 0);
         assert_eq!(set.texels.len(), 256);
         assert!(set.overlapping > 100, "{}", set.overlapping);
+        // The probe of `--uv auto` counts the same without making the cells.
+        assert_eq!(Rasterizer::new(&m, 16, 0).claims(), (set.texels.len(), set.overlapping));
+        // And where only part of the mesh overlaps, on a resolution across several bins.
+        let mut half = square(1.0, 0.3, 0.8);
+        half.triangles.push([0, 1, 2]);
+        let whole = rasterize(&half, 100, 0);
+        assert_eq!(Rasterizer::new(&half, 100, 0).claims(), (whole.texels.len(), whole.overlapping));
     }
 
     #[test]

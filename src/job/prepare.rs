@@ -2,7 +2,7 @@
 //! rasterise the atlas into cells.
 
 use crate::mesh::{self};
-use crate::raster::{self, Rasterizer};
+use crate::raster::Rasterizer;
 use crate::scene::BakeJob;
 use crate::sparkle::Model;
 use crate::unwrap::{self, UnwrapError, UvMesh, UvMode};
@@ -90,9 +90,9 @@ pub(super) fn load_and_unwrap(
             for set in sets {
                 match unwrap::existing(&mesh, set, job.resolution) {
                     Ok(m) => {
-                        let p = raster::rasterize(&m, job.resolution.min(OVERLAP_PROBE), 0);
-                        if p.overlapping * 200 > p.texels.len() {
-                            let share = p.overlapping as f64 / p.texels.len().max(1) as f64;
+                        let (covered, overlapping) = Rasterizer::new(&m, job.resolution.min(OVERLAP_PROBE), 0).claims();
+                        if overlapping * 200 > covered {
+                            let share = overlapping as f64 / covered.max(1) as f64;
                             why.push(format!("TEXCOORD_{set} overlaps itself ({:.1} % of its texels)", 100.0 * share));
                         } else {
                             let reason = format!("TEXCOORD_{set} lies in [0, 1] and does not overlap");
