@@ -194,6 +194,7 @@ fn meshes() {
 /// with its gutter), on the 16k-triangle sphere and the unwrapped panel at 2048²: covered
 /// texels per second of wall time.
 fn raster() {
+    use rayon::prelude::*;
     let res = 2048;
     let s = sparklebake::shapes::sphere(0.5, 90);
     let sphere = sparklebake::unwrap::UvMesh {
@@ -211,7 +212,6 @@ fn raster() {
         let (mut best, mut texels) = (f64::INFINITY, 0);
         for _ in 0..7 {
             let t0 = std::time::Instant::now();
-            use rayon::prelude::*;
             texels = bands.par_iter().map(|b| r.band(b.clone()).cells().len()).sum::<usize>();
             best = best.min(t0.elapsed().as_secs_f64());
         }

@@ -9,7 +9,7 @@ use crate::raster::{Texel, TexelSet};
 use crate::samples::{HALF_MAX, HALF_MIN, Samples};
 use crate::sparkle::random;
 use crate::sparkle::{
-    AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp,
+    AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp, facing,
 };
 
 /// The light of one layer.
@@ -335,14 +335,12 @@ impl<'a> Band<'a> {
     }
 
     /// Whether texel `t` faces away from the distant light or viewer: [`Model::refract`]'s
-    /// first test on the same numbers, so it decides as the evaluation would, before any of it.
+    /// first test ([`facing`]) on the same numbers, so it decides as the evaluation would,
+    /// before any of it.
     #[inline(always)]
     fn faces_away(&self, t: &Texel) -> bool {
         let Some((to_light, to_view)) = self.distant else { return false };
-        let n = t.normal.as_dvec3();
-        let (cl, cv) = (n.dot(to_light), n.dot(to_view));
-        let (cl, cv) = if cl < 0.0 && cv < 0.0 && self.draw.double_sided { (-cl, -cv) } else { (cl, cv) };
-        !(cl > 0.0 && cv > 0.0)
+        facing(t.normal.as_dvec3(), to_light, to_view, self.draw.double_sided).is_none()
     }
 
     /// Bakes every cell into the dense `planes` and the runs' sparse lists. Texels are sorted by
@@ -374,9 +372,16 @@ impl<'a> Band<'a> {
         let mut out = Run::default();
         let mut memo = Memo::default();
         let (mut grid, mut looks, mut reference) = ([None; BATCH], [None; BATCH], [0.0f32; BATCH]);
+        let mut away = [false; BATCH];
         for (start, batch) in (first..last).step_by(BATCH).zip(cells[first..last].chunks(BATCH)) {
-            self.look_up(start, batch, &mut grid, &mut looks, &mut reference);
+            for (a, t) in away.iter_mut().zip(batch) {
+                *a = self.faces_away(t);
+            }
+            self.look_up(start, batch, &away, &mut grid, &mut looks, &mut reference);
             for (k, t) in batch.iter().enumerate() {
+                if away[k] {
+                    continue; // nothing: the planes start at zero
+                }
                 let at = (t.pixel - pixels.start) as usize;
                 // Set only under a table (and only for this batch's texels).
                 let look = looks[k].map(|l| (l, l.mean_from(reference[k])));
@@ -411,11 +416,13 @@ impl<'a> Band<'a> {
 
     /// For a batch of texels under the layer's table, each step a loop of independent work: where
     /// each falls in the table, what the table holds there, and the exponential of its logarithm.
+    /// Texels that face `away` are not looked up.
     #[inline(always)]
     fn look_up(
         &self,
         start: usize,
         batch: &[Texel],
+        away: &[bool; BATCH],
         grid: &mut [Option<(f32, f32)>; BATCH],
         looks: &mut [Option<Interpolated>; BATCH],
         reference: &mut [f32; BATCH],
@@ -423,7 +430,7 @@ impl<'a> Band<'a> {
         let Some(tb) = self.setup.table.as_ref() else { return };
         let cells = self.set.cells();
         for (k, (g, t)) in grid.iter_mut().zip(batch).enumerate() {
-            let looked_up = !on_flat_run(cells, start + k, self.width) && !self.faces_away(t);
+            let looked_up = !away[k] && !on_flat_run(cells, start + k, self.width);
             *g = looked_up.then(|| tb.coordinates(t.normal)).flatten();
         }
         for (look, g) in looks.iter_mut().zip(&grid[..batch.len()]) {
@@ -434,14 +441,12 @@ impl<'a> Band<'a> {
         }
     }
 
-    /// One texel: dark by the table, or evaluated exactly. `look` is what the table holds at its
-    /// normal, with its mean. The dark test comes before the memo, so that a texel's values
-    /// never depend on which texel came before it.
+    /// One texel that does not face away ([`Band::faces_away`], which the callers test first):
+    /// dark by the table, or evaluated exactly. `look` is what the table holds at its normal,
+    /// with its mean. The dark test comes before the memo, so that a texel's values never depend
+    /// on which texel came before it.
     #[inline(always)]
     fn value(&self, t: &Texel, look: Option<(Interpolated, [f32; 3])>, memo: &mut Memo) -> Value {
-        if self.faces_away(t) {
-            return Value::Nothing;
-        }
         if let Some((look, mean)) = look {
             // The table's bound of `<N>` over the grid cell decides (see `sparkle::NormalTable`).
             let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
@@ -488,6 +493,9 @@ impl<'a> Band<'a> {
                     }
                 }
                 continue;
+            }
+            if self.faces_away(t) {
+                continue; // nothing: the planes start at zero
             }
             let table = self.setup.table.as_ref().filter(|_| !on_flat_run(&set.texels, src as usize, self.width));
             let look = table.and_then(|tb| tb.lookup(self.model, t.normal)).map(|l| (l, l.mean()));

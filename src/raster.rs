@@ -147,7 +147,7 @@ impl Rasterizer {
         let (ya, yb) = ((rows.start as usize).saturating_sub(g), (rows.end as usize + g).min(h));
         let (core_a, core_b) = (rows.start as usize - ya, rows.end as usize - ya); // band-local rows
         let pieces = pieces(ya, yb);
-        let (mut owner, subsamples, per_piece) = self.claim(&pieces, ya, core_a..core_b);
+        let (mut owner, subsamples, per_piece) = self.owners(&pieces, ya, core_a..core_b);
         let overlapping = per_piece.iter().map(|b| b.1).sum();
         // Pass 2: the cells, written in place into their final slots (pieces in order give the
         // texels in pixel order); the owner map then holds texel indices for the gutter.
@@ -201,7 +201,7 @@ impl Rasterizer {
     /// each, the first in triangle order; the covered subsamples of every texel; and per piece
     /// the owned texels and the claims, in band-local rows `core`, that found the centre taken.
     #[allow(clippy::type_complexity)]
-    fn claim(
+    fn owners(
         &self,
         pieces: &[std::ops::Range<usize>],
         ya: usize,
@@ -265,7 +265,7 @@ impl Rasterizer {
     /// triangle claims (overlapping UVs): the counts of `band(0..resolution)` without its cells.
     pub fn claims(&self) -> (usize, usize) {
         let h = self.resolution as usize;
-        let per_piece = self.claim(&pieces(0, h), 0, 0..h).2;
+        let per_piece = self.owners(&pieces(0, h), 0, 0..h).2;
         per_piece.iter().fold((0, 0), |(n, o), &(pn, po)| (n + pn, o + po))
     }
 }

@@ -235,8 +235,7 @@ impl Model {
     /// - Where `P` is smooth over the image (its half-axis under half of `P`'s width), 4 x 8
     ///   nodes are within 4e-6 of the fine rule, and so are 3 x 6 where the disc's radius is
     ///   below a fifth of the light's elevation, so that the smooth factors vary little over
-    ///   it. (The 6 x 12 nodes taken there before gave nothing but time, and a sunlit
-    ///   terminator is all such cells.)
+    ///   it: a sunlit terminator is all such cells.
     fn over_disc(&self, r: &Refracted, to_light: DVec3, delta: f64, view: &ViewPath) -> Sums {
         let image = self.disc_image_over_width(r, delta);
         let order = match image {

@@ -284,17 +284,7 @@ impl Model {
     /// the viewer (opposite sides, grazing, or total internal reflection).
     #[inline]
     pub fn refract(&self, normal: DVec3, to_light: DVec3, to_view: DVec3, double_sided: bool) -> Option<Refracted> {
-        let mut n = normal;
-        let mut cl = n.dot(to_light);
-        let mut cv = n.dot(to_view);
-        if cl < 0.0 && cv < 0.0 && double_sided {
-            n = -n;
-            cl = -cl;
-            cv = -cv;
-        }
-        if !(cl > 0.0 && cv > 0.0) {
-            return None;
-        }
+        let (n, cl, cv) = facing(normal, to_light, to_view, double_sided)?;
         let inv_eta = self.inv_eta;
         let (vl, clp) = refract(to_light, n, cl, inv_eta)?;
         let (vv, cvp) = refract(to_view, n, cv, inv_eta)?;
@@ -543,6 +533,16 @@ impl Model {
         let n = cell.expected_count;
         self.second_moment_ratio(cell).iter().all(|&r| n >= 25.0 * r)
     }
+}
+
+/// The normal that faces the light and the viewer (flipped when both are behind a double-sided
+/// surface) and its cosines to them; `None` when it does not face both. The first test of
+/// [`Model::refract`], and the bake's test of the texels it can skip.
+#[inline(always)]
+pub fn facing(normal: DVec3, to_light: DVec3, to_view: DVec3, double_sided: bool) -> Option<(DVec3, f64, f64)> {
+    let (cl, cv) = (normal.dot(to_light), normal.dot(to_view));
+    let (n, cl, cv) = if cl < 0.0 && cv < 0.0 && double_sided { (-normal, -cl, -cv) } else { (normal, cl, cv) };
+    (cl > 0.0 && cv > 0.0).then_some((n, cl, cv))
 }
 
 /// Refracts the unit vector `d` (outside, `n . d = cos_theta > 0`) into a medium of relative
