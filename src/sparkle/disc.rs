@@ -18,8 +18,9 @@ use glam::DVec3;
 use super::tables::Feature;
 use super::{Model, Refracted, depth_integral, fresnel_terms, refract, schlick};
 
-/// Radial Gauss-Legendre orders of the disc rule; the azimuthal rule has twice as many points.
-const ORDERS: [usize; 4] = [4, 12, 24, 48];
+/// Radial Gauss-Legendre orders of the polar rules where `P` varies over the disc's image (orders
+/// 1 to 3 of [`Model::over_disc`]); the azimuthal rule has twice as many points.
+const ORDERS: [usize; 3] = [12, 24, 48];
 
 /// Boundary points of the disc whose images bound the admissible set in coherent planning.
 const RIM: usize = 24;
@@ -44,23 +45,63 @@ impl Rule {
     }
 }
 
+/// A cubature rule on the light disc, in the unit disc of an equal-area map: the squared radius
+/// of a point is its `(1 - cos rho) / (1 - cos Delta)`, so that the solid angle is the map's area
+/// and a rule exact for polynomials of degree `d` in the unit disc is exact to degree `d` on the
+/// cap (the map is analytic).
+#[derive(Debug, Clone)]
+struct DiscRule {
+    /// `(r², sin phi, cos phi, weight)`, the weights summing to 1.
+    points: Vec<(f64, f64, f64, f64)>,
+}
+
+impl DiscRule {
+    /// Gauss-Legendre in `r²` times twice as many azimuths: `n` nodes make it exact to degree
+    /// `2 n - 1`, `m` azimuths (`2 n` unless given) to degree `m - 1`.
+    fn polar(n: usize, m: Option<usize>) -> Self {
+        let (nodes, weights) = gauss_legendre(n);
+        let m = m.unwrap_or(2 * n);
+        let d_phi = 2.0 * PI / m as f64;
+        let azimuths: Vec<(f64, f64)> = (0..m).map(|j| (d_phi * (j as f64 + 0.5)).sin_cos()).collect();
+        let points = nodes
+            .iter()
+            .zip(&weights)
+            .flat_map(|(&u, &w)| azimuths.iter().map(move |&(sp, cp)| (u, sp, cp, w / m as f64)))
+            .collect();
+        DiscRule { points }
+    }
+
+    /// Radon's rule of degree 5 in 7 points: the centre, and six points at `r² = 2/3`.
+    fn radon() -> Self {
+        let ring = (0..6).map(|k| {
+            let (sp, cp) = (PI / 3.0 * k as f64).sin_cos();
+            (2.0 / 3.0, sp, cp, 1.0 / 8.0)
+        });
+        DiscRule { points: std::iter::once((0.0, 0.0, 1.0, 0.25)).chain(ring).collect() }
+    }
+}
+
 /// The quadrature rules of the light disc.
 #[derive(Debug, Clone)]
 pub(super) struct DiscRules {
-    /// Radial rules of the polar rule, one per entry of [`ORDERS`].
-    polar: Vec<Rule>,
-    /// The radial rule of a small disc high over the horizon, on which `P` is smooth.
-    polar_smooth: Rule,
+    /// Polar rules, one per entry of [`ORDERS`].
+    polar: Vec<DiscRule>,
+    /// Where `P` is smooth over the image: degree 7 in 16 points, and degree 5 in 7 where the
+    /// disc is also small against its elevation.
+    smooth: (DiscRule, DiscRule),
     /// Across and along the chords of a disc that the horizon cuts.
     chords: (Rule, Rule),
+    /// The polar rule of [`Model::over_flake_normals`].
+    flake_normals: Rule,
 }
 
 impl DiscRules {
     pub(super) fn new() -> Self {
         DiscRules {
-            polar: ORDERS.iter().map(|&n| Rule::new(n)).collect(),
-            polar_smooth: Rule::new(3),
+            polar: ORDERS.iter().map(|&n| DiscRule::polar(n, None)).collect(),
+            smooth: (DiscRule::polar(2, Some(8)), DiscRule::radon()),
             chords: (Rule::new(12), Rule::new(6)),
+            flake_normals: Rule::new(24),
         }
     }
 }
@@ -232,10 +273,11 @@ impl Model {
     /// - Where the horizon cuts the disc, the integrand ends along a line across it, which a
     ///   polar rule does not see (errors of 1 % at 6 x 12 nodes): the disc is integrated by
     ///   chords parallel to the horizon, from the horizon up.
-    /// - Where `P` is smooth over the image (its half-axis under half of `P`'s width), 4 x 8
-    ///   nodes are within 4e-6 of the fine rule, and so are 3 x 6 where the disc's radius is
-    ///   below a fifth of the light's elevation, so that the smooth factors vary little over
-    ///   it: a sunlit terminator is all such cells.
+    /// - Where `P` is smooth over the image (its half-axis under half of `P`'s width), the
+    ///   integrand is smooth over the disc, and a rule of degree 7 in 16 points is within 2.5e-6
+    ///   of the fine rule; Radon's rule of degree 5 in 7 points is within 1.1e-5 where the
+    ///   disc's radius is also below a fifth of the light's elevation, so that the smooth
+    ///   factors vary little over it: a sunlit terminator is mostly such cells.
     fn over_disc(&self, r: &Refracted, to_light: DVec3, delta: f64, view: &ViewPath) -> Sums {
         let image = self.disc_image_over_width(r, delta);
         let order = match image {
@@ -248,13 +290,13 @@ impl Model {
         let elevation = r.cos_theta_l;
         let rules = &self.disc_rules;
         let rule = if order > 0 {
-            &rules.polar[order]
+            &rules.polar[order - 1]
         } else if elevation < delta.sin() {
             return self.over_disc_chords(r, to_light, delta, &rules.chords, view);
         } else if delta < 0.2 * elevation {
-            &rules.polar_smooth
+            &rules.smooth.1
         } else {
-            &rules.polar[0]
+            &rules.smooth.0
         };
         self.over_disc_polar(r, to_light, delta, rule, view)
     }
@@ -271,22 +313,18 @@ impl Model {
         self.disc_image(cos_top, delta, 1.0 / cos_top_p, 1.0 / r.cos_alpha).0 / width
     }
 
-    /// The disc by a polar product rule: Gauss-Legendre in `1 - cos rho`, the midpoint rule in
-    /// azimuth.
-    fn over_disc_polar(&self, r: &Refracted, to_light: DVec3, delta: f64, rule: &Rule, view: &ViewPath) -> Sums {
-        // The disc as 1 - cos(rho) in [0, 1 - cos Delta] by azimuth: dOmega = d(1 - cos rho) d phi.
+    /// The disc by a cubature rule of the unit disc, mapped onto the cap by `1 - cos rho`.
+    fn over_disc_polar(&self, r: &Refracted, to_light: DVec3, delta: f64, rule: &DiscRule, view: &ViewPath) -> Sums {
+        // dOmega = d(1 - cos rho) d phi: the cap's solid angle times the map's area fraction.
         let one_minus_cos = 2.0 * (0.5 * delta).sin().powi(2);
+        let solid_angle = 2.0 * PI * one_minus_cos;
         let (t1, t2) = to_light.any_orthonormal_pair();
-        let d_phi = 2.0 * PI / rule.azimuths.len() as f64;
         let mut sums = Sums::default();
-        for (&u, &w) in rule.nodes.iter().zip(&rule.weights) {
+        for &(u, sp, cp, w) in &rule.points {
             let cos_rho = 1.0 - u * one_minus_cos;
             let sin_rho = (1.0 - cos_rho * cos_rho).max(0.0).sqrt();
-            let w = w * one_minus_cos * d_phi;
-            for &(sp, cp) in &rule.azimuths {
-                let l = to_light * cos_rho + (t1 * cp + t2 * sp) * sin_rho;
-                self.add_light(&mut sums, r, l, w, view);
-            }
+            let l = to_light * cos_rho + (t1 * cp + t2 * sp) * sin_rho;
+            self.add_light(&mut sums, r, l, w * solid_angle, view);
         }
         sums
     }
@@ -359,7 +397,7 @@ impl Model {
     fn over_flake_normals(&self, r: &Refracted, to_light: DVec3, delta: f64, view: &ViewPath) -> Sums {
         let n = r.normal;
         let (vv, cvp) = (r.view_in, r.cos_theta_vp);
-        let rule = &self.disc_rules.polar[2];
+        let rule = &self.disc_rules.flake_normals;
         let one_minus_cos = 1.0 - self.tables.beta_max().cos();
         let (t1, t2) = n.any_orthonormal_pair();
         let d_phi = 2.0 * PI / rule.azimuths.len() as f64;
@@ -673,12 +711,50 @@ mod tests {
 
     #[test]
     fn gauss_legendre_integrates_polynomials_exactly() {
-        for (n, Rule { nodes, weights, .. }) in ORDERS.iter().zip(DiscRules::new().polar) {
+        for n in [6, 12, 24] {
+            let Rule { nodes, weights, .. } = Rule::new(n);
             assert!((weights.iter().sum::<f64>() - 1.0).abs() < 1e-13, "order {n}");
             for k in 0..2 * n {
                 let q: f64 = nodes.iter().zip(&weights).map(|(x, w)| w * x.powi(k as i32)).sum();
                 assert!((q - 1.0 / (k as f64 + 1.0)).abs() < 1e-12, "order {n}, x^{k}: {q}");
             }
+        }
+    }
+
+    /// Each disc rule integrates every monomial `x^a y^b` of the unit disc up to its degree
+    /// exactly, and not the next degree: the degree its error goes by.
+    #[test]
+    fn the_disc_rules_have_their_degrees() {
+        let rules = DiscRules::new();
+        let mut cases: Vec<(&DiscRule, i32)> = vec![(&rules.smooth.0, 7), (&rules.smooth.1, 5)];
+        cases.extend(rules.polar.iter().zip(ORDERS).map(|(rule, n)| (rule, 2 * n as i32 - 1)));
+        for (rule, degree) in cases {
+            let sum = |f: &dyn Fn(f64, f64) -> f64| -> f64 {
+                rule.points.iter().map(|&(u, sp, cp, w)| w * f(u.sqrt() * cp, u.sqrt() * sp)).sum()
+            };
+            for d in 0..=degree {
+                for a in 0..=d {
+                    let b = d - a;
+                    // The disc's mean of x^a y^b: the radial integral times a midpoint rule in
+                    // azimuth, exact for these frequencies.
+                    let azimuth = (0..256)
+                        .map(|j| (2.0 * PI * (j as f64 + 0.5) / 256.0).sin_cos())
+                        .map(|(s, c)| c.powi(a) * s.powi(b));
+                    let mean = 2.0 / (d as f64 + 2.0) * azimuth.sum::<f64>() / 256.0;
+                    let q = sum(&|x, y| x.powi(a) * y.powi(b));
+                    assert!((q - mean).abs() < 1e-12, "{} points, x^{a} y^{b}: {q} against {mean}", rule.points.len());
+                }
+            }
+            // The next degree: r^d cos(d phi), of mean 0, and r^d, of mean 2 / (d + 2), as the
+            // highest azimuthal frequency and the highest radial power.
+            let d = degree + 1;
+            let harmonic = sum(&|x, y| ((d as f64) * y.atan2(x)).cos() * x.hypot(y).powi(d));
+            let radial = sum(&|x, y| x.hypot(y).powi(d)) - 2.0 / (d as f64 + 2.0);
+            assert!(
+                harmonic.abs().max(if d % 2 == 0 { radial.abs() } else { 0.0 }) > 1e-6,
+                "{} points: exact beyond degree {degree}",
+                rule.points.len()
+            );
         }
     }
 }
