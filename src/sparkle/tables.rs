@@ -128,7 +128,10 @@ impl FlakeTables {
             nodes[i].1 = nodes[i].1.max(nodes[i + 1].1);
         }
         t.suffix_max = nodes;
-        t.sigma = (0..=sigma_entries).map(|i| t.sigma_direct(i as f64 / sigma_entries as f64)).collect();
+        // The quadrature's nodes serve every entry: each node's angle and density once, not once
+        // per entry (the same numbers, so the same sums).
+        let nodes = t.sigma_nodes();
+        t.sigma = (0..=sigma_entries).map(|i| t.sigma_over(&nodes, i as f64 / sigma_entries as f64)).collect();
         t
     }
 
@@ -238,11 +241,31 @@ impl FlakeTables {
 
     /// `<sigma>` by quadrature over the flake normals.
     pub fn sigma_direct(&self, cos_theta: f64) -> f64 {
+        self.sigma_over(&self.sigma_nodes(), cos_theta)
+    }
+
+    /// The nodes of `<sigma>`'s quadrature over `beta`, as [`simpson`] places them:
+    /// `(unnormalised density times sin beta, sin beta, cos beta)`.
+    fn sigma_nodes(&self) -> Vec<(f64, f64, f64)> {
+        let h = self.beta_max / QUAD as f64;
+        (0..=QUAD)
+            .map(|i| {
+                let b = if i == QUAD { self.beta_max } else { h * i as f64 };
+                let (sb, cb) = b.sin_cos();
+                (self.raw(b) * sb, sb, cb)
+            })
+            .collect()
+    }
+
+    /// `<sigma>` at `cos theta` by Simpson's rule on `nodes` ([`FlakeTables::sigma_nodes`]).
+    fn sigma_over(&self, nodes: &[(f64, f64, f64)], cos_theta: f64) -> f64 {
         let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();
-        simpson(0.0, self.beta_max, QUAD, |b| {
-            let (sb, cb) = b.sin_cos();
-            self.raw(b) * sb * azimuthal_mean_abs(cb * cos_theta, sb * sin_theta)
-        }) / self.norm
+        let f = |&(g, sb, cb): &(f64, f64, f64)| g * azimuthal_mean_abs(cb * cos_theta, sb * sin_theta);
+        let mut sum = f(&nodes[0]) + f(&nodes[QUAD]);
+        for (i, node) in nodes.iter().enumerate().take(QUAD).skip(1) {
+            sum += f(node) * if i % 2 == 1 { 4.0 } else { 2.0 };
+        }
+        sum * (self.beta_max / QUAD as f64) / 3.0 / self.norm
     }
 
     /// The largest polar angle of a flake normal that has non-zero density, rad.
