@@ -533,13 +533,27 @@ impl<'a> Band<'a> {
             stats.add(&run.stats);
         }
         if self.draw.half {
-            // In a pass of its own over the single-float planes, which vectorises, rather than
-            // a test per value in the texel loop.
+            // In a pass of its own over the single-float planes rather than a test per value in
+            // the texel loop, in eight lanes so that it vectorises (a fold through `f32::max`,
+            // whose NaN rule the vector max does not have, and a 64-bit count did not). The
+            // values are finite, so the largest is the same.
             for plane in dense {
-                let (largest, underflow) =
-                    plane.iter().fold((0.0f32, 0u64), |(m, u), &x| (m.max(x), u + u64::from(x > 0.0 && x < HALF_MIN)));
-                stats.largest = stats.largest.max(f64::from(largest));
-                stats.underflow += underflow;
+                let (mut largest, mut underflow) = ([0.0f32; 8], [0u32; 8]);
+                let chunks = plane.chunks_exact(8);
+                let rest = chunks.remainder();
+                for chunk in chunks {
+                    for k in 0..8 {
+                        let x = chunk[k];
+                        largest[k] = if x > largest[k] { x } else { largest[k] };
+                        underflow[k] += u32::from(x > 0.0 && x < HALF_MIN);
+                    }
+                }
+                for &x in rest {
+                    largest[0] = if x > largest[0] { x } else { largest[0] };
+                    underflow[0] += u32::from(x > 0.0 && x < HALF_MIN);
+                }
+                stats.largest = largest.iter().fold(stats.largest, |m, &x| m.max(f64::from(x)));
+                stats.underflow += underflow.iter().map(|&u| u64::from(u)).sum::<u64>();
             }
             for run in runs {
                 for &(_, _, x) in &run.sparse {

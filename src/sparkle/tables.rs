@@ -296,7 +296,9 @@ impl FlakeTables {
 #[inline]
 fn lerp(table: &[f64], x: f64) -> f64 {
     let last = table.len() - 1;
-    let i = (x as usize).min(last - 1);
+    // Tables hold at most 2^24 + 1 entries: the 32-bit conversion is exact, and cheaper than
+    // the 64-bit unsigned one (`max` keeps a negative index at 0, as that one did).
+    let i = (x.max(0.0) as i32 as usize).min(last - 1);
     let w = (x - i as f64).min(1.0);
     table[i] + w * (table[i + 1] - table[i])
 }
