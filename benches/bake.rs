@@ -1,6 +1,7 @@
 //! Bake throughput: `cargo bench --bench bake`. Prints time per layer for arrays of 1, 16 and
 //! 64 layers on the 1 m plane at 512x512, with the per-mesh stages shown apart, the throughput
-//! target (2048x2048, 16 layers) and the 4096x4096 panel against the exr crate's write;
+//! target (2048x2048, 16 layers) and the 4096x4096 panel against the exr crate's write and
+//! the reference OpenEXR library's (`benches/openexr_floor.py`, where Python has it);
 //! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end; `-- raster`: the
 //! rasteriser alone on those meshes.
 
@@ -135,6 +136,29 @@ fn floor() {
         bake / floor,
         stages.join(", ")
     );
+    // The reference library, OpenEXR's C++ core through its Python bindings (CI installs them
+    // for the client tests), with as many threads as the bake.
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/openexr_floor.py");
+    let threads = rayon::current_num_threads().to_string();
+    let reference = dir.join("openexr.exr");
+    let run = std::process::Command::new("python3").arg(script).arg(&out).arg(&reference).arg(&threads).output();
+    match run {
+        Ok(o) if o.status.success() => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            let fields: Vec<&str> = text.split_whitespace().collect();
+            let (secs, bytes, version) = (fields[0].parse::<f64>().unwrap_or(f64::NAN), fields[1], fields[2]);
+            let ours = std::fs::metadata(&out).map_or(0, |m| m.len());
+            println!(
+                "bake: panel 4096x4096: OpenEXR {version} writing the same channels from memory, {threads} threads: {secs:.3} s ({bytes} bytes; ours {ours}); end to end / OpenEXR = {:.2}",
+                bake / secs
+            );
+        }
+        Ok(o) => println!(
+            "bake: OpenEXR comparison skipped: {}",
+            String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("")
+        ),
+        Err(e) => println!("bake: OpenEXR comparison skipped: python3: {e}"),
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 
