@@ -100,7 +100,7 @@ impl DiscRules {
         DiscRules {
             polar: ORDERS.iter().map(|&n| DiscRule::polar(n, None)).collect(),
             smooth: (DiscRule::polar(2, Some(8)), DiscRule::radon()),
-            chords: (Rule::new(12), Rule::new(6)),
+            chords: (Rule::new(8), Rule::new(4)),
             flake_normals: Rule::new(24),
         }
     }
@@ -272,7 +272,8 @@ impl Model {
     ///   on a 6-degree lamp at grazing light.
     /// - Where the horizon cuts the disc, the integrand ends along a line across it, which a
     ///   polar rule does not see (errors of 1 % at 6 x 12 nodes): the disc is integrated by
-    ///   chords parallel to the horizon, from the horizon up.
+    ///   chords parallel to the horizon, from the horizon up: 8 x 4 nodes are within 2.1e-6 of
+    ///   the fine rule (6 x 4 are 1.5e-4 off).
     /// - Where `P` is smooth over the image (its half-axis under half of `P`'s width), the
     ///   integrand is smooth over the disc, and a rule of degree 7 in 16 points is within 2.5e-6
     ///   of the fine rule; Radon's rule of degree 5 in 7 points is within 1.1e-5 where the
