@@ -3,9 +3,12 @@
 //! target (2048x2048, 16 layers) and the 4096x4096 panel against the exr crate's write and
 //! the reference OpenEXR library's (`benches/openexr_floor.py`, where Python has it);
 //! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end; `-- raster`: the
-//! rasteriser alone on those meshes.
+//! rasteriser alone on those meshes; `-- peer`: the bake stage against its numpy peer.
 
 use std::time::Instant;
+
+#[path = "../tests/common/peer.rs"]
+mod peer;
 
 use sparklebake::job;
 use sparklebake::scene::Options;
@@ -249,6 +252,42 @@ fn raster() {
     }
 }
 
+/// The bake stage against its numpy peer (`benches/numpy_peer.py`: the model transcribed straight
+/// into numpy, on one thread) on the same cells of the curved panel at 1024² and 2048², under the
+/// default sun and view: texels per second of each, and how far their means agree
+/// (`cargo bench --bench bake -- peer`; skipped where Python lacks numpy).
+fn peer() {
+    let dir = std::env::temp_dir().join(format!("sparklebake-peer-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("bench folder");
+    for res in [1024u32, 2048] {
+        let c = match peer::compare(&dir, res, 5) {
+            Ok(c) => c,
+            Err(why) => return println!("peer: numpy comparison skipped: {why}"),
+        };
+        let (ours, theirs) = (c.cells as f64 / c.bake_s / 1e6, c.cells as f64 / c.peer_s / 1e6);
+        println!(
+            "peer: curved panel {res}x{res}, {} cells: bake stage {:.0} ms (best of 5) = {ours:.1} M texels/s on {} threads; numpy peer {:.0} ms = {theirs:.2} M texels/s on 1 thread; ratio {:.1}",
+            c.cells,
+            c.bake_s * 1e3,
+            c.threads,
+            c.peer_s * 1e3,
+            ours / theirs,
+        );
+        println!(
+            "peer:   average over the cells of mean.R: ours {:.5e}, the peer's {:.5e} ({:+.1e} relative); of R: ours {:.4e} +- {:.1e}, the peer's {:.4e} +- {:.1e} ({} sparkles)",
+            c.ours_mean,
+            c.peer_mean,
+            c.ours_mean / c.peer_mean - 1.0,
+            c.ours_r.0,
+            c.ours_r.1,
+            c.peer_r.0,
+            c.peer_r.1,
+            c.peer_sparkles,
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 fn main() {
     if std::env::args().skip(1).any(|a| a == "raster") {
         raster();
@@ -262,6 +301,10 @@ fn main() {
     // unwrap has a bench of its own: `cargo bench --bench unwrap`).
     if std::env::args().skip(1).any(|a| a == "panel") {
         floor();
+        return;
+    }
+    if std::env::args().skip(1).any(|a| a == "peer") {
+        peer();
         return;
     }
     if std::env::args().skip(1).any(|a| a == "far") {

@@ -1,6 +1,7 @@
 //! Real clients that nobody here wrote open what the baker writes: every EXR layout in half and
 //! single floats opens in the reference OpenEXR library with every channel, size and value as
-//! written, and every `.glb` passes the Khronos glTF validator with 0 errors.
+//! written, and every `.glb` passes the Khronos glTF validator with 0 errors. A numpy
+//! transcription of the model (`benches/numpy_peer.py`) bakes the same cells to the same values.
 //!
 //! The clients are installed by `.ci/run` (`pip install OpenEXR numpy`, `npm ci` in
 //! `tests/clients`), so the tests are `#[ignore]`d: `.ci/run` runs them with
@@ -11,6 +12,8 @@ use std::process::Command;
 
 #[path = "common/cli.rs"]
 mod cli;
+#[path = "common/peer.rs"]
+mod peer;
 use cli::{bin, run_ok, scratch};
 use sparklebake::output::read_exr;
 use sparklebake::samples::Samples;
@@ -56,6 +59,36 @@ fn bake_all_layouts(dir: &Path) -> (Vec<PathBuf>, Vec<PathBuf>) {
     }
     exrs.sort();
     (exrs, glbs)
+}
+
+/// The bake against a second, independent implementation: `benches/numpy_peer.py`, the model
+/// of docs/MODEL.md transcribed straight into numpy, on the same cells of the default panel. The
+/// means agree within what the bake is allowed to differ from the formulas (the normal table's
+/// stated error in ln, half-float rounding, and eq. (4)'s finite-light tolerance, which the peer
+/// does not correct); the sparkle sums, drawn from unrelated streams, within 4 standard errors.
+#[test]
+#[ignore = "needs python3 with numpy; .ci/run installs it"]
+fn the_bake_agrees_with_a_numpy_transcription_of_the_model() {
+    require("python3 with numpy", Command::new("python3").args(["-c", "import numpy"]));
+    let dir = scratch("clients-peer");
+    let c = peer::compare(&dir, 512, 1).unwrap();
+    let settings = sparklebake::sparkle::Settings::default();
+    let allowed = settings.normal_table_step.powi(2) / 8.0 + 2f64.powi(-11) + settings.finite_light_tolerance;
+    let off = (c.ours_mean / c.peer_mean - 1.0).abs();
+    assert!(
+        off <= allowed,
+        "average mean.R: ours {} against the peer's {}: {off:e} off, {allowed:e} allowed",
+        c.ours_mean,
+        c.peer_mean
+    );
+    let se = c.ours_r.1.hypot(c.peer_r.1);
+    assert!(c.peer_sparkles > 10_000, "too few sparkles to compare: {}", c.peer_sparkles);
+    assert!(
+        (c.ours_r.0 - c.peer_r.0).abs() <= 4.0 * se,
+        "average R: ours {:?} against the peer's {:?}: more than 4 standard errors ({se:e}) apart",
+        c.ours_r,
+        c.peer_r
+    );
 }
 
 #[test]
