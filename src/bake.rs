@@ -373,6 +373,7 @@ impl<'a> Band<'a> {
         let mut memo = Memo::default();
         let (mut grid, mut looks, mut reference) = ([None; BATCH], [None; BATCH], [0.0f32; BATCH]);
         let mut away = [false; BATCH];
+        let rgb_means = self.slots.means == [(0, 0), (1, 1), (2, 2)];
         for (start, batch) in (first..last).step_by(BATCH).zip(cells[first..last].chunks(BATCH)) {
             for (a, t) in away.iter_mut().zip(batch) {
                 *a = self.faces_away(t);
@@ -388,9 +389,17 @@ impl<'a> Band<'a> {
                 match self.value(t, look, &mut memo) {
                     Value::Dark { mean, expected } => {
                         out.stats.max_expected = out.stats.max_expected.max(expected);
-                        for &(j, c) in &self.slots.means {
-                            out.stats.clamped += u64::from(half && mean[c] > HALF_MAX);
-                            slices[j][at] = mean[c];
+                        // Most texels are dark and most bakes write all three means, in order:
+                        // three stores and a branch-free count instead of the general loop.
+                        if let (true, [p0, p1, p2]) = (rgb_means, &mut slices[..]) {
+                            (p0[at], p1[at], p2[at]) = (mean[0], mean[1], mean[2]);
+                            let over = mean.map(|m| u64::from(m > HALF_MAX));
+                            out.stats.clamped += u64::from(half) * (over[0] + over[1] + over[2]);
+                        } else {
+                            for &(j, c) in &self.slots.means {
+                                out.stats.clamped += u64::from(half && mean[c] > HALF_MAX);
+                                slices[j][at] = mean[c];
+                            }
                         }
                     }
                     Value::Exact(v, expected, clt) => {

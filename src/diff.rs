@@ -103,21 +103,18 @@ pub fn diff_image(a: &ExrImage, b: &ExrImage, report: &Report) -> Result<Vec<u8>
     let (w, h) = (b.width as usize, b.height as usize);
     let white = expected.iter().chain(&actual).copied().filter(|v| v.is_finite()).fold(0.0f32, f32::max);
     let white = if white > 0.0 { white } else { 1.0 };
-    let mut rgb = vec![vec![0.0f32; 3 * w * h]; 3];
+    let mut rgb = vec![[0.0f32; 3]; 3 * w * h];
     for y in 0..h {
         for x in 0..w {
             let i = y * w + x;
             let excess = report.excess.get(i).copied().unwrap_or(0.0);
-            for c in 0..3 {
-                rgb[c][y * 3 * w + x] = expected.get(i).copied().unwrap_or(0.0);
-                rgb[c][y * 3 * w + 2 * w + x] = actual.get(i).copied().unwrap_or(0.0);
-                // Saturated red under the tone map of `encode_png`.
-                let mask = if excess > 1.0 { [1e9, 0.0, 0.0][c] } else { 0.5 * excess };
-                rgb[c][y * 3 * w + w + x] = mask * white;
-            }
+            rgb[y * 3 * w + x] = [expected.get(i).copied().unwrap_or(0.0); 3];
+            rgb[y * 3 * w + 2 * w + x] = [actual.get(i).copied().unwrap_or(0.0); 3];
+            // Saturated red under the tone map of `encode_png`.
+            rgb[y * 3 * w + w + x] = if excess > 1.0 { [1e9 * white, 0.0, 0.0] } else { [0.5 * excess * white; 3] };
         }
     }
-    crate::output::encode_png(3 * w as u32, h as u32, [&rgb[0], &rgb[1], &rgb[2]], white)
+    crate::output::encode_png(3 * w as u32, h as u32, &rgb, white)
 }
 
 #[cfg(test)]

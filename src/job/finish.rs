@@ -49,10 +49,10 @@ pub(super) fn finish(
         let name = job.mesh.file_stem().map_or("mesh".into(), |s| s.to_string_lossy().into_owned());
         out.push((sibling(&job.out, "glb"), output::encode_glb(&prepared.uv_mesh, &name)));
         if let Some(p) = outcome.preview {
-            let channel = |c: usize| p.sums.iter().map(|s| s[c]).collect::<Vec<f32>>();
-            let (r, g, b, mean) = (channel(0), channel(1), channel(2), channel(3));
-            let white = mean.iter().copied().fold(0.0f32, f32::max);
-            let png = output::encode_png(p.w as u32, p.h as u32, [&r, &g, &b], if white > 0.0 { white } else { 1.0 })
+            // R, G, B and mean.G interleaved, read in place: copies of the channels would cost
+            // more in fresh pages than the tone mapping.
+            let white = p.sums.iter().map(|s| s[3]).fold(0.0f32, f32::max);
+            let png = output::encode_png(p.w as u32, p.h as u32, &p.sums, if white > 0.0 { white } else { 1.0 })
                 .map_err(|e| WriteError::encoding(&sibling(&job.out, "png"), e))?;
             out.push((sibling(&job.out, "png"), png));
         }

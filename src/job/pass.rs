@@ -2,6 +2,7 @@
 //! the preview, so that memory follows the band and not the atlas.
 
 use std::ops::Range;
+use std::sync::Mutex;
 use std::time::Instant;
 
 use rayon::prelude::*;
@@ -43,8 +44,6 @@ pub(super) struct BandOut {
     pub(super) gutter: usize,
     pub(super) area_m2: f64,
     pub(super) overlapping: usize,
-    /// Box sums of the preview rows the band touches (R, G, B, mean.G), from preview row `.0`.
-    pub(super) preview: Option<(usize, Vec<[f32; 4]>)>,
     /// CPU seconds spent rasterising, baking and compressing.
     pub(super) cpu: [f64; 3],
 }
@@ -86,9 +85,17 @@ pub(super) fn pass(
         job.shard.is_none() && [Quantity::R, Quantity::G, Quantity::B, Quantity::MeanG].into_iter().all(has);
     let mut preview = preview_on.then(|| {
         let k = w.div_ceil(PREVIEW_MAX).max(1);
-        Preview { k, w: w / k, h: h / k, sums: vec![[0.0; 4]; (w / k) * (h / k)] }
+        // Zeroed on every thread before the pass: the bands' sums into it would otherwise take
+        // the page faults of an image of up to 1024² (16 MB) under its lock.
+        let mut sums = vec![[0.0; 4]; (w / k) * (h / k)];
+        sums.par_chunks_mut(4096).for_each(|c| c.fill([0.0; 4]));
+        Preview { k, w: w / k, h: h / k, sums }
     });
     let preview_k = preview.as_ref().map(|p| (p.k, p.w, p.h));
+    // Bands add their box sums into the preview as they finish, in any order: a preview row
+    // spans at most two bands (k <= 16 < PASS_ROWS), so each pixel is 0 + a (+ b), the same
+    // float whichever band comes first.
+    let shared = preview.as_mut().map(|p| Mutex::new(&mut p.sums[..]));
     let mut cpu = [0.0f64; 3];
     let (mut area_m2, mut overlapping) = (0.0f64, 0usize);
     summary.layers = vec![LayerStats::default(); layers.len()];
@@ -136,7 +143,9 @@ pub(super) fn pass(
             Samples::from_f32(&v, job.half)
         });
         let encoded = encode_band(job, files, layers.len(), rows, &maps, coverage.as_ref())?;
-        let preview = preview_k.map(|(k, pw, ph)| preview_sums(&maps[0], rows, w, k, pw, ph));
+        if let (Some((k, pw, ph)), Some(shared)) = (preview_k, shared.as_ref()) {
+            add_preview(&maps[0], rows, w, (k, pw, ph), shared);
+        }
         let t3 = Instant::now();
         Ok(BandOut {
             rows: rows.clone(),
@@ -146,7 +155,6 @@ pub(super) fn pass(
             gutter: set.gutter.len(),
             area_m2: set.area_m2(),
             overlapping: set.overlapping,
-            preview,
             cpu: [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()],
         })
     };
@@ -171,13 +179,6 @@ pub(super) fn pass(
             summary.gutter_texels += out.gutter;
             area_m2 += out.area_m2;
             overlapping += out.overlapping;
-            if let (Some(p), Some((p0, sums))) = (preview.as_mut(), out.preview) {
-                for (dst, src) in p.sums[p0 * p.w..].iter_mut().zip(sums) {
-                    for c in 0..4 {
-                        dst[c] += src[c];
-                    }
-                }
-            }
             for c in 0..3 {
                 cpu[c] += out.cpu[c];
             }
@@ -248,37 +249,38 @@ pub(super) fn encode_band(
     Ok(encoded)
 }
 
-/// Box sums (R, G, B, mean.G) of the preview rows that atlas `rows` touch, `k` texels per
-/// preview pixel side, from preview row `.0` on.
-pub(super) fn preview_sums(
+/// Adds the box sums (R, G, B, mean.G) of atlas `rows` into the preview rows they touch, `k`
+/// texels per preview pixel side: each preview row summed apart, then added under the lock.
+fn add_preview(
     maps: &[(Quantity, Samples)],
     rows: &Range<u32>,
     w: usize,
-    k: usize,
-    pw: usize,
-    ph: usize,
-) -> (usize, Vec<[f32; 4]>) {
+    (k, pw, ph): (usize, usize, usize),
+    preview: &Mutex<&mut [[f32; 4]]>,
+) {
     let get = |q: Quantity| maps.iter().find(|(p, _)| *p == q).map(|(_, s)| s).expect("preview quantities baked");
     let planes = [get(Quantity::R), get(Quantity::G), get(Quantity::B), get(Quantity::MeanG)];
-    let p0 = rows.start as usize / k;
-    let p1 = ((rows.end as usize).div_ceil(k)).min(ph).max(p0);
-    let mut sums = vec![[0.0f32; 4]; (p1 - p0) * pw];
     let scale = 1.0 / (k * k) as f32;
-    let mut line = vec![0.0f32; pw * k];
-    for y in rows.start as usize..rows.end as usize {
-        let py = y / k;
-        if py >= ph {
-            break;
+    let (mut line, mut sums) = (vec![0.0f32; pw * k], vec![[0.0f32; 4]; pw]);
+    let (first, last) = (rows.start as usize, (rows.end as usize).min(ph * k));
+    for py in first / k..last.div_ceil(k) {
+        sums.fill([0.0; 4]);
+        for y in (py * k).max(first)..((py + 1) * k).min(last) {
+            let row = (y - first) * w;
+            for (c, plane) in planes.iter().enumerate() {
+                plane.read_into(row, &mut line);
+                for (s, box_row) in sums.iter_mut().zip(line.chunks_exact(k)) {
+                    s[c] += box_row.iter().sum::<f32>() * scale;
+                }
+            }
         }
-        let row = (y - rows.start as usize) * w;
-        for (c, plane) in planes.iter().enumerate() {
-            plane.read_into(row, &mut line);
-            for (s, box_row) in sums[(py - p0) * pw..(py - p0 + 1) * pw].iter_mut().zip(line.chunks_exact(k)) {
-                s[c] += box_row.iter().sum::<f32>() * scale;
+        let mut image = preview.lock().expect("no band panics while it holds the preview");
+        for (dst, src) in image[py * pw..(py + 1) * pw].iter_mut().zip(&sums) {
+            for c in 0..4 {
+                dst[c] += src[c];
             }
         }
     }
-    (p0, sums)
 }
 
 /// Largest side of the preview PNG, pixels.

@@ -6,19 +6,24 @@ use super::EncodeError;
 
 /// Encodes a tone-mapped sRGB preview of a luminance map: `1 - exp(-L / white)` per channel,
 /// so the mean flake lobe shows as a dim glow and sparkles saturate.
-pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Result<Vec<u8>, EncodeError> {
+pub fn encode_png<const N: usize>(
+    width: u32,
+    height: u32,
+    pixels: &[[f32; N]],
+    white: f32,
+) -> Result<Vec<u8>, EncodeError> {
     let n = (width * height) as usize;
-    if rgb.iter().any(|c| c.len() < n) {
-        return Err(EncodeError::Shape(format!("a {width}x{height} preview needs {n} values per channel")));
+    if pixels.len() < n || N < 3 {
+        return Err(EncodeError::Shape(format!("a {width}x{height} preview needs {n} pixels of 3 channels or more")));
     }
-    let mut pixels = vec![0u8; 3 * n];
-    pixels.par_chunks_mut(3 * 4096).enumerate().for_each(|(k, chunk)| {
+    let mut bytes = vec![0u8; 3 * n];
+    bytes.par_chunks_mut(3 * 4096).enumerate().for_each(|(k, chunk)| {
         for (j, px) in chunk.chunks_exact_mut(3).enumerate() {
-            let i = k * 4096 + j;
-            for (p, c) in px.iter_mut().zip(rgb) {
+            let value = &pixels[k * 4096 + j];
+            for (p, &c) in px.iter_mut().zip(value) {
                 // Most of a sparkle map is black: no exponential for it.
-                if c[i] != 0.0 {
-                    let x = 1.0 - (-c[i] / white).exp();
+                if c != 0.0 {
+                    let x = 1.0 - (-c / white).exp();
                     let s = if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 };
                     *p = (s.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
                 }
@@ -32,7 +37,7 @@ pub fn encode_png(width: u32, height: u32, rgb: [&[f32]; 3], white: f32) -> Resu
         image::codecs::png::CompressionType::Fast,
         image::codecs::png::FilterType::Sub,
     );
-    image::ImageEncoder::write_image(encoder, &pixels, width, height, image::ExtendedColorType::Rgb8)
+    image::ImageEncoder::write_image(encoder, &bytes, width, height, image::ExtendedColorType::Rgb8)
         .map_err(|e| EncodeError::Codec(e.to_string()))?;
     Ok(out)
 }

@@ -78,10 +78,11 @@ struct Reach {
 
 /// One cell of the grid: its four corner nodes as bilinear coefficients `a + b fx + c fy + d fx fy`
 /// of `<N> / A`, `ln` of the reference mean and the three ratios, so that a lookup reads one
-/// struct and checks one flag.
+/// struct and checks one flag. Stored by coefficient, the five fields in lanes (three unused), so
+/// that a lookup evaluates all five in a few vector operations.
 #[derive(Debug, Clone, Copy)]
 struct GridCell {
-    coef: [[f32; 4]; 5],
+    coef: [[f32; 8]; 4],
     /// An upper bound of `<N> / A` over every normal of the cell, 1/m².
     bound_per_m2: f32,
     /// All four corners have a cell and a mean, and the density of flake normals is as smooth
@@ -102,10 +103,13 @@ impl GridCell {
                 n.ratio[q - 2]
             }
         };
-        let coef = std::array::from_fn(|q| {
-            let (a, b, c, d) = (field(n00, q), field(n10, q), field(n01, q), field(n11, q));
-            if smooth { [a, b - a, c - a, d - b - c + a] } else { [0.0; 4] }
-        });
+        let mut coef = [[0.0f32; 8]; 4];
+        if smooth {
+            for q in 0..5 {
+                let (a, b, c, d) = (field(n00, q), field(n10, q), field(n01, q), field(n11, q));
+                [coef[0][q], coef[1][q], coef[2][q], coef[3][q]] = [a, b - a, c - a, d - b - c + a];
+            }
+        }
         GridCell { coef, bound_per_m2, smooth }
     }
 }
@@ -265,16 +269,9 @@ impl NormalTable {
         if !cell.smooth {
             return None;
         }
-        let at = |q: usize| {
-            let [a, b, c, d] = cell.coef[q];
-            a + b * fx + fy * (c + d * fx)
-        };
-        Some(Interpolated {
-            count_per_m2: at(0),
-            bound_per_m2: cell.bound_per_m2,
-            ln_reference: at(1),
-            ratio: [at(2), at(3), at(4)],
-        })
+        let [a, b, c, d] = &cell.coef;
+        let v: [f32; 8] = std::array::from_fn(|q| a[q] + b[q] * fx + fy * (c[q] + d[q] * fx));
+        Some(Interpolated { count_per_m2: v[0], bound_per_m2: cell.bound_per_m2, ln_reference: v[1], ratio: [v[2], v[3], v[4]] })
     }
 
     fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[GridCell]> {

@@ -252,8 +252,7 @@ pub fn preview(exr: &Path, layer: usize, size: u32, png: &Path) -> Result<(), Vi
             }
         }
     }
-    let planes: [Vec<f32>; 3] = std::array::from_fn(|k| rgb.iter().map(|p| p[k]).collect());
-    let bytes = output::encode_png(size, size, [&planes[0], &planes[1], &planes[2]], 1.0)
-        .map_err(|e| ViewerError::Write(WriteError::encoding(png, e)))?;
+    let bytes =
+        output::encode_png(size, size, &rgb, 1.0).map_err(|e| ViewerError::Write(WriteError::encoding(png, e)))?;
     output::write_atomic(png, &bytes).map_err(ViewerError::Write)
 }
