@@ -389,18 +389,21 @@ impl<'a> Band<'a> {
                 match self.value(t, look, &mut memo) {
                     Value::Dark { mean, expected } => {
                         out.stats.max_expected = out.stats.max_expected.max(expected);
-                        // Most texels are dark and most bakes write all three means, in order:
-                        // three stores and a branch-free count instead of the general loop.
-                        if let (true, [p0, p1, p2]) = (rgb_means, &mut slices[..]) {
-                            (p0[at], p1[at], p2[at]) = (mean[0], mean[1], mean[2]);
-                            let over = mean.map(|m| u64::from(m > HALF_MAX));
-                            out.stats.clamped += u64::from(half) * (over[0] + over[1] + over[2]);
-                        } else {
-                            for &(j, c) in &self.slots.means {
-                                out.stats.clamped += u64::from(half && mean[c] > HALF_MAX);
-                                slices[j][at] = mean[c];
-                            }
-                        }
+                        write_means(&mut slices, at, mean, rgb_means, half, &self.slots.means, &mut out.stats);
+                    }
+                    // No sparkle: only the means, as for a dark texel (zeros are not listed).
+                    Value::Exact(v, expected, clt) if rgb_means && v[..4] == [0.0; 4] => {
+                        out.stats.central_limit += u64::from(clt);
+                        out.stats.max_expected = out.stats.max_expected.max(expected);
+                        write_means(
+                            &mut slices,
+                            at,
+                            [v[4], v[5], v[6]],
+                            rgb_means,
+                            half,
+                            &self.slots.means,
+                            &mut out.stats,
+                        );
                     }
                     Value::Exact(v, expected, clt) => {
                         out.stats.central_limit += u64::from(clt);
@@ -575,6 +578,32 @@ impl<'a> Band<'a> {
     }
 }
 
+/// Writes a texel's three means at `at` of the dense planes `slices` (plane `j` holds mean `c`
+/// for each `(j, c)` of `means`), counting those beyond the half-float range when `half`. Most
+/// texels are dark or draw nothing, and most bakes write all three means in order (`rgb`): for
+/// those, three stores and a branch-free count instead of the general loop.
+#[inline(always)]
+fn write_means(
+    slices: &mut [&mut [f32]],
+    at: usize,
+    mean: [f32; 3],
+    rgb: bool,
+    half: bool,
+    means: &[(usize, usize)],
+    stats: &mut LayerStats,
+) {
+    if let (true, [p0, p1, p2]) = (rgb, &mut *slices) {
+        (p0[at], p1[at], p2[at]) = (mean[0], mean[1], mean[2]);
+        let over = mean.map(|m| u64::from(m > HALF_MAX));
+        stats.clamped += u64::from(half) * (over[0] + over[1] + over[2]);
+    } else {
+        for &(j, c) in means {
+            stats.clamped += u64::from(half && mean[c] > HALF_MAX);
+            slices[j][at] = mean[c];
+        }
+    }
+}
+
 /// Whether texel `i` shares its normal with the texel beside it in its row: it lies on a flat
 /// triangle, where one exact evaluation serves the whole run (the memo) and the table over
 /// normals is not used. Decided within the row, so that every division of the atlas into bands
@@ -652,7 +681,7 @@ impl Band<'_> {
                 _ => [0.0; 3],
             };
             if let (Flakes::Coherent(grid), Some((c, Some(cone)))) = (draw.flakes, evaluated) {
-                model.plan_coherent(&c, &cone, grid, area_m2, &mut memo.plan);
+                model.plan_coherent(&c, &cone, grid, area_m2, seed, &mut memo.plan);
             }
             (memo.valid, memo.normal, memo.area, memo.evaluated, memo.mean) =
                 (position_free, t.normal, t.area_m2, evaluated, mean);
@@ -665,7 +694,7 @@ impl Band<'_> {
         if want_sparkles {
             let s = match (draw.flakes, cone) {
                 (Flakes::Coherent(_), Some(cone)) => {
-                    let (s, normal) = model.sample_planned(cell, cone, &memo.plan, seed, layer_key, pixel);
+                    let (s, normal) = model.sample_planned(cell, cone, &memo.plan, layer_key, pixel);
                     clt = normal;
                     s
                 }

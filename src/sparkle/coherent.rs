@@ -14,7 +14,7 @@ use std::f64::consts::PI;
 use glam::{DVec2, DVec3};
 
 use super::random::{
-    POISSON_INVERSION_BELOW, key_uniform, mix64, pixel_key, poisson_inversion, seeded_stream_key, stream_key,
+    POISSON_INVERSION_BELOW, key_uniform, layer_key_hashed, mix64, pixel_key, poisson_inversion, stream_key,
 };
 use super::{Cell, CellGeometry, CellRng, DepthModel, ExactDisc, Model, Sample, schlick};
 
@@ -93,14 +93,22 @@ impl Model {
         texel: u64,
     ) -> (Sample, bool) {
         let mut plan = CoherentPlan::default();
-        self.plan_coherent(cell, cone, grid, area_m2, &mut plan);
-        self.sample_planned(cell, cone, &plan, seed, super::random::layer_key(seed, layer), texel)
+        self.plan_coherent(cell, cone, grid, area_m2, seed, &mut plan);
+        self.sample_planned(cell, cone, &plan, super::random::layer_key(seed, layer), texel)
     }
 
-    /// The grid cells a cone touches and their flake counts' means: a function of the cell's
-    /// geometry and area only, so texels of one flat triangle share it. `plan` is overwritten
-    /// (its allocation reused).
-    pub fn plan_coherent(&self, cell: &Cell, cone: &Cone, grid: FlakeGrid, area_m2: f64, plan: &mut CoherentPlan) {
+    /// The grid cells a cone touches, their flake counts' means and their streams' keys under
+    /// `seed`: a function of the cell's geometry and area only, so texels of one flat triangle
+    /// share it. `plan` is overwritten (its allocation reused).
+    pub fn plan_coherent(
+        &self,
+        cell: &Cell,
+        cone: &Cone,
+        grid: FlakeGrid,
+        area_m2: f64,
+        seed: u64,
+        plan: &mut CoherentPlan,
+    ) {
         plan.cells.clear();
         plan.h = grid.cell;
         if self.central_limit(cell) {
@@ -127,9 +135,18 @@ impl Model {
         let (j0, j1) = (((centre.y - reach) / h).floor() as i64, ((centre.y + reach) / h).floor() as i64);
         // Flakes per unit projected area at density bound 1: A nu H / (2 pi).
         let density = area_m2 * self.nu_per_m3 * self.thickness_m / (2.0 * PI);
+        let seed_hash = mix64(seed);
         for i in i0..=i1 {
             for j in j0..=j1 {
                 let (x0, y0) = (i as f64 * h, j as f64 * h);
+                // A cell of the box that the disc of radius `reach` misses (a corner, mostly)
+                // holds no flake of the cone: none of its flakes would pass the cone's test, so
+                // leaving it out draws the same sparkles for less.
+                let (dx, dy) =
+                    ((x0 - centre.x).max(centre.x - x0 - h).max(0.0), (y0 - centre.y).max(centre.y - y0 - h).max(0.0));
+                if dx * dx + dy * dy > reach * reach {
+                    continue;
+                }
                 // The point of the grid cell nearest the pole bounds P over the cell.
                 let nearest = |a: f64| {
                     if a > 0.0 {
@@ -146,7 +163,9 @@ impl Model {
                     continue;
                 }
                 let tag = CELL_TAG | ((i as u64 & 0x7fff_ffff) << 32) | (j as u64 & 0xffff_ffff);
-                plan.cells.push(PlannedCell { tag, x0, y0, bound, mu: density * bound * h * h });
+                // Seed → grid cell key → pixel key, as seed → layer key → pixel key for a layer.
+                let cell_key = layer_key_hashed(seed_hash, tag);
+                plan.cells.push(PlannedCell { cell_key, x0, y0, bound, mu: density * bound * h * h });
             }
         }
     }
@@ -158,7 +177,6 @@ impl Model {
         cell: &Cell,
         cone: &Cone,
         plan: &CoherentPlan,
-        seed: u64,
         layer_key: u64,
         pixel: u64,
     ) -> (Sample, bool) {
@@ -167,11 +185,10 @@ impl Model {
         }
         let (h, flake_normal) = (plan.h, cone.flake_normal);
         let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
-        let seed_hash = mix64(seed);
         let mut l = [0.0; 3];
         let mut count = 0u64;
-        for &PlannedCell { tag, x0, y0, bound, mu } in &plan.cells {
-            let key = seeded_stream_key(seed_hash, tag, pixel);
+        for &PlannedCell { cell_key, x0, y0, bound, mu } in &plan.cells {
+            let key = pixel_key(cell_key, pixel);
             // The count comes from a uniform hashed from the key: an empty grid cell, the
             // usual case, costs no generator.
             let n = if mu < POISSON_INVERSION_BELOW {
@@ -253,7 +270,9 @@ pub struct CoherentPlan {
 
 #[derive(Debug, Clone, Copy)]
 struct PlannedCell {
-    tag: u64,
+    /// The grid cell's part of its streams' keys: `stream_key(seed, tag, pixel)` is
+    /// `pixel_key(cell_key, pixel)`.
+    cell_key: u64,
     x0: f64,
     y0: f64,
     /// Upper bound of `P` over the cell, and the mean count at that bound.

@@ -271,7 +271,12 @@ impl NormalTable {
         }
         let [a, b, c, d] = &cell.coef;
         let v: [f32; 8] = std::array::from_fn(|q| a[q] + b[q] * fx + fy * (c[q] + d[q] * fx));
-        Some(Interpolated { count_per_m2: v[0], bound_per_m2: cell.bound_per_m2, ln_reference: v[1], ratio: [v[2], v[3], v[4]] })
+        Some(Interpolated {
+            count_per_m2: v[0],
+            bound_per_m2: cell.bound_per_m2,
+            ln_reference: v[1],
+            ratio: [v[2], v[3], v[4]],
+        })
     }
 
     fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[GridCell]> {

@@ -26,7 +26,7 @@ pub fn stream_key(seed: u64, tag: u64, cell: u64) -> u64 {
 /// [`stream_key`] with the seed's hash `mix64(seed)` made once by a caller that draws many keys.
 #[inline]
 pub(crate) fn seeded_stream_key(seed_hash: u64, tag: u64, cell: u64) -> u64 {
-    pixel_key(tag_hash(seed_hash, tag), cell)
+    pixel_key(layer_key_hashed(seed_hash, tag), cell)
 }
 
 /// The keys of a bake's streams go seed → layer key → pixel key: the part of a stream key
@@ -34,7 +34,7 @@ pub(crate) fn seeded_stream_key(seed_hash: u64, tag: u64, cell: u64) -> u64 {
 /// once per layer, so that `stream_key(seed, layer, pixel) == pixel_key(layer_key(seed, layer), pixel)`.
 #[inline]
 pub fn layer_key(seed: u64, layer: u64) -> u64 {
-    tag_hash(mix64(seed), layer)
+    layer_key_hashed(mix64(seed), layer)
 }
 
 /// The key of texel `pixel`'s stream under a [`layer_key`].
@@ -43,8 +43,10 @@ pub fn pixel_key(layer_key: u64, pixel: u64) -> u64 {
     mix64(layer_key ^ pixel)
 }
 
+/// [`layer_key`] (or a coherent grid cell's key, with its tag) given the seed's hash
+/// `mix64(seed)`.
 #[inline]
-fn tag_hash(seed_hash: u64, tag: u64) -> u64 {
+pub(crate) fn layer_key_hashed(seed_hash: u64, tag: u64) -> u64 {
     mix64(seed_hash ^ tag)
 }
 
