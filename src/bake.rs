@@ -445,11 +445,13 @@ impl<'a> Band<'a> {
             let looked_up = !away[k] && !on_flat_run(cells, start + k, self.width);
             *g = looked_up.then(|| tb.coordinates(t.normal)).flatten();
         }
-        for (look, g) in looks.iter_mut().zip(&grid[..batch.len()]) {
+        for ((look, g), r) in looks.iter_mut().zip(&grid[..batch.len()]).zip(reference.iter_mut()) {
             *look = g.and_then(|g| tb.at(self.model, g));
+            *r = look.map_or(f32::NEG_INFINITY, |l| l.ln_reference);
         }
-        for (r, look) in reference.iter_mut().zip(looks.iter()) {
-            *r = exp(look.map_or(f32::NEG_INFINITY, |l| l.ln_reference));
+        // In place, a loop of independent exponentials that vectorises.
+        for r in reference.iter_mut() {
+            *r = exp(*r);
         }
     }
 

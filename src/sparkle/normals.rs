@@ -460,10 +460,10 @@ fn beta_rate(model: &Model, centre: DVec3, to_light: DVec3, to_view: DVec3, widt
 /// the smallest normal float, and far under the smallest half) it gives 0.
 #[inline]
 pub fn exp(x: f32) -> f32 {
-    if !(x > -87.0) {
-        return 0.0;
-    }
-    let x = x.min(88.0);
+    // Branch-free, so that a loop of them vectorises: computed on the clamped argument, then 0
+    // selected below e^-87 (and for NaN).
+    let below = !(x > -87.0);
+    let x = x.max(-87.0).min(88.0);
     // Round to nearest by the float's own rounding: no `round` call on baseline x86-64.
     const SHIFT: f32 = 12_582_912.0; // 1.5 * 2^23
     let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
@@ -474,7 +474,8 @@ pub fn exp(x: f32) -> f32 {
     let p = (5.000_000_1e-1 + 1.666_666_5e-1 * r)
         + r2 * ((4.166_579_6e-2 + 8.333_452e-3 * r) + r2 * (1.398_199_9e-3 + 1.987_569_1e-4 * r));
     let e = p * r2 + (r + 1.0);
-    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    let e = e * f32::from_bits(((n as i32 + 127) as u32) << 23);
+    if below { 0.0 } else { e }
 }
 
 #[cfg(test)]
