@@ -251,8 +251,11 @@ impl Model {
                 let cos_alpha = m.dot(cone.view).clamp(0.0, 1.0);
                 let rp = schlick(self.f0, cos_alpha);
                 let e = scale * s * cos_alpha;
+                let rate = attenuation.map(|t| t - atten_base);
+                let grey = rate[0] == rate[1] && rate[1] == rate[2];
+                let e0 = (-rate[0] * z).exp();
                 for c in 0..3 {
-                    l[c] += rp[c] * e * (-(attenuation[c] - atten_base) * z).exp();
+                    l[c] += rp[c] * e * if grey { e0 } else { (-rate[c] * z).exp() };
                 }
                 count += 1;
             }

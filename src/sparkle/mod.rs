@@ -467,8 +467,13 @@ impl Model {
         for _ in 0..n {
             let s = rng.positive_normal(self.area.0, self.area.1);
             let z = self.draw_depth(cell, rng.uniform());
+            let rate = cell.atten_rate;
+            let grey = rate[0] == rate[1] && rate[1] == rate[2];
+            // A grey binder attenuates every channel alike: one exponential serves all three.
+            let e0 = (-rate[0] * z).exp();
             for c in 0..3 {
-                l[c] += cell.sparkle_scale[c] * s * (-cell.atten_rate[c] * z).exp();
+                let e = if grey { e0 } else { (-rate[c] * z).exp() };
+                l[c] += cell.sparkle_scale[c] * s * e;
             }
         }
         Sample { luminance: l, count: n as f64 }
