@@ -242,6 +242,8 @@ struct Slots {
     dense: usize,
     /// The dense planes of the mean quantities, and which channel each holds.
     means: Vec<(usize, usize)>,
+    /// The three means in planes 0, 1, 2 (most bakes): written by three stores.
+    rgb_means: bool,
 }
 
 impl Slots {
@@ -262,7 +264,8 @@ impl Slots {
                 Slot::Sparse(_) => None,
             })
             .collect();
-        Slots { dense: quantities.iter().filter(|q| q.is_mean()).count(), of, means }
+        let rgb_means = means == [(0, 0), (1, 1), (2, 2)];
+        Slots { dense: quantities.iter().filter(|q| q.is_mean()).count(), of, means, rgb_means }
     }
 }
 
@@ -373,7 +376,6 @@ impl<'a> Band<'a> {
         let mut memo = Memo::default();
         let (mut grid, mut looks, mut reference) = ([None; BATCH], [None; BATCH], [0.0f32; BATCH]);
         let mut away = [false; BATCH];
-        let rgb_means = self.slots.means == [(0, 0), (1, 1), (2, 2)];
         for (start, batch) in (first..last).step_by(BATCH).zip(cells[first..last].chunks(BATCH)) {
             for (a, t) in away.iter_mut().zip(batch) {
                 *a = self.faces_away(t);
@@ -389,21 +391,13 @@ impl<'a> Band<'a> {
                 match self.value(t, look, &mut memo) {
                     Value::Dark { mean, expected } => {
                         out.stats.max_expected = out.stats.max_expected.max(expected);
-                        write_means(&mut slices, at, mean, rgb_means, half, &self.slots.means, &mut out.stats);
+                        write_means(&mut slices, at, mean, half, &self.slots, &mut out.stats);
                     }
                     // No sparkle: only the means, as for a dark texel (zeros are not listed).
-                    Value::Exact(v, expected, clt) if rgb_means && v[..4] == [0.0; 4] => {
+                    Value::Exact(v, expected, clt) if v[..4] == [0.0; 4] => {
                         out.stats.central_limit += u64::from(clt);
                         out.stats.max_expected = out.stats.max_expected.max(expected);
-                        write_means(
-                            &mut slices,
-                            at,
-                            [v[4], v[5], v[6]],
-                            rgb_means,
-                            half,
-                            &self.slots.means,
-                            &mut out.stats,
-                        );
+                        write_means(&mut slices, at, [v[4], v[5], v[6]], half, &self.slots, &mut out.stats);
                     }
                     Value::Exact(v, expected, clt) => {
                         out.stats.central_limit += u64::from(clt);
@@ -580,26 +574,25 @@ impl<'a> Band<'a> {
     }
 }
 
-/// Writes a texel's three means at `at` of the dense planes `slices` (plane `j` holds mean `c`
-/// for each `(j, c)` of `means`), counting those beyond the half-float range when `half`. Most
-/// texels are dark or draw nothing, and most bakes write all three means in order (`rgb`): for
-/// those, three stores and a branch-free count instead of the general loop.
+/// Writes a texel's means at `at` of the dense planes `slices` (the planes of `slots.means`),
+/// counting those beyond the half-float range when `half`. Most texels are dark or draw
+/// nothing, and most bakes write all three means in order: for those, three stores and a
+/// branch-free count instead of the general loop.
 #[inline(always)]
 fn write_means(
     slices: &mut [&mut [f32]],
     at: usize,
     mean: [f32; 3],
-    rgb: bool,
     half: bool,
-    means: &[(usize, usize)],
+    slots: &Slots,
     stats: &mut LayerStats,
 ) {
-    if let (true, [p0, p1, p2]) = (rgb, &mut *slices) {
+    if let (true, [p0, p1, p2]) = (slots.rgb_means, &mut *slices) {
         (p0[at], p1[at], p2[at]) = (mean[0], mean[1], mean[2]);
         let over = mean.map(|m| u64::from(m > HALF_MAX));
         stats.clamped += u64::from(half) * (over[0] + over[1] + over[2]);
     } else {
-        for &(j, c) in means {
+        for &(j, c) in &slots.means {
             stats.clamped += u64::from(half && mean[c] > HALF_MAX);
             slices[j][at] = mean[c];
         }

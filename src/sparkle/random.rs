@@ -20,13 +20,7 @@ pub fn mix64(mut z: u64) -> u64 {
 /// cell) and the cell index. Nested mixing keeps `(a, b)` and `(b, a)` apart.
 #[inline]
 pub fn stream_key(seed: u64, tag: u64, cell: u64) -> u64 {
-    seeded_stream_key(mix64(seed), tag, cell)
-}
-
-/// [`stream_key`] with the seed's hash `mix64(seed)` made once by a caller that draws many keys.
-#[inline]
-pub(crate) fn seeded_stream_key(seed_hash: u64, tag: u64, cell: u64) -> u64 {
-    pixel_key(layer_key_hashed(seed_hash, tag), cell)
+    pixel_key(layer_key(seed, tag), cell)
 }
 
 /// The keys of a bake's streams go seed → layer key → pixel key: the part of a stream key
@@ -250,8 +244,9 @@ mod tests {
     #[test]
     fn layer_and_pixel_keys_compose_to_the_stream_key() {
         for (seed, tag, cell) in [(1u64, 0u64, 0u64), (1, 3, 77), (9, 3, 77), (u64::MAX, 1 << 40, 12345)] {
-            assert_eq!(pixel_key(layer_key(seed, tag), cell), stream_key(seed, tag, cell));
-            assert_eq!(seeded_stream_key(mix64(seed), tag, cell), stream_key(seed, tag, cell));
+            // The nesting written out: every stream of every bake is pinned by it.
+            assert_eq!(stream_key(seed, tag, cell), mix64(mix64(mix64(seed) ^ tag) ^ cell));
+            assert_eq!(pixel_key(layer_key_hashed(mix64(seed), tag), cell), stream_key(seed, tag, cell));
         }
         assert_ne!(stream_key(1, 3, 77), stream_key(1, 77, 3));
     }
