@@ -11,6 +11,7 @@
 
 mod brdf;
 mod coherent;
+mod cubature;
 mod disc;
 mod normals;
 pub mod random;
@@ -239,7 +240,7 @@ pub struct Model {
     tau_flakes: [f64; 3],
     /// `-ln(depth_cutoff)`: the optical depth `T z` past which sparkles are not sampled.
     cutoff_depth_t: f64,
-    disc_rules: disc::DiscRules,
+    disc_rules: cubature::DiscRules,
     /// `max_c (k + c1 + DS (1 - t_p)) H`: the largest optical depth of the layer's thickness at
     /// normal incidence, for the finite-light bound.
     tau_max_h: f64,
@@ -274,7 +275,7 @@ impl Model {
             tau_fixed,
             tau_flakes,
             cutoff_depth_t: if settings.depth_cutoff > 0.0 { -settings.depth_cutoff.ln() } else { f64::INFINITY },
-            disc_rules: disc::DiscRules::new(),
+            disc_rules: cubature::DiscRules::new(),
             tau_max_h: (0..3).map(|c| tau_fixed[c] + tau_flakes[c]).fold(0.0, f64::max) * paint.thickness_m,
             inv_width2,
         })
