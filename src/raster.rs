@@ -149,29 +149,67 @@ impl Rasterizer {
         let pieces = pieces(ya, yb);
         let (mut owner, subsamples, per_piece) = self.owners(&pieces, ya, core_a..core_b);
         let overlapping = per_piece.iter().map(|b| b.1).sum();
+        let core_pixels = core_a * w..core_b * w;
+        // The gutter first, by pixel: a map in which every covered pixel names itself, dilated,
+        // gives each gutter pixel the pixel whose cell it repeats.
+        let mut source: Vec<u32> =
+            owner.iter().zip(0u32..).map(|(&o, pix)| if o == EMPTY { EMPTY } else { pix }).collect();
+        let gutter: Vec<(u32, u32)> = dilate(&mut source, w, yb - ya, self.gutter)
+            .into_iter()
+            .filter(|&(pix, _)| core_pixels.contains(&(pix as usize)))
+            .collect();
+        drop(source);
+        // Outside the band's rows only the cells that the gutter repeats are made, and their
+        // covered neighbours in the row, which decide whether a cell lies on a flat run (the
+        // bake's `on_flat_run`) as they do in the whole atlas.
+        let mut keep = vec![false; owner.len()];
+        for &(_, src) in &gutter {
+            let s = src as usize;
+            if core_pixels.contains(&s) {
+                continue;
+            }
+            for q in [s.wrapping_sub(1), s, s + 1] {
+                if q < owner.len() && q / w == s / w && owner[q] != EMPTY {
+                    keep[q] = true;
+                }
+            }
+        }
+        let counts: Vec<usize> = pieces
+            .iter()
+            .zip(&per_piece)
+            .map(|(r, &(in_core, _))| {
+                let outside = (r.start..r.end).filter(|y| !(core_a..core_b).contains(&(y - ya)));
+                in_core
+                    + outside
+                        .map(|y| keep[(y - ya) * w..(y - ya + 1) * w].iter().filter(|&&k| k).count())
+                        .sum::<usize>()
+            })
+            .collect();
         // Pass 2: the cells, written in place into their final slots (pieces in order give the
         // texels in pixel order); the owner map then holds texel indices for the gutter.
-        let mut texels = vec![Texel::default(); per_piece.iter().map(|b| b.0).sum()];
-        let offsets = per_piece.iter().scan(0u32, |o, &(count, _)| Some(std::mem::replace(o, *o + count as u32)));
-        let slots: Vec<(u32, &mut [Texel])> =
-            offsets.zip(split_lengths(&mut texels, per_piece.iter().map(|p| p.0))).collect();
+        let mut texels = vec![Texel::default(); counts.iter().sum()];
+        let offsets = counts.iter().scan(0u32, |o, &count| Some(std::mem::replace(o, *o + count as u32)));
+        let slots: Vec<(u32, &mut [Texel])> = offsets.zip(split_lengths(&mut texels, counts.iter().copied())).collect();
         split_rows(&mut owner, &pieces, w).into_par_iter().zip(pieces.par_iter()).zip(slots).for_each(
             |((owner, r), (offset, slots))| {
                 let mut slots = slots.iter_mut().zip(offset..);
                 let subsamples = &subsamples[(r.start - ya) * w..(r.end - ya) * w];
-                for (row, (owner, subsamples)) in owner.chunks_exact_mut(w).zip(subsamples.chunks_exact(w)).enumerate()
+                let keep = &keep[(r.start - ya) * w..(r.end - ya) * w];
+                for (row, ((owner, subsamples), keep)) in
+                    owner.chunks_exact_mut(w).zip(subsamples.chunks_exact(w)).zip(keep.chunks_exact(w)).enumerate()
                 {
                     let y = r.start + row;
+                    let in_core = (core_a..core_b).contains(&(y - ya));
                     let (mut current, mut line) = (EMPTY, RowLine::default());
                     for (x, ti) in owner.iter_mut().enumerate() {
-                        if *ti == EMPTY {
+                        if *ti == EMPTY || !(in_core || keep[x]) {
                             continue;
                         }
                         let t = &self.tris[*ti as usize];
                         if *ti != current {
                             (current, line) = (*ti, t.row_line(y));
                         }
-                        let (slot, index) = slots.next().expect("pass 1 counted this texel");
+                        let (slot, index) = slots.next().expect("this texel was counted");
                         *ti = index;
                         let dx = x as f32 + 0.5 - line.origin;
                         let normal = (line.normal + line.d_normal * dx).normalize_or_zero();
@@ -186,12 +224,9 @@ impl Rasterizer {
                 }
             },
         );
-        drop(subsamples);
-        let gutter: Vec<(u32, u32)> = dilate(&mut owner, w, yb - ya, self.gutter)
-            .into_iter()
-            .filter(|&(pix, _)| (core_a * w..core_b * w).contains(&(pix as usize)))
-            .map(|(pix, src)| ((ya * w) as u32 + pix, src))
-            .collect();
+        drop((subsamples, keep));
+        let gutter: Vec<(u32, u32)> =
+            gutter.into_iter().map(|(pix, src)| ((ya * w) as u32 + pix, owner[src as usize])).collect();
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
         let core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
         TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping }
@@ -199,7 +234,8 @@ impl Rasterizer {
 
     /// Texel centres of atlas rows `pieces` (consecutive, from row `ya`) and which triangle owns
     /// each, the first in triangle order; the covered subsamples of every texel; and per piece
-    /// the owned texels and the claims, in band-local rows `core`, that found the centre taken.
+    /// the owned texels and the claims that found the centre taken, both in band-local rows
+    /// `core`.
     #[allow(clippy::type_complexity)]
     fn owners(
         &self,
@@ -255,7 +291,11 @@ impl Rasterizer {
                         }
                     }
                 }
-                (owner.iter().filter(|&&o| o != EMPTY).count(), overlapping)
+                let owned = (r.start..r.end)
+                    .filter(|y| core.contains(&(y - ya)))
+                    .map(|y| owner[(y - r.start) * w..(y - r.start + 1) * w].iter().filter(|&&o| o != EMPTY).count())
+                    .sum::<usize>();
+                (owned, overlapping)
             })
             .collect();
         (owner, subsamples, per_piece)
@@ -657,6 +697,15 @@ mod tests {
             let (mut cells, mut gutter, mut overlapping) = (Vec::new(), Vec::new(), 0);
             for y0 in (0..100).step_by(height as usize) {
                 let band = r.band(y0..(y0 + height).min(100));
+                // Outside its rows a band makes only the cells its gutter repeats and their
+                // covered neighbours in the row.
+                let sources: Vec<u32> = band.gutter.iter().map(|&(_, s)| band.texels[s as usize].pixel).collect();
+                for (i, t) in band.texels.iter().enumerate() {
+                    if !band.core.contains(&i) {
+                        let near = |s: &u32| s / 100 == t.pixel / 100 && s.abs_diff(t.pixel) <= 1;
+                        assert!(sources.iter().any(near), "band height {height}: cell {} is not needed", t.pixel);
+                    }
+                }
                 cells.extend_from_slice(band.cells());
                 gutter.extend(band.gutter.iter().map(|&(pix, src)| (pix, band.texels[src as usize])));
                 overlapping += band.overlapping;
@@ -682,6 +731,52 @@ mod tests {
         half.triangles.push([0, 1, 2]);
         let whole = rasterize(&half, 100, 0);
         assert_eq!(Rasterizer::new(&half, 100, 0).claims(), (whole.texels.len(), whole.overlapping));
+    }
+
+    /// The corners' shortcuts (no subsample where one edge leaves every corner outside, all
+    /// sixteen where every corner is inside) count what testing all sixteen against all three
+    /// edges counts, on every texel near every triangle of a sphere's atlas and of slivers at
+    /// every angle.
+    #[test]
+    fn coverage_counts_as_every_subsample_against_every_edge() {
+        let all = |edges: &[Edge; 3], corner: Vec2| -> u8 {
+            let mut n = 0;
+            for j in 0..SUB {
+                for i in 0..SUB {
+                    let p = corner + (Vec2::new(i as f32, j as f32) + 0.5) / SUB as f32;
+                    n += u8::from(edges.iter().all(|e| e.inside(p)));
+                }
+            }
+            n
+        };
+        let s = crate::shapes::sphere(0.5, 90);
+        let mut uv_tris: Vec<[Vec2; 3]> = {
+            let uvs = s.uvs.as_ref().unwrap();
+            s.triangles.iter().map(|t| t.map(|i| uvs[i as usize] * 2048.0)).collect()
+        };
+        for k in 0..2000 {
+            let (angle, at) =
+                (k as f32 * 0.0137, Vec2::new(100.0 + (k % 50) as f32 * 7.3, 50.0 + (k / 50) as f32 * 9.1));
+            let (dir, across) =
+                (Vec2::from_angle(angle), Vec2::from_angle(angle).perp() * (0.05 + (k % 7) as f32 * 0.4));
+            uv_tris.push([at, at + dir * 6.0, at + dir * 3.0 + across]);
+        }
+        let (mut partial, mut cases) = (0usize, 0usize);
+        for p in uv_tris {
+            let p = if cross(p[1] - p[0], p[2] - p[0]) < 0.0 { [p[0], p[2], p[1]] } else { p };
+            let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
+            let (lo, hi) = (p[0].min(p[1]).min(p[2]).floor() - 1.0, p[0].max(p[1]).max(p[2]).ceil() + 1.0);
+            for y in lo.y as i32..hi.y as i32 {
+                for x in lo.x as i32..hi.x as i32 {
+                    let corner = Vec2::new(x as f32, y as f32);
+                    let want = all(&edges, corner);
+                    assert_eq!(coverage(&edges, corner), want, "triangle {p:?}, texel {x},{y}");
+                    partial += usize::from(want > 0 && want < 16);
+                    cases += 1;
+                }
+            }
+        }
+        assert!(partial > 100_000 && cases > 1_000_000, "{partial} partial texels of {cases}");
     }
 
     #[test]
