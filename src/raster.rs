@@ -191,8 +191,8 @@ impl Rasterizer {
         let offsets = counts.iter().scan(0u32, |o, &count| Some(std::mem::replace(o, *o + count as u32)));
         let slots: Vec<(u32, &mut [Texel])> = offsets.zip(split_lengths(&mut texels, counts.iter().copied())).collect();
         split_rows(&mut owner, &pieces, w).into_par_iter().zip(pieces.par_iter()).zip(slots).for_each(
-            |((owner, r), (offset, slots))| {
-                let mut slots = slots.iter_mut().zip(offset..);
+            |((owner, r), (offset, mut slots))| {
+                let mut index = offset;
                 let subsamples = &subsamples[(r.start - ya) * w..(r.end - ya) * w];
                 let keep = &keep[(r.start - ya) * w..(r.end - ya) * w];
                 for (row, ((owner, subsamples), keep)) in
@@ -200,28 +200,39 @@ impl Rasterizer {
                 {
                     let y = r.start + row;
                     let in_core = (core_a..core_b).contains(&(y - ya));
-                    let (mut current, mut line) = (EMPTY, RowLine::default());
-                    for (x, ti) in owner.iter_mut().enumerate() {
-                        if *ti == EMPTY || !(in_core || keep[x]) {
+                    let made = |x: usize, o: u32| o != EMPTY && (in_core || keep[x]);
+                    let mut x = 0;
+                    // Run by run of one triangle's cells: its row line once, then a loop over
+                    // the run with nothing to test.
+                    while x < w {
+                        let ti = owner[x];
+                        if !made(x, ti) {
+                            x += 1;
                             continue;
                         }
-                        let t = &self.tris[*ti as usize];
-                        if *ti != current {
-                            (current, line) = (*ti, t.row_line(y));
+                        let end = x + 1 + (x + 1..w).take_while(|&e| owner[e] == ti && made(e, ti)).count();
+                        let (t, line) = (&self.tris[ti as usize], self.tris[ti as usize].row_line(y));
+                        let (run, rest) = std::mem::take(&mut slots).split_at_mut(end - x);
+                        slots = rest;
+                        for ((slot, o), (xx, &sub)) in
+                            run.iter_mut().zip(&mut owner[x..end]).zip((x..).zip(&subsamples[x..end]))
+                        {
+                            *o = index;
+                            index += 1;
+                            let dx = xx as f32 + 0.5 - line.origin;
+                            let normal = (line.normal + line.d_normal * dx).normalize_or_zero();
+                            *slot = Texel {
+                                pixel: (y * w + xx) as u32,
+                                position: line.position + line.d_position * dx,
+                                normal: if normal == Vec3::ZERO { t.face_normal() } else { normal },
+                                area_m2: t.texel_area,
+                                coverage: (sub as f32 / (SUB * SUB) as f32).min(1.0),
+                            };
                         }
-                        let (slot, index) = slots.next().expect("this texel was counted");
-                        *ti = index;
-                        let dx = x as f32 + 0.5 - line.origin;
-                        let normal = (line.normal + line.d_normal * dx).normalize_or_zero();
-                        *slot = Texel {
-                            pixel: (y * w + x) as u32,
-                            position: line.position + line.d_position * dx,
-                            normal: if normal == Vec3::ZERO { t.face_normal() } else { normal },
-                            area_m2: t.texel_area,
-                            coverage: (subsamples[x] as f32 / (SUB * SUB) as f32).min(1.0),
-                        };
+                        x = end;
                     }
                 }
+                debug_assert!(slots.is_empty(), "every counted texel was made");
             },
         );
         drop((subsamples, keep));
@@ -265,6 +276,18 @@ impl Rasterizer {
                         let (i0, i1) = (i0.clamp(x0, x1), i1.clamp(x0, x1));
                         let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
                         let row = (y - r.start) * w;
+                        // Wholly inside: every subsample and the centre are covered. Loops
+                        // without branches, which vectorise.
+                        for s in &mut subsamples[row + i0..row + i1] {
+                            *s = s.saturating_add((SUB * SUB) as u8);
+                        }
+                        let span = &mut owner[row + i0..row + i1];
+                        if in_core {
+                            overlapping += span.iter().map(|&o| usize::from(o != EMPTY)).sum::<usize>();
+                        }
+                        for o in span {
+                            *o = if *o == EMPTY { ti } else { *o };
+                        }
                         let mut claim = |pix: usize, owner: &mut [u32]| {
                             if owner[pix] != EMPTY {
                                 overlapping += usize::from(in_core);
@@ -272,11 +295,6 @@ impl Rasterizer {
                                 owner[pix] = ti;
                             }
                         };
-                        // Wholly inside: every subsample and the centre are covered.
-                        for pix in row + i0..row + i1 {
-                            subsamples[pix] = subsamples[pix].saturating_add((SUB * SUB) as u8);
-                            claim(pix, owner);
-                        }
                         for x in (x0..i0).chain(i1..x1) {
                             let pix = row + x;
                             let corner = Vec2::new(x as f32, y as f32);
