@@ -214,21 +214,11 @@ impl Rasterizer {
                         let (t, line) = (&self.tris[ti as usize], self.tris[ti as usize].row_line(y));
                         let (run, rest) = std::mem::take(&mut slots).split_at_mut(end - x);
                         slots = rest;
-                        for ((slot, o), (xx, &sub)) in
-                            run.iter_mut().zip(&mut owner[x..end]).zip((x..).zip(&subsamples[x..end]))
-                        {
+                        for o in &mut owner[x..end] {
                             *o = index;
                             index += 1;
-                            let dx = xx as f32 + 0.5 - line.origin;
-                            let normal = (line.normal + line.d_normal * dx).normalize_or_zero();
-                            *slot = Texel {
-                                pixel: (y * w + xx) as u32,
-                                position: line.position + line.d_position * dx,
-                                normal: if normal == Vec3::ZERO { t.face_normal() } else { normal },
-                                area_m2: t.texel_area,
-                                coverage: (sub as f32 / (SUB * SUB) as f32).min(1.0),
-                            };
                         }
+                        line.cells(t, (y * w) as u32, x, run, &subsamples[x..end]);
                         x = end;
                     }
                 }
@@ -342,6 +332,45 @@ struct RowLine {
     /// Interpolated, not yet unit, shading normal at `origin`, and its change per pixel.
     normal: Vec3,
     d_normal: Vec3,
+}
+
+impl RowLine {
+    /// The cells of a run of the row's texels from column `x`, into `run`, with their subsample
+    /// counts: eight at a time, each step a loop over the eight that vectorises (the same
+    /// operations per texel as one at a time, so the same floats).
+    fn cells(&self, t: &SetupTriangle, row_pixel: u32, x: usize, run: &mut [Texel], subsamples: &[u8]) {
+        const LANES: usize = 8;
+        for (k, (run, subsamples)) in run.chunks_mut(LANES).zip(subsamples.chunks(LANES)).enumerate() {
+            let x0 = x + k * LANES;
+            let dx: [f32; LANES] = std::array::from_fn(|i| (x0 + i) as f32 + 0.5 - self.origin);
+            let axis = |v: f32, d: f32| -> [f32; LANES] { std::array::from_fn(|i| v + d * dx[i]) };
+            let (nx, ny, nz) = (
+                axis(self.normal.x, self.d_normal.x),
+                axis(self.normal.y, self.d_normal.y),
+                axis(self.normal.z, self.d_normal.z),
+            );
+            // `Vec3::normalize_or_zero`, lane by lane.
+            let rcp: [f32; LANES] =
+                std::array::from_fn(|i| 1.0 / (nx[i] * nx[i] + ny[i] * ny[i] + nz[i] * nz[i]).sqrt());
+            let unit = |i: usize| {
+                if rcp[i].is_finite() && rcp[i] > 0.0 {
+                    Vec3::new(nx[i] * rcp[i], ny[i] * rcp[i], nz[i] * rcp[i])
+                } else {
+                    Vec3::ZERO
+                }
+            };
+            for (i, (slot, &sub)) in run.iter_mut().zip(subsamples).enumerate() {
+                let normal = unit(i);
+                *slot = Texel {
+                    pixel: row_pixel + (x0 + i) as u32,
+                    position: self.position + self.d_position * dx[i],
+                    normal: if normal == Vec3::ZERO { t.face_normal() } else { normal },
+                    area_m2: t.texel_area,
+                    coverage: (sub as f32 / (SUB * SUB) as f32).min(1.0),
+                };
+            }
+        }
+    }
 }
 
 impl SetupTriangle {
