@@ -503,39 +503,38 @@ fn dilate(owner: &mut [u32], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> 
         let candidates: Vec<u32> = if ring_index == 0 {
             // The first ring borders every chart: scan the rows in parallel, in pixel order. An
             // empty pixel is next to the region when the owned pixels of its three rows, widened
-            // by a column each way, reach it: whole-row passes that vectorise.
-            let owner_ref = &*owner;
+            // by a column each way, reach it: whole-row passes over 64 pixels a word.
+            let words = w.div_ceil(64);
+            let owned: Vec<u64> = owner
+                .par_chunks(w)
+                .flat_map_iter(|row| {
+                    row.chunks(64).map(|c| c.iter().rev().fold(0u64, |b, &o| (b << 1) | u64::from(o != EMPTY)))
+                })
+                .collect();
+            let last = if w % 64 == 0 { u64::MAX } else { (1u64 << (w % 64)) - 1 };
             (0..h)
                 .into_par_iter()
                 .flat_map_iter(|y| {
-                    let mut near = vec![0u8; w];
-                    for r in [y.checked_sub(1), Some(y), (y + 1 < h).then_some(y + 1)].into_iter().flatten() {
-                        for (n, &o) in near.iter_mut().zip(&owner_ref[r * w..(r + 1) * w]) {
-                            *n |= u8::from(o != EMPTY);
-                        }
-                    }
-                    let mut wide = near.clone();
-                    for (d, &n) in wide[1..].iter_mut().zip(&near) {
-                        *d |= n;
-                    }
-                    for (d, &n) in wide.iter_mut().zip(&near[1..]) {
-                        *d |= n;
-                    }
-                    let row = &owner_ref[y * w..(y + 1) * w];
-                    for (d, &o) in wide.iter_mut().zip(row) {
-                        *d &= u8::from(o == EMPTY);
-                    }
-                    // Mostly zeros: skip them eight at a time.
+                    let row = |r: usize| &owned[r * words..(r + 1) * words];
+                    let near: Vec<u64> = (0..words)
+                        .map(|k| {
+                            [y.checked_sub(1), Some(y), (y + 1 < h).then_some(y + 1)]
+                                .into_iter()
+                                .flatten()
+                                .fold(0, |b, r| b | row(r)[k])
+                        })
+                        .collect();
                     let mut hits = Vec::new();
-                    for (k, chunk) in wide.chunks(8).enumerate() {
-                        if chunk.iter().any(|&c| c != 0) {
-                            hits.extend(
-                                chunk
-                                    .iter()
-                                    .enumerate()
-                                    .filter(|(_, c)| **c != 0)
-                                    .map(|(i, _)| (y * w + k * 8 + i) as u32),
-                            );
+                    for k in 0..words {
+                        let from_left = (near[k] << 1) | if k > 0 { near[k - 1] >> 63 } else { 0 };
+                        let from_right = (near[k] >> 1) | if k + 1 < words { near[k + 1] << 63 } else { 0 };
+                        let mut bits = (near[k] | from_left | from_right) & !row(y)[k];
+                        if k + 1 == words {
+                            bits &= last;
+                        }
+                        while bits != 0 {
+                            hits.push((y * w + k * 64 + bits.trailing_zeros() as usize) as u32);
+                            bits &= bits - 1;
                         }
                     }
                     hits.into_iter()
