@@ -217,9 +217,9 @@ fn meshes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The rasteriser alone, band by band as the pass runs it (bands of 32 rows in parallel, each
-/// with its gutter), on the 16k-triangle sphere and the unwrapped panel at 2048²: covered
-/// texels per second of wall time.
+/// The rasteriser alone, band by band as the pass runs it (windows of eight bands of 32 rows a
+/// thread: the window's first pass, then its bands in parallel, each with its gutter), on the
+/// 16k-triangle sphere and the unwrapped panel at 2048²: covered texels per second of wall time.
 fn raster() {
     use rayon::prelude::*;
     let res = 2048;
@@ -239,7 +239,14 @@ fn raster() {
         let (mut best, mut texels) = (f64::INFINITY, 0);
         for _ in 0..7 {
             let t0 = std::time::Instant::now();
-            texels = bands.par_iter().map(|b| r.band(b.clone()).cells().len()).sum::<usize>();
+            texels = bands
+                .chunks(8 * rayon::current_num_threads())
+                .map(|group| {
+                    let reach = r.band_reach(group[0].clone()).start..r.band_reach(group[group.len() - 1].clone()).end;
+                    let owners = r.owners(reach.start as usize..reach.end as usize);
+                    group.par_iter().map(|b| r.band_of(&owners, b.clone()).cells().len()).sum::<usize>()
+                })
+                .sum();
             best = best.min(t0.elapsed().as_secs_f64());
         }
         println!(

@@ -53,6 +53,17 @@ impl TexelSet {
     }
 }
 
+/// The rasteriser's first pass over consecutive atlas rows: which triangle owns each texel
+/// centre (the first in triangle order), the covered subsamples of every texel, and per row
+/// the claims that found the centre taken (overlapping UVs). A row's values depend on that row
+/// alone, so any rows that hold a band give it the same cells.
+pub struct Owners {
+    rows: std::ops::Range<usize>,
+    owner: Vec<u32>,
+    subsamples: Vec<u8>,
+    taken: Vec<u32>,
+}
+
 const EMPTY: u32 = u32::MAX;
 const SUB: usize = 4;
 /// Atlas rows per bin of triangles, and per parallel piece of a band.
@@ -139,16 +150,33 @@ impl Rasterizer {
         Rasterizer { tris, bins, resolution, gutter }
     }
 
+    /// The atlas rows whose first pass a band of rows `rows` needs: its own, and the `gutter`
+    /// rows on each side that its gutter reaches.
+    pub fn band_reach(&self, rows: std::ops::Range<u32>) -> std::ops::Range<u32> {
+        rows.start.saturating_sub(self.gutter)..(rows.end + self.gutter).min(self.resolution)
+    }
+
     /// The cells and gutter of atlas rows `rows`. The gutter reaches `gutter` rows past a band,
     /// so those rows are rasterised too and the cells there that the gutter repeats are kept.
     pub fn band(&self, rows: std::ops::Range<u32>) -> TexelSet {
-        let (w, h) = (self.resolution as usize, self.resolution as usize);
-        let g = self.gutter as usize;
-        let (ya, yb) = ((rows.start as usize).saturating_sub(g), (rows.end as usize + g).min(h));
+        let reach = self.band_reach(rows.clone());
+        self.band_of(&self.owners(reach.start as usize..reach.end as usize), rows)
+    }
+
+    /// [`Rasterizer::band`] from the first pass `owners` of rows that hold the band's
+    /// [`Rasterizer::band_reach`]: bands side by side can share one first pass, which then
+    /// runs once for the rows that their gutters reach into.
+    pub fn band_of(&self, owners: &Owners, rows: std::ops::Range<u32>) -> TexelSet {
+        let w = self.resolution as usize;
+        let reach = self.band_reach(rows.clone());
+        let (ya, yb) = (reach.start as usize, reach.end as usize);
+        assert!(owners.rows.start <= ya && yb <= owners.rows.end, "the first pass holds the band's reach");
         let (core_a, core_b) = (rows.start as usize - ya, rows.end as usize - ya); // band-local rows
         let pieces = pieces(ya, yb);
-        let (mut owner, subsamples, per_piece) = self.owners(&pieces, ya, core_a..core_b);
-        let overlapping = per_piece.iter().map(|b| b.1).sum();
+        let at = (ya - owners.rows.start) * w..(yb - owners.rows.start) * w;
+        let (mut owner, subsamples) = (owners.owner[at.clone()].to_vec(), &owners.subsamples[at]);
+        let taken = &owners.taken[ya - owners.rows.start..yb - owners.rows.start];
+        let overlapping = taken[core_a..core_b].iter().map(|&n| n as usize).sum();
         let core_pixels = core_a * w..core_b * w;
         // The gutter first, by pixel: a map in which every covered pixel names itself, dilated,
         // gives each gutter pixel the pixel whose cell it repeats.
@@ -176,13 +204,16 @@ impl Rasterizer {
         }
         let counts: Vec<usize> = pieces
             .iter()
-            .zip(&per_piece)
-            .map(|(r, &(in_core, _))| {
-                let outside = (r.start..r.end).filter(|y| !(core_a..core_b).contains(&(y - ya)));
-                in_core
-                    + outside
-                        .map(|y| keep[(y - ya) * w..(y - ya + 1) * w].iter().filter(|&&k| k).count())
-                        .sum::<usize>()
+            .map(|r| {
+                let made = |y: usize| {
+                    let row = (y - ya) * w..(y - ya + 1) * w;
+                    if (core_a..core_b).contains(&(y - ya)) {
+                        owner[row].iter().filter(|&&o| o != EMPTY).count()
+                    } else {
+                        keep[row].iter().filter(|&&k| k).count()
+                    }
+                };
+                (r.start..r.end).map(made).sum::<usize>()
             })
             .collect();
         // Pass 2: the cells, written in place into their final slots (pieces in order give the
@@ -225,7 +256,7 @@ impl Rasterizer {
                 debug_assert!(slots.is_empty(), "every counted texel was made");
             },
         );
-        drop((subsamples, keep));
+        drop(keep);
         let gutter: Vec<(u32, u32)> =
             gutter.into_iter().map(|(pix, src)| ((ya * w) as u32 + pix, owner[src as usize])).collect();
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
@@ -233,33 +264,25 @@ impl Rasterizer {
         TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping }
     }
 
-    /// Texel centres of atlas rows `pieces` (consecutive, from row `ya`) and which triangle owns
-    /// each, the first in triangle order; the covered subsamples of every texel; and per piece
-    /// the owned texels and the claims that found the centre taken, both in band-local rows
-    /// `core`.
-    #[allow(clippy::type_complexity)]
-    fn owners(
-        &self,
-        pieces: &[std::ops::Range<usize>],
-        ya: usize,
-        core: std::ops::Range<usize>,
-    ) -> (Vec<u32>, Vec<u8>, Vec<(usize, usize)>) {
+    /// The first pass over atlas rows `rows` ([`Owners`]), pieces of rows in parallel.
+    pub fn owners(&self, rows: std::ops::Range<usize>) -> Owners {
         // Pass 1, pieces in parallel: which triangle owns each texel centre, and the covered
         // subsamples of every texel.
-        let (w, rows) = (self.resolution as usize, pieces.last().map_or(ya, |r| r.end) - ya);
-        let mut owner = vec![EMPTY; rows * w];
-        let mut subsamples = vec![0u8; rows * w];
-        let sub_pieces = split_rows(&mut subsamples, pieces, w);
-        let per_piece: Vec<(usize, usize)> = split_rows(&mut owner, pieces, w)
+        let (w, n) = (self.resolution as usize, rows.len());
+        let pieces = pieces(rows.start, rows.end);
+        let mut owner = vec![EMPTY; n * w];
+        let mut subsamples = vec![0u8; n * w];
+        let sub_pieces = split_rows(&mut subsamples, &pieces, w);
+        let taken: Vec<Vec<u32>> = split_rows(&mut owner, &pieces, w)
             .into_par_iter()
             .zip(sub_pieces)
             .zip(pieces.par_iter())
             .map(|((owner, subsamples), r)| {
-                let mut overlapping = 0;
+                let mut taken = vec![0u32; r.len()];
                 for &ti in &self.bins[r.start / BIN] {
                     let t = &self.tris[ti as usize];
                     for y in (t.lo.y as usize).max(r.start)..(t.hi.y as usize).min(r.end) {
-                        let in_core = core.contains(&(y - ya));
+                        let overlapping = &mut taken[y - r.start];
                         let Some((x0, x1)) = t.span(y as f32) else { continue };
                         let (x0, x1) = (x0.max(t.lo.x as usize), x1.min(t.hi.x as usize).max(x0));
                         let (i0, i1) = t.inner(y as f32);
@@ -272,15 +295,13 @@ impl Rasterizer {
                             *s = s.saturating_add((SUB * SUB) as u8);
                         }
                         let span = &mut owner[row + i0..row + i1];
-                        if in_core {
-                            overlapping += span.iter().map(|&o| usize::from(o != EMPTY)).sum::<usize>();
-                        }
+                        *overlapping += span.iter().map(|&o| u32::from(o != EMPTY)).sum::<u32>();
                         for o in span {
                             *o = if *o == EMPTY { ti } else { *o };
                         }
                         let mut claim = |pix: usize, owner: &mut [u32]| {
                             if owner[pix] != EMPTY {
-                                overlapping += usize::from(in_core);
+                                *overlapping += 1;
                             } else {
                                 owner[pix] = ti;
                             }
@@ -299,22 +320,17 @@ impl Rasterizer {
                         }
                     }
                 }
-                let owned = (r.start..r.end)
-                    .filter(|y| core.contains(&(y - ya)))
-                    .map(|y| owner[(y - r.start) * w..(y - r.start + 1) * w].iter().filter(|&&o| o != EMPTY).count())
-                    .sum::<usize>();
-                (owned, overlapping)
+                taken
             })
             .collect();
-        (owner, subsamples, per_piece)
+        Owners { rows, owner, subsamples, taken: taken.concat() }
     }
 
     /// How many texel centres of the whole atlas are covered, and how many of them more than one
     /// triangle claims (overlapping UVs): the counts of `band(0..resolution)` without its cells.
     pub fn claims(&self) -> (usize, usize) {
-        let h = self.resolution as usize;
-        let per_piece = self.owners(&pieces(0, h), 0, 0..h).2;
-        per_piece.iter().fold((0, 0), |(n, o), &(pn, po)| (n + pn, o + po))
+        let all = self.owners(0..self.resolution as usize);
+        (all.owner.iter().filter(|&&o| o != EMPTY).count(), all.taken.iter().map(|&n| n as usize).sum())
     }
 }
 
@@ -739,10 +755,18 @@ mod tests {
         let whole = rasterize(&m, 100, 4);
         assert!(whole.gutter.len() > 100 && whole.texels.len() > 3000);
         let r = Rasterizer::new(&m, 100, 4);
+        // One first pass shared by bands (as the bake's windows share one) or a band's own.
+        let shared = r.owners(0..100);
         for height in [1u32, 7, 32, 45] {
             let (mut cells, mut gutter, mut overlapping) = (Vec::new(), Vec::new(), 0);
             for y0 in (0..100).step_by(height as usize) {
                 let band = r.band(y0..(y0 + height).min(100));
+                let cut = r.band_of(&shared, y0..(y0 + height).min(100));
+                assert!(
+                    (&cut.texels, &cut.gutter, &cut.core, cut.overlapping)
+                        == (&band.texels, &band.gutter, &band.core, band.overlapping),
+                    "band height {height} at {y0}: the shared first pass gives other cells"
+                );
                 // Outside its rows a band makes only the cells its gutter repeats and their
                 // covered neighbours in the row.
                 let sources: Vec<u32> = band.gutter.iter().map(|&(_, s)| band.texels[s as usize].pixel).collect();

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::bake::{self, Quantity};
 use crate::output::{EncodeError, EncodedRows, WriteError};
-use crate::raster::TexelSet;
+use crate::raster::{Owners, TexelSet};
 use crate::samples::Samples;
 use crate::scene::BakeJob;
 
@@ -23,6 +23,9 @@ use crate::output::UvReport;
 /// Atlas rows per band of the pass: a multiple of the EXR block height, small enough that a
 /// band's texels and planes stay in cache.
 pub(super) const PASS_ROWS: u32 = 32;
+
+/// Bands per thread in a window of the pass (see the window loop in [`pass`]).
+pub(super) const WINDOW_BANDS_PER_THREAD: usize = 8;
 
 /// The bands of the pass: rows cut every [`PASS_ROWS`] and at the ends of a shard's rows.
 pub(super) fn pass_bands(resolution: u32, shard_rows: Option<&Range<u32>>) -> Vec<Range<u32>> {
@@ -104,11 +107,15 @@ pub(super) fn pass(
         Content::Channels { coverage, .. } => coverage,
         Content::Grid { .. } => true,
     });
-    let task = |rows: &Range<u32>, scratch: &mut bake::Scratch, files: &[OutFile]| -> Result<BandOut, BakeError> {
+    let active = |rows: &Range<u32>| shard_rows.is_none_or(|r| r.start <= rows.start && rows.end <= r.end);
+    let task = |rows: &Range<u32>,
+                scratch: &mut bake::Scratch,
+                files: &[OutFile],
+                owners: Option<&Owners>|
+     -> Result<BandOut, BakeError> {
         let t0 = Instant::now();
-        let active = shard_rows.is_none_or(|r| r.start <= rows.start && rows.end <= r.end);
-        let set = if active {
-            prepared.raster.band(rows.clone())
+        let set = if let (true, Some(owners)) = (active(rows), owners) {
+            prepared.raster.band_of(owners, rows.clone())
         } else {
             TexelSet { width: job.resolution, height: job.resolution, rows: rows.clone(), ..TexelSet::default() }
         };
@@ -162,10 +169,23 @@ pub(super) fn pass(
     // band; eight bands a thread keep that wait small (4096² panel: 2 a thread took 4 % longer
     // than 8 or 32), and memory grows little with the window, since a thread works on a band
     // at a time but for what it steals while it waits (peak 78, 83 and 90 MB for 2, 8 and 32).
-    let window = 8 * rayon::current_num_threads();
+    let window = WINDOW_BANDS_PER_THREAD * rayon::current_num_threads();
     for group in bands.chunks(window) {
-        let outs: Vec<Result<BandOut, BakeError>> =
-            group.par_iter().map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files)).collect();
+        // One first pass of the raster (which triangle owns each texel centre) for the window's
+        // bands and the rows their gutters reach into: each band's own would rasterise the
+        // gutter rows of its neighbours again. It runs on every thread, so its CPU time is its
+        // wall time on each.
+        let t = Instant::now();
+        let reach = group.iter().filter(|r| active(r)).map(|r| prepared.raster.band_reach(r.clone()));
+        let owners = reach
+            .reduce(|a, b| a.start.min(b.start)..a.end.max(b.end))
+            .map(|r| prepared.raster.owners(r.start as usize..r.end as usize));
+        cpu[0] += t.elapsed().as_secs_f64() * rayon::current_num_threads() as f64;
+        let outs: Vec<Result<BandOut, BakeError>> = group
+            .par_iter()
+            .map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files, owners.as_ref()))
+            .collect();
+        drop(owners);
         for out in outs {
             let out = out?;
             for (f, rows) in out.encoded {
