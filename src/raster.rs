@@ -527,7 +527,7 @@ fn dilate(owner: &mut [u32], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> 
                     row.chunks(64).map(|c| c.iter().rev().fold(0u64, |b, &o| (b << 1) | u64::from(o != EMPTY)))
                 })
                 .collect();
-            let last = if w % 64 == 0 { u64::MAX } else { (1u64 << (w % 64)) - 1 };
+            let last = if w.is_multiple_of(64) { u64::MAX } else { (1u64 << (w % 64)) - 1 };
             (0..h)
                 .into_par_iter()
                 .flat_map_iter(|y| {
