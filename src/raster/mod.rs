@@ -7,6 +7,12 @@ use rayon::prelude::*;
 
 use crate::unwrap::UvMesh;
 
+use edge::{Edge, coverage, cross};
+use gutter::dilate;
+
+mod edge;
+mod gutter;
+
 /// One cell: a texel covered by the mesh.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Texel {
@@ -64,7 +70,9 @@ pub struct Owners {
     taken: Vec<u32>,
 }
 
+/// No triangle owns the pixel.
 const EMPTY: u32 = u32::MAX;
+/// Subsamples per texel side.
 const SUB: usize = 4;
 /// Atlas rows per bin of triangles, and per parallel piece of a band.
 const BIN: usize = 32;
@@ -502,153 +510,6 @@ fn split_lengths<T>(v: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&m
         .collect()
 }
 
-const NEIGHBOURS: [(i32, i32); 8] = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1)];
-
-/// Grows the owned region by `rings` 8-connected rings; returns the new pixels and their owners.
-/// Each ring fills the empty pixels next to the region as it stood before the ring, each from
-/// its first owned neighbour in a fixed order: nearest-first and independent of visiting order.
-/// Only the neighbours of the previous ring are examined.
-fn dilate(owner: &mut [u32], w: usize, h: usize, rings: u32) -> Vec<(u32, u32)> {
-    let mut frontier: Vec<u32> = Vec::new();
-    let mut gutter = Vec::new();
-    let at = |pix: u32, (dx, dy): (i32, i32)| -> Option<usize> {
-        let (x, y) = ((pix as usize % w) as i32 + dx, (pix as usize / w) as i32 + dy);
-        (x >= 0 && y >= 0 && x < w as i32 && y < h as i32).then(|| y as usize * w + x as usize)
-    };
-    for ring_index in 0..rings {
-        let candidates: Vec<u32> = if ring_index == 0 {
-            // The first ring borders every chart: scan the rows in parallel, in pixel order. An
-            // empty pixel is next to the region when the owned pixels of its three rows, widened
-            // by a column each way, reach it: whole-row passes over 64 pixels a word.
-            let words = w.div_ceil(64);
-            let owned: Vec<u64> = owner
-                .par_chunks(w)
-                .flat_map_iter(|row| {
-                    row.chunks(64).map(|c| c.iter().rev().fold(0u64, |b, &o| (b << 1) | u64::from(o != EMPTY)))
-                })
-                .collect();
-            let last = if w.is_multiple_of(64) { u64::MAX } else { (1u64 << (w % 64)) - 1 };
-            (0..h)
-                .into_par_iter()
-                .flat_map_iter(|y| {
-                    let row = |r: usize| &owned[r * words..(r + 1) * words];
-                    let near: Vec<u64> = (0..words)
-                        .map(|k| {
-                            [y.checked_sub(1), Some(y), (y + 1 < h).then_some(y + 1)]
-                                .into_iter()
-                                .flatten()
-                                .fold(0, |b, r| b | row(r)[k])
-                        })
-                        .collect();
-                    let mut hits = Vec::new();
-                    for k in 0..words {
-                        let from_left = (near[k] << 1) | if k > 0 { near[k - 1] >> 63 } else { 0 };
-                        let from_right = (near[k] >> 1) | if k + 1 < words { near[k + 1] << 63 } else { 0 };
-                        let mut bits = (near[k] | from_left | from_right) & !row(y)[k];
-                        if k + 1 == words {
-                            bits &= last;
-                        }
-                        while bits != 0 {
-                            hits.push((y * w + k * 64 + bits.trailing_zeros() as usize) as u32);
-                            bits &= bits - 1;
-                        }
-                    }
-                    hits.into_iter()
-                })
-                .collect()
-        } else {
-            let mut c: Vec<u32> = frontier
-                .iter()
-                .flat_map(|&p| NEIGHBOURS.iter().filter_map(move |&d| at(p, d)))
-                .filter(|&q| owner[q] == EMPTY)
-                .map(|q| q as u32)
-                .collect();
-            c.sort_unstable();
-            c.dedup();
-            c
-        };
-        let ring: Vec<(u32, u32)> = candidates
-            .par_iter()
-            .map(|&pix| {
-                let o = NEIGHBOURS.iter().find_map(|&d| at(pix, d).map(|q| owner[q]).filter(|&o| o != EMPTY));
-                (pix, o.expect("a candidate has an owned neighbour"))
-            })
-            .collect();
-        if ring.is_empty() {
-            break;
-        }
-        for &(pix, o) in &ring {
-            owner[pix as usize] = o;
-        }
-        frontier = candidates;
-        gutter.extend(ring);
-    }
-    gutter.sort_unstable();
-    gutter
-}
-
-fn cross(a: Vec2, b: Vec2) -> f32 {
-    a.x * b.y - a.y * b.x
-}
-
-/// An edge function `e(p) = cross(b - a, p - a)`, positive inside a counter-clockwise triangle.
-/// It is evaluated from the edge's lesser endpoint and negated when that is `b`, so the two
-/// triangles of a shared edge get exactly opposite values, rounding included: a texel centre
-/// next to the edge goes to one of them, never to both or neither.
-struct Edge {
-    a: Vec2,
-    d: Vec2,
-    /// Top-left rule: points exactly on a top or left edge are inside, on the others outside,
-    /// so a texel centre on a shared edge belongs to exactly one triangle.
-    inclusive: bool,
-    /// `a` and `d` from the lesser endpoint, and whether that is `b` (then `eval` negates).
-    from_lesser: (Vec2, Vec2),
-    reversed: bool,
-}
-
-impl Edge {
-    fn new(a: Vec2, b: Vec2) -> Self {
-        let d = b - a;
-        // In a y-down raster with counter-clockwise (positive area) order, left edges go down
-        // (d.y > 0 in this orientation is "left") and top edges are horizontal going left.
-        let inclusive = d.y < 0.0 || (d.y == 0.0 && d.x > 0.0);
-        let reversed = (b.x, b.y) < (a.x, a.y);
-        let from_lesser = if reversed { (b, a - b) } else { (a, d) };
-        Edge { a, d, inclusive, from_lesser, reversed }
-    }
-    #[inline]
-    fn eval(&self, p: Vec2) -> f32 {
-        let e = cross(self.from_lesser.1, p - self.from_lesser.0);
-        if self.reversed { -e } else { e }
-    }
-    #[inline]
-    fn inside(&self, p: Vec2) -> bool {
-        let e = self.eval(p);
-        e > 0.0 || (e == 0.0 && self.inclusive)
-    }
-}
-
-/// Covered subsamples (of 16) of the texel with top-left corner `corner`.
-fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
-    // An edge function is linear: its extremes over the texel are at the corners, and every
-    // subsample lies strictly inside the texel, so the corners decide most texels exactly.
-    let corners = [Vec2::ZERO, Vec2::X, Vec2::Y, Vec2::ONE].map(|o| corner + o);
-    if edges.iter().any(|e| corners.iter().all(|&c| e.eval(c) < 0.0)) {
-        return 0;
-    }
-    if corners.iter().all(|&c| edges.iter().all(|e| e.eval(c) >= 0.0)) {
-        return (SUB * SUB) as u8;
-    }
-    let mut n = 0;
-    for j in 0..SUB {
-        for i in 0..SUB {
-            let p = corner + (Vec2::new(i as f32, j as f32) + 0.5) / SUB as f32;
-            n += u8::from(edges.iter().all(|e| e.inside(p)));
-        }
-    }
-    n
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -801,52 +662,6 @@ mod tests {
         half.triangles.push([0, 1, 2]);
         let whole = rasterize(&half, 100, 0);
         assert_eq!(Rasterizer::new(&half, 100, 0).claims(), (whole.texels.len(), whole.overlapping));
-    }
-
-    /// The corners' shortcuts (no subsample where one edge leaves every corner outside, all
-    /// sixteen where every corner is inside) count what testing all sixteen against all three
-    /// edges counts, on every texel near every triangle of a sphere's atlas and of slivers at
-    /// every angle.
-    #[test]
-    fn coverage_counts_as_every_subsample_against_every_edge() {
-        let all = |edges: &[Edge; 3], corner: Vec2| -> u8 {
-            let mut n = 0;
-            for j in 0..SUB {
-                for i in 0..SUB {
-                    let p = corner + (Vec2::new(i as f32, j as f32) + 0.5) / SUB as f32;
-                    n += u8::from(edges.iter().all(|e| e.inside(p)));
-                }
-            }
-            n
-        };
-        let s = crate::shapes::sphere(0.5, 90);
-        let mut uv_tris: Vec<[Vec2; 3]> = {
-            let uvs = s.uvs.as_ref().unwrap();
-            s.triangles.iter().map(|t| t.map(|i| uvs[i as usize] * 2048.0)).collect()
-        };
-        for k in 0..2000 {
-            let (angle, at) =
-                (k as f32 * 0.0137, Vec2::new(100.0 + (k % 50) as f32 * 7.3, 50.0 + (k / 50) as f32 * 9.1));
-            let (dir, across) =
-                (Vec2::from_angle(angle), Vec2::from_angle(angle).perp() * (0.05 + (k % 7) as f32 * 0.4));
-            uv_tris.push([at, at + dir * 6.0, at + dir * 3.0 + across]);
-        }
-        let (mut partial, mut cases) = (0usize, 0usize);
-        for p in uv_tris {
-            let p = if cross(p[1] - p[0], p[2] - p[0]) < 0.0 { [p[0], p[2], p[1]] } else { p };
-            let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
-            let (lo, hi) = (p[0].min(p[1]).min(p[2]).floor() - 1.0, p[0].max(p[1]).max(p[2]).ceil() + 1.0);
-            for y in lo.y as i32..hi.y as i32 {
-                for x in lo.x as i32..hi.x as i32 {
-                    let corner = Vec2::new(x as f32, y as f32);
-                    let want = all(&edges, corner);
-                    assert_eq!(coverage(&edges, corner), want, "triangle {p:?}, texel {x},{y}");
-                    partial += usize::from(want > 0 && want < 16);
-                    cases += 1;
-                }
-            }
-        }
-        assert!(partial > 100_000 && cases > 1_000_000, "{partial} partial texels of {cases}");
     }
 
     #[test]

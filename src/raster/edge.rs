@@ -1,0 +1,118 @@
+//! Edge functions with the top-left rule, and the coverage of a texel by its 4 x 4 subsamples.
+
+use glam::Vec2;
+
+use super::SUB;
+
+pub(super) fn cross(a: Vec2, b: Vec2) -> f32 {
+    a.x * b.y - a.y * b.x
+}
+
+/// An edge function `e(p) = cross(b - a, p - a)`, positive inside a counter-clockwise triangle.
+/// It is evaluated from the edge's lesser endpoint and negated when that is `b`, so the two
+/// triangles of a shared edge get exactly opposite values, rounding included: a texel centre
+/// next to the edge goes to one of them, never to both or neither.
+pub(super) struct Edge {
+    pub(super) a: Vec2,
+    pub(super) d: Vec2,
+    /// Top-left rule: points exactly on a top or left edge are inside, on the others outside,
+    /// so a texel centre on a shared edge belongs to exactly one triangle.
+    pub(super) inclusive: bool,
+    /// `a` and `d` from the lesser endpoint, and whether that is `b` (then `eval` negates).
+    pub(super) from_lesser: (Vec2, Vec2),
+    pub(super) reversed: bool,
+}
+
+impl Edge {
+    pub(super) fn new(a: Vec2, b: Vec2) -> Self {
+        let d = b - a;
+        // In a y-down raster with counter-clockwise (positive area) order, left edges go down
+        // (d.y > 0 in this orientation is "left") and top edges are horizontal going left.
+        let inclusive = d.y < 0.0 || (d.y == 0.0 && d.x > 0.0);
+        let reversed = (b.x, b.y) < (a.x, a.y);
+        let from_lesser = if reversed { (b, a - b) } else { (a, d) };
+        Edge { a, d, inclusive, from_lesser, reversed }
+    }
+    #[inline]
+    pub(super) fn eval(&self, p: Vec2) -> f32 {
+        let e = cross(self.from_lesser.1, p - self.from_lesser.0);
+        if self.reversed { -e } else { e }
+    }
+    #[inline]
+    pub(super) fn inside(&self, p: Vec2) -> bool {
+        let e = self.eval(p);
+        e > 0.0 || (e == 0.0 && self.inclusive)
+    }
+}
+
+/// Covered subsamples (of 16) of the texel with top-left corner `corner`.
+pub(super) fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
+    // An edge function is linear: its extremes over the texel are at the corners, and every
+    // subsample lies strictly inside the texel, so the corners decide most texels exactly.
+    let corners = [Vec2::ZERO, Vec2::X, Vec2::Y, Vec2::ONE].map(|o| corner + o);
+    if edges.iter().any(|e| corners.iter().all(|&c| e.eval(c) < 0.0)) {
+        return 0;
+    }
+    if corners.iter().all(|&c| edges.iter().all(|e| e.eval(c) >= 0.0)) {
+        return (SUB * SUB) as u8;
+    }
+    let mut n = 0;
+    for j in 0..SUB {
+        for i in 0..SUB {
+            let p = corner + (Vec2::new(i as f32, j as f32) + 0.5) / SUB as f32;
+            n += u8::from(edges.iter().all(|e| e.inside(p)));
+        }
+    }
+    n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The corners' shortcuts (no subsample where one edge leaves every corner outside, all
+    /// sixteen where every corner is inside) count what testing all sixteen against all three
+    /// edges counts, on every texel near every triangle of a sphere's atlas and of slivers at
+    /// every angle.
+    #[test]
+    fn coverage_counts_as_every_subsample_against_every_edge() {
+        let all = |edges: &[Edge; 3], corner: Vec2| -> u8 {
+            let mut n = 0;
+            for j in 0..SUB {
+                for i in 0..SUB {
+                    let p = corner + (Vec2::new(i as f32, j as f32) + 0.5) / SUB as f32;
+                    n += u8::from(edges.iter().all(|e| e.inside(p)));
+                }
+            }
+            n
+        };
+        let s = crate::shapes::sphere(0.5, 90);
+        let mut uv_tris: Vec<[Vec2; 3]> = {
+            let uvs = s.uvs.as_ref().unwrap();
+            s.triangles.iter().map(|t| t.map(|i| uvs[i as usize] * 2048.0)).collect()
+        };
+        for k in 0..2000 {
+            let (angle, at) =
+                (k as f32 * 0.0137, Vec2::new(100.0 + (k % 50) as f32 * 7.3, 50.0 + (k / 50) as f32 * 9.1));
+            let (dir, across) =
+                (Vec2::from_angle(angle), Vec2::from_angle(angle).perp() * (0.05 + (k % 7) as f32 * 0.4));
+            uv_tris.push([at, at + dir * 6.0, at + dir * 3.0 + across]);
+        }
+        let (mut partial, mut cases) = (0usize, 0usize);
+        for p in uv_tris {
+            let p = if cross(p[1] - p[0], p[2] - p[0]) < 0.0 { [p[0], p[2], p[1]] } else { p };
+            let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
+            let (lo, hi) = (p[0].min(p[1]).min(p[2]).floor() - 1.0, p[0].max(p[1]).max(p[2]).ceil() + 1.0);
+            for y in lo.y as i32..hi.y as i32 {
+                for x in lo.x as i32..hi.x as i32 {
+                    let corner = Vec2::new(x as f32, y as f32);
+                    let want = all(&edges, corner);
+                    assert_eq!(coverage(&edges, corner), want, "triangle {p:?}, texel {x},{y}");
+                    partial += usize::from(want > 0 && want < 16);
+                    cases += 1;
+                }
+            }
+        }
+        assert!(partial > 100_000 && cases > 1_000_000, "{partial} partial texels of {cases}");
+    }
+}
