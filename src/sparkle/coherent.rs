@@ -16,7 +16,7 @@ use glam::{DVec2, DVec3};
 use super::random::{
     POISSON_INVERSION_BELOW, key_uniform, layer_key_hashed, mix64, pixel_key, poisson_inversion, stream_key,
 };
-use super::{Cell, CellGeometry, CellRng, DepthModel, ExactDisc, Model, Sample, schlick};
+use super::{Cell, CellGeometry, CellRng, DepthModel, ExactDisc, Model, Sample, per_channel, schlick};
 
 /// The grid over flake normals: square cells of side `cell` in the equal-area projection
 /// (about `cell` radians near the paint normal). Set once per bake from the array's typical
@@ -251,11 +251,9 @@ impl Model {
                 let cos_alpha = m.dot(cone.view).clamp(0.0, 1.0);
                 let rp = schlick(self.f0, cos_alpha);
                 let e = scale * s * cos_alpha;
-                let rate = attenuation.map(|t| t - atten_base);
-                let grey = rate[0] == rate[1] && rate[1] == rate[2];
-                let e0 = (-rate[0] * z).exp();
+                let decay = per_channel(attenuation.map(|t| t - atten_base), |rate| (-rate * z).exp());
                 for c in 0..3 {
-                    l[c] += rp[c] * e * if grey { e0 } else { (-rate[c] * z).exp() };
+                    l[c] += rp[c] * e * decay[c];
                 }
                 count += 1;
             }

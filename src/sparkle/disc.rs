@@ -17,7 +17,7 @@ use glam::DVec3;
 
 use super::cubature::{DiscRule, Rule};
 use super::tables::Feature;
-use super::{Model, Refracted, depth_integral, fresnel_terms, refract, schlick};
+use super::{Model, Refracted, depth_integral, fresnel_terms, per_channel, refract, schlick};
 
 /// Boundary points of the disc whose images bound the admissible set in coherent planning.
 const RIM: usize = 24;
@@ -374,12 +374,9 @@ impl Model {
         let rp = schlick(self.f0, ca);
         let t: [f64; 3] =
             std::array::from_fn(|c| (self.tau_fixed[c] + self.tau_flakes[c] * s_l) * il + view.attenuation[c]);
-        // A grey binder has one T for all channels: one exponential serves them (the same
-        // number, so the same sums).
-        let d0 = depth_integral(t[0], self.thickness_m);
-        let d = |c: usize| if t[c] == t[0] { d0 } else { depth_integral(t[c], self.thickness_m) };
+        let d = per_channel(t, |t| depth_integral(t, self.thickness_m));
         for c in 0..3 {
-            sums.mean[c] += m * rp[c] * d(c);
+            sums.mean[c] += m * rp[c] * d[c];
         }
     }
 

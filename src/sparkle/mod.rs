@@ -198,13 +198,8 @@ impl Cell {
     /// writes no mean channel does not pay for it.
     #[inline]
     pub fn mean(&self) -> [f64; 3] {
-        let t = self.attenuation;
-        if t[0] == t[1] && t[1] == t[2] {
-            let d = depth_integral(t[0], self.thickness_m);
-            self.mean_scale.map(|m| m * d)
-        } else {
-            std::array::from_fn(|c| self.mean_scale[c] * depth_integral(t[c], self.thickness_m))
-        }
+        let d = per_channel(self.attenuation, |t| depth_integral(t, self.thickness_m));
+        std::array::from_fn(|c| self.mean_scale[c] * d[c])
     }
 }
 
@@ -468,13 +463,9 @@ impl Model {
         for _ in 0..n {
             let s = rng.positive_normal(self.area.0, self.area.1);
             let z = self.draw_depth(cell, rng.uniform());
-            let rate = cell.atten_rate;
-            let grey = rate[0] == rate[1] && rate[1] == rate[2];
-            // A grey binder attenuates every channel alike: one exponential serves all three.
-            let e0 = (-rate[0] * z).exp();
+            let e = per_channel(cell.atten_rate, |rate| (-rate * z).exp());
             for c in 0..3 {
-                let e = if grey { e0 } else { (-rate[c] * z).exp() };
-                l[c] += cell.sparkle_scale[c] * s * e;
+                l[c] += cell.sparkle_scale[c] * s * e[c];
             }
         }
         Sample { luminance: l, count: n as f64 }
@@ -588,6 +579,13 @@ pub(crate) fn schlick(f0: [f64; 3], cos_alpha: f64) -> [f64; 3] {
     let m = 1.0 - cos_alpha;
     let m5 = (m * m) * (m * m) * m;
     f0.map(|f| f + (1.0 - f) * m5)
+}
+
+/// `f` of each channel's attenuation rate, evaluated once when the three are equal (a grey
+/// binder attenuates every channel alike): the same numbers for a third of the calls.
+#[inline(always)]
+pub(super) fn per_channel(rate: [f64; 3], f: impl Fn(f64) -> f64) -> [f64; 3] {
+    if rate[0] == rate[1] && rate[1] == rate[2] { [f(rate[0]); 3] } else { rate.map(f) }
 }
 
 /// `integral_0^h exp(-t z) dz = (1 - exp(-t h)) / t`, without cancellation at small `t h` and
