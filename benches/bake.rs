@@ -242,8 +242,7 @@ fn raster() {
             texels = bands
                 .chunks(8 * rayon::current_num_threads())
                 .map(|group| {
-                    let reach = r.band_reach(group[0].clone()).start..r.band_reach(group[group.len() - 1].clone()).end;
-                    let owners = r.owners(reach.start as usize..reach.end as usize);
+                    let owners = r.owners_for(group).expect("a window has bands");
                     group.par_iter().map(|b| r.band_of(&owners, b.clone()).cells().len()).sum::<usize>()
                 })
                 .sum();

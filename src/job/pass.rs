@@ -176,10 +176,7 @@ pub(super) fn pass(
         // gutter rows of its neighbours again. It runs on every thread, so its CPU time is its
         // wall time on each.
         let t = Instant::now();
-        let reach = group.iter().filter(|r| active(r)).map(|r| prepared.raster.band_reach(r.clone()));
-        let owners = reach
-            .reduce(|a, b| a.start.min(b.start)..a.end.max(b.end))
-            .map(|r| prepared.raster.owners(r.start as usize..r.end as usize));
+        let owners = prepared.raster.owners_for(group.iter().filter(|r| active(r)));
         cpu[0] += t.elapsed().as_secs_f64() * rayon::current_num_threads() as f64;
         let outs: Vec<Result<BandOut, BakeError>> = group
             .par_iter()

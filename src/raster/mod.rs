@@ -160,20 +160,29 @@ impl Rasterizer {
 
     /// The atlas rows whose first pass a band of rows `rows` needs: its own, and the `gutter`
     /// rows on each side that its gutter reaches.
-    pub fn band_reach(&self, rows: std::ops::Range<u32>) -> std::ops::Range<u32> {
+    fn band_reach(&self, rows: std::ops::Range<u32>) -> std::ops::Range<u32> {
         rows.start.saturating_sub(self.gutter)..(rows.end + self.gutter).min(self.resolution)
+    }
+
+    /// The first pass for the bands `bands`, over every row that their reaches span (`None`
+    /// for no band): bands side by side share it.
+    pub fn owners_for<'a>(&self, bands: impl IntoIterator<Item = &'a std::ops::Range<u32>>) -> Option<Owners> {
+        let reach = bands.into_iter().map(|r| self.band_reach(r.clone()));
+        let rows = reach.reduce(|a, b| a.start.min(b.start)..a.end.max(b.end))?;
+        Some(self.owners(rows.start as usize..rows.end as usize))
     }
 
     /// The cells and gutter of atlas rows `rows`. The gutter reaches `gutter` rows past a band,
     /// so those rows are rasterised too and the cells there that the gutter repeats are kept.
     pub fn band(&self, rows: std::ops::Range<u32>) -> TexelSet {
-        let reach = self.band_reach(rows.clone());
-        self.band_of(&self.owners(reach.start as usize..reach.end as usize), rows)
+        let owners = self.owners_for([&rows]).expect("one band");
+        self.band_of(&owners, rows)
     }
 
-    /// [`Rasterizer::band`] from the first pass `owners` of rows that hold the band's
-    /// [`Rasterizer::band_reach`]: bands side by side can share one first pass, which then
-    /// runs once for the rows that their gutters reach into.
+    /// [`Rasterizer::band`] from the first pass `owners` of rows that hold the band and the
+    /// `gutter` rows on each side that its gutter reaches ([`Rasterizer::owners_for`]): bands
+    /// side by side share one first pass, which then runs once for the rows that their gutters
+    /// reach into.
     pub fn band_of(&self, owners: &Owners, rows: std::ops::Range<u32>) -> TexelSet {
         let w = self.resolution as usize;
         let reach = self.band_reach(rows.clone());
@@ -250,7 +259,8 @@ impl Rasterizer {
                             continue;
                         }
                         let end = x + 1 + (x + 1..w).take_while(|&e| owner[e] == ti && made(e, ti)).count();
-                        let (t, line) = (&self.tris[ti as usize], self.tris[ti as usize].row_line(y));
+                        let t = &self.tris[ti as usize];
+                        let line = t.row_line(y);
                         let (run, rest) = std::mem::take(&mut slots).split_at_mut(end - x);
                         slots = rest;
                         for o in &mut owner[x..end] {
