@@ -76,6 +76,12 @@ const EMPTY: u32 = u32::MAX;
 const SUB: usize = 4;
 /// Atlas rows per bin of triangles, and per parallel piece of a band.
 const BIN: usize = 32;
+/// How far past a triangle's exact extent in a row [`SetupTriangle::span`] reaches, and how far
+/// inside its edges [`SetupTriangle::inner`] keeps, texels: far more than the edge functions'
+/// rounding (a few ulps of the largest pixel coordinate, 2^-9 at 16384: about 0.01 texels),
+/// so that both decide exactly as [`coverage`] would, and a small part of a texel, so that few
+/// texels beyond the partly covered ones are tested.
+const EXACT_MARGIN: f32 = 0.125;
 
 /// A triangle set up for rasterising: pixel-space UVs (counter-clockwise), edges, and what its
 /// texels inherit.
@@ -431,8 +437,10 @@ impl SetupTriangle {
     }
 
     /// The texel columns `x0..x1` whose squares in the row `y..y + 1` can meet the triangle:
-    /// the x-extent of the triangle clipped to the row, widened to whole texels. Every texel
-    /// left out of it is wholly outside, so skipping it changes nothing.
+    /// the x-extent of the triangle clipped to the row, widened by [`EXACT_MARGIN`] and to whole
+    /// texels. A texel left out of it has every subsample and its centre at least 1/8 of a texel
+    /// past the triangle, where the edge functions' rounding cannot reach: [`coverage`] would
+    /// count none, so skipping it changes nothing.
     #[inline]
     fn span(&self, y: f32) -> Option<(usize, usize)> {
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
@@ -456,12 +464,14 @@ impl SetupTriangle {
                 hi = hi.max(x);
             }
         }
-        (lo <= hi).then(|| ((lo.floor() - 1.0).max(0.0) as usize, (hi.ceil() + 1.0).max(0.0) as usize))
+        (lo <= hi).then(|| {
+            ((lo - EXACT_MARGIN).floor().max(0.0) as usize, ((hi + EXACT_MARGIN).floor() + 1.0).max(0.0) as usize)
+        })
     }
 
     /// Texel columns `x0..x1` of the row `y..y + 1` whose squares are wholly inside the
-    /// triangle, shrunk by a texel on each side so that rounding cannot admit one that the
-    /// corner test of [`coverage`] would not.
+    /// triangle by [`EXACT_MARGIN`] at least, so that rounding cannot admit one that the corner
+    /// test of [`coverage`] would not.
     #[inline]
     fn inner(&self, y: f32) -> (usize, usize) {
         let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
@@ -483,7 +493,8 @@ impl SetupTriangle {
                 }
             }
         }
-        let (first, last) = (lo.ceil() + 1.0, hi.floor() - 1.0);
+        let margin = EXACT_MARGIN as f64;
+        let (first, last) = ((lo + margin).ceil(), (hi - margin).floor());
         if !(first <= last) || last < 0.0 {
             return (0, 0);
         }
@@ -684,5 +695,68 @@ mod tests {
         // side's half texels (coverage 1/2) and not the other's, so 4.5 x 4.5 texels are counted.
         assert_eq!(set.texels.len(), 25);
         assert_eq!(total, 20.25);
+    }
+
+    /// `span` leaves out only texels that the corner test finds empty and whose centre no edge
+    /// admits, and `inner` takes only texels that it finds wholly covered with their centre
+    /// inside: on every row of a sphere's atlas at 2048, of a sixth of it at the largest
+    /// resolution (where rounding is coarsest), and of slivers at every angle there.
+    #[test]
+    fn span_and_inner_decide_as_the_corner_test() {
+        let sphere = crate::shapes::sphere(0.5, 90);
+        let mesh = |uvs: Vec<Vec2>, triangles: Vec<[u32; 3]>| UvMesh {
+            positions: uvs.iter().map(|uv| uv.extend(1.0)).collect(),
+            normals: vec![Vec3::Z; uvs.len()],
+            uvs,
+            triangles,
+            source: UvSource::Existing { set: 0 },
+        };
+        let mut far = sphere.triangles.iter().step_by(6).copied().collect::<Vec<_>>();
+        let mut uvs = sphere.uvs.clone().unwrap();
+        for k in 0..3000u32 {
+            let (angle, at) =
+                (k as f32 * 0.0137, Vec2::new(0.1 + (k % 60) as f32 * 0.0151, 0.05 + (k / 60) as f32 * 0.0181));
+            let (dir, across) =
+                (Vec2::from_angle(angle), Vec2::from_angle(angle).perp() * (0.05 + (k % 7) as f32 * 0.4));
+            let n = uvs.len() as u32;
+            uvs.extend([at, at + dir * 6.0 / 16384.0, at + (dir * 3.0 + across) / 16384.0]);
+            far.push([n, n + 1, n + 2]);
+        }
+        let cases = [(mesh(sphere.uvs.clone().unwrap(), sphere.triangles.clone()), 2048), (mesh(uvs, far), 16384)];
+        let (mut tested, mut rows, mut partial) = (0usize, 0usize, 0usize);
+        for (m, res) in cases {
+            let r = Rasterizer::new(&m, res, 0);
+            for t in &r.tris {
+                for y in t.lo.y as usize..t.hi.y as usize {
+                    let (span, (i0, i1)) = (t.span(y as f32), t.inner(y as f32));
+                    let (x0, x1) = span.unwrap_or((0, 0));
+                    assert!(i0 >= i1 || (x0 <= i0 && i1 <= x1), "inner {i0}..{i1} outside span {x0}..{x1}");
+                    for x in (t.lo.x as usize).saturating_sub(2)..t.hi.x as usize + 2 {
+                        let corner = Vec2::new(x as f32, y as f32);
+                        let (count, centre) =
+                            (coverage(&t.edges, corner), t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))));
+                        if !(x0..x1).contains(&x) {
+                            assert!(
+                                count == 0 && !centre,
+                                "texel {x},{y} left out of {x0}..{x1} has {count} subsamples"
+                            );
+                        } else if (i0..i1).contains(&x) {
+                            assert!(count == 16 && centre, "texel {x},{y} taken as inside has {count} subsamples");
+                        } else {
+                            tested += 1;
+                            partial += usize::from(count > 0 && count < 16);
+                        }
+                    }
+                    rows += 1;
+                }
+            }
+        }
+        // Beyond the partly covered texels, those that the triangle's extent in the row touches
+        // but no subsample of is covered (about one a row here), and a quarter of a texel a row
+        // for the margins (a whole texel each side gave 4.7 a row).
+        assert!(
+            rows > 800_000 && tested - partial < 2 * rows,
+            "{tested} texels corner-tested on {rows} rows, {partial} partly covered"
+        );
     }
 }
