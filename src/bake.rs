@@ -439,8 +439,8 @@ impl<'a> Band<'a> {
             let looked_up = !away[k] && !on_flat_run(cells, start + k, self.width);
             *g = looked_up.then(|| tb.coordinates(t.normal)).flatten();
         }
-        for ((look, g), r) in looks.iter_mut().zip(&grid[..batch.len()]).zip(reference.iter_mut()) {
-            *look = g.and_then(|g| tb.at(self.model, g));
+        for (((look, g), r), t) in looks.iter_mut().zip(&grid[..batch.len()]).zip(reference.iter_mut()).zip(batch) {
+            *look = g.and_then(|g| tb.at(self.model, g, t.normal));
             *r = look.map_or(f32::NEG_INFINITY, |l| l.ln_reference);
         }
         // In place, a loop of independent exponentials that vectorises.

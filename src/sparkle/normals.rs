@@ -27,7 +27,10 @@
 //!   (no table past twice), and each cell's centre is checked against the exact value.
 //!
 //! Near the horizon (light or view more grazing than `cos theta = 2 width`) the logarithm of
-//! the mean bends fast, and nodes there are left out: such texels are evaluated exactly.
+//! the mean bends fast: `cos theta'` and the transmissions go to zero. A cell with a corner there
+//! interpolates the mean over those factors ([`grazing_factor`]), which a lookup multiplies back
+//! at its own normal, exactly. Corners counted over the light disc there are left out: such
+//! texels are evaluated exactly.
 //!
 //! Nodes are built on first use, a tile at a time, so a mesh whose normals span a small cone
 //! pays only for that cone. Values depend on nothing but the node, so the result does not
@@ -52,6 +55,11 @@ struct Node {
     count_per_m2: f32,
     /// `ln` of the analytic mean of the reference channel; `-inf` where it is zero.
     ln_mean: f32,
+    /// `ln` of that mean over [`grazing_factor`] at the node: what a cell near the horizon
+    /// interpolates.
+    ln_rest: f32,
+    /// The light or the view is more grazing than `cos_grazing` here.
+    grazing: bool,
     /// The mean of each channel over the reference channel's: smooth (Fresnel and attenuation
     /// ratios), so it is interpolated linearly and one exponential serves all three channels.
     ratio: [f32; 3],
@@ -88,15 +96,21 @@ struct GridCell {
     /// All four corners have a cell and a mean, and the density of flake normals is as smooth
     /// over the cell's flake normals as the stated error assumes: the values are smooth across it.
     smooth: bool,
+    /// A corner is near the horizon: the coefficients are of `ln_rest`, and a lookup multiplies
+    /// by [`grazing_factor`] at its own normal.
+    factored: bool,
 }
 
 impl GridCell {
     fn new(n00: &Node, n10: &Node, n01: &Node, n11: &Node, bound_per_m2: f32, rough: bool) -> Self {
         let valid = |n: &Node| n.count_per_m2 >= 0.0 && n.ln_mean > f32::NEG_INFINITY;
         let smooth = valid(n00) && valid(n10) && valid(n01) && valid(n11) && !rough;
+        let factored = n00.grazing || n10.grazing || n01.grazing || n11.grazing;
         let field = |n: &Node, q: usize| {
             if q == 0 {
                 n.count_per_m2
+            } else if q == 1 && factored {
+                n.ln_rest
             } else if q == 1 {
                 n.ln_mean
             } else {
@@ -110,7 +124,7 @@ impl GridCell {
                 [coef[0][q], coef[1][q], coef[2][q], coef[3][q]] = [a, b - a, c - a, d - b - c + a];
             }
         }
-        GridCell { coef, bound_per_m2, smooth }
+        GridCell { coef, bound_per_m2, smooth, factored }
     }
 }
 
@@ -126,6 +140,9 @@ pub struct Interpolated {
     pub ln_reference: f32,
     /// The mean of each channel over the reference channel's.
     pub ratio: [f32; 3],
+    /// What the interpolated mean is multiplied by: [`grazing_factor`] at the texel's normal
+    /// in a cell near the horizon, else 1.
+    pub factor: f32,
 }
 
 impl Interpolated {
@@ -139,6 +156,7 @@ impl Interpolated {
     /// exponentials of a batch of texels in one loop.
     #[inline]
     pub fn mean_from(&self, reference: f32) -> [f32; 3] {
+        let reference = reference * self.factor;
         self.ratio.map(|r| reference * r)
     }
 }
@@ -235,7 +253,7 @@ impl NormalTable {
     /// floats: it runs for every texel, and its inputs and outputs are single floats.
     #[inline(always)]
     pub fn lookup(&self, model: &Model, normal: glam::Vec3) -> Option<Interpolated> {
-        self.at(model, self.coordinates(normal)?)
+        self.at(model, self.coordinates(normal)?, normal)
     }
 
     /// The first step of [`NormalTable::lookup`]: where a normal falls in the grid, in cells, or
@@ -256,9 +274,9 @@ impl NormalTable {
     }
 
     /// The second step of [`NormalTable::lookup`], at grid coordinates from
-    /// [`NormalTable::coordinates`]; the third is [`Interpolated::mean`].
+    /// [`NormalTable::coordinates`] of `normal`; the third is [`Interpolated::mean`].
     #[inline(always)]
-    pub fn at(&self, model: &Model, (x, y): (f32, f32)) -> Option<Interpolated> {
+    pub fn at(&self, model: &Model, (x, y): (f32, f32), normal: glam::Vec3) -> Option<Interpolated> {
         // Both are in [0, cells) with cells <= 2^14: the 32-bit conversion is exact and cheap.
         let (cx, cy) = ((x as i32 as usize).min(self.cells - 1), (y as i32 as usize).min(self.cells - 1));
         let (fx, fy) = (x - cx as f32, y - cy as f32);
@@ -269,6 +287,7 @@ impl NormalTable {
         if !cell.smooth {
             return None;
         }
+        let factor = if cell.factored { self.grazing_factor_at(model, normal)? } else { 1.0 };
         let [a, b, c, d] = &cell.coef;
         let v: [f32; 8] = std::array::from_fn(|q| a[q] + b[q] * fx + fy * (c[q] + d[q] * fx));
         Some(Interpolated {
@@ -276,7 +295,17 @@ impl NormalTable {
             bound_per_m2: cell.bound_per_m2,
             ln_reference: v[1],
             ratio: [v[2], v[3], v[4]],
+            factor,
         })
+    }
+
+    /// [`grazing_factor`] at a texel's normal, exactly; `None` where the texel cannot sparkle.
+    /// Out of line: the lookup runs for every texel, this only near the horizon.
+    #[inline(never)]
+    fn grazing_factor_at(&self, model: &Model, normal: glam::Vec3) -> Option<f32> {
+        let r = model.refract(normal.as_dvec3(), self.to_light, self.to_view, self.double_sided)?;
+        let factor = grazing_factor(&r) as f32;
+        (factor > 0.0 && factor.is_finite()).then_some(factor)
     }
 
     fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[GridCell]> {
@@ -297,8 +326,10 @@ impl NormalTable {
                 let [n00, n10, n01, n11] = corners.map(|(node, _)| node);
                 if check_centre && !rough {
                     let (cx, cy) = ((tx * TILE + i % TILE) as f64 + 0.5, (ty * TILE + i / TILE) as f64 + 0.5);
-                    let centre = self.node(model, cx, cy).0.ln_mean as f64;
-                    let interpolated = 0.25 * (n00.ln_mean + n10.ln_mean + n01.ln_mean + n11.ln_mean) as f64;
+                    let factored = [n00, n10, n01, n11].iter().any(|n| n.grazing);
+                    let ln = |n: &Node| if factored { n.ln_rest } else { n.ln_mean };
+                    let centre = ln(&self.node(model, cx, cy).0) as f64;
+                    let interpolated = 0.25 * (ln(n00) + ln(n10) + ln(n01) + ln(n11)) as f64;
                     rough = !((centre - interpolated).abs() <= stated);
                 }
                 GridCell::new(n00, n10, n01, n11, bound, rough)
@@ -323,21 +354,43 @@ impl NormalTable {
             area_m2: 1.0,
             double_sided: self.double_sided,
         };
-        // Towards the horizon the cosines and the transmission go to zero and their
-        // logarithms bend faster than the density's: those texels are evaluated exactly.
+        // Towards the horizon the cosine of the light and the transmission go to zero and their
+        // logarithms bend faster than the density's: there the mean is interpolated over them
+        // (`ln_rest`), which a lookup evaluates at its own normal. Over the light disc the mean
+        // is not that product: such texels are evaluated exactly.
         let grazing = normal.dot(self.to_light).abs().min(normal.dot(self.to_view).abs()) < self.cos_grazing;
-        match model.evaluate(&g).filter(|_| !grazing) {
-            Some((cell, r)) => {
+        let none = (
+            Node {
+                count_per_m2: -1.0,
+                ln_mean: f32::NEG_INFINITY,
+                ln_rest: f32::NEG_INFINITY,
+                ratio: [0.0; 3],
+                grazing,
+            },
+            None,
+        );
+        match model.evaluate(&g) {
+            Some((cell, r)) if !(grazing && cell.finite_light) => {
                 let mean = cell.mean();
                 let reference = mean[self.reference];
+                let factor = grazing_factor(&r);
+                if grazing && !(reference > 0.0 && factor > 0.0) {
+                    return none;
+                }
                 let node = Node {
                     count_per_m2: cell.expected_count as f32,
                     ln_mean: if reference > 0.0 { reference.ln() as f32 } else { f32::NEG_INFINITY },
+                    ln_rest: if reference > 0.0 && factor > 0.0 {
+                        (reference / factor).ln() as f32
+                    } else {
+                        f32::NEG_INFINITY
+                    },
                     ratio: mean.map(|m| if reference > 0.0 { (m / reference) as f32 } else { 0.0 }),
+                    grazing,
                 };
                 (node, Some(self.reach(model, &cell, &r)))
             }
-            None => (Node { count_per_m2: -1.0, ln_mean: f32::NEG_INFINITY, ratio: [0.0; 3] }, None),
+            _ => none,
         }
     }
 
@@ -433,6 +486,13 @@ impl NormalTable {
     }
 }
 
+/// The factors of the mean that go to zero at the horizon, `cos theta_l (1 - r_eta(theta_l'))
+/// (1 - r_eta(theta_v))`: taken out, what is left is as smooth as the density of flake normals
+/// up to the horizon (the refracted cosines stay above `sqrt(1 - 1 / eta²)`).
+fn grazing_factor(r: &super::Refracted) -> f64 {
+    r.cos_theta_l * r.transmission
+}
+
 /// The largest `|d beta / d n|` (rad per rad) at the half vector `centre` and one to three
 /// `width`s from it on either side in two directions, by central differences: how much faster than the paint
 /// normal the angle to the specular flake normal moves.
@@ -499,6 +559,70 @@ mod tests {
             let phi = 2.0 * std::f64::consts::PI * v;
             DVec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin())
         })
+    }
+
+    /// Near the horizon (light or view within `acos(cos_grazing)` of it) the table interpolates
+    /// the mean over its factors that go to zero there: wherever it answers, the mean is within
+    /// the stated error of exact evaluation (a Gaussian's `step² / 8`, a table's `step² / 2`),
+    /// and the count bound holds; and it answers for a quarter of the band or more (silver: three
+    /// quarters), where it answered only in cells with no corner in the band before.
+    #[test]
+    fn near_the_horizon_the_mean_is_within_the_stated_error() {
+        use crate::paint::{Orientation, Paint};
+        let deg = |d: &[f64]| d.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
+        let silver = crate::paint::preset("silver").unwrap();
+        let ring = Orientation::Table {
+            beta_rad: deg(&[0.0, 4.75, 5.0, 5.25, 30.0]),
+            density: vec![0.02, 0.02, 1.0, 0.02, 0.02],
+        };
+        let step = Settings::default().normal_table_step;
+        let cases = [
+            ("silver", silver.clone(), step * step / 8.0),
+            ("silver, index 1.2", Paint { ior: 1.2, ..silver.clone() }, step * step / 8.0),
+            ("ring", Paint { orientation: ring, ..silver.clone() }, step * step / 2.0),
+        ];
+        // The light 75 degrees from the half vector's side of the normal, the view 40: the band
+        // of grazing light lies well inside the table's cone.
+        let (l, v) = (DVec3::new(0.9, 0.35, 0.1).normalize(), DVec3::new(-0.3, 0.9, 0.2).normalize());
+        let radius = 0.267f64.to_radians();
+        for (case, paint, stated) in &cases {
+            let m = Model::new(paint, Settings::default()).unwrap();
+            let t = NormalTable::new(&m, l, v, radius, false).unwrap();
+            let centre = (l + v).normalize();
+            let (t1, t2) = centre.any_orthonormal_pair();
+            let (mut band, mut answered, mut worst) = (0, 0, 0.0f64);
+            for k in 0..400_000 {
+                let (u, w) = ((k as f64 + 0.5) / 400_000.0, (k as f64 * 0.618_033_988_75).fract());
+                let (th, ph) = (70f64.to_radians() * u.sqrt(), std::f64::consts::TAU * w);
+                let n = centre * th.cos() + (t1 * ph.cos() + t2 * ph.sin()) * th.sin();
+                if !(n.dot(l).min(n.dot(v)) > 0.0 && n.dot(l).min(n.dot(v)) < t.cos_grazing) {
+                    continue;
+                }
+                let g = CellGeometry {
+                    normal: n,
+                    to_light: l,
+                    to_view: v,
+                    light_radius: radius,
+                    area_m2: 1.0,
+                    double_sided: false,
+                };
+                let Some(exact) = m.cell(&g) else { continue };
+                band += 1;
+                let Some(got) = t.lookup(&m, n.as_vec3()) else { continue };
+                answered += 1;
+                assert!(exact.expected_count <= got.bound_per_m2 as f64, "{case}: the bound fails at {n}");
+                for (e, g) in exact.mean().iter().zip(got.mean()) {
+                    if *e > 0.0 {
+                        worst = worst.max((g as f64 / e - 1.0).abs());
+                    }
+                }
+            }
+            assert!(worst < *stated, "{case}: mean error {worst:e} near the horizon against the stated {stated:e}");
+            assert!(
+                band > 100_000 && answered * 4 > band,
+                "{case}: the table answers {answered} of {band} normals near the horizon"
+            );
+        }
     }
 
     #[test]
