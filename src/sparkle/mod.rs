@@ -413,7 +413,8 @@ impl Model {
         };
         // mean = <N> E[S] E[exp(-T z)] sparkle_scale over the full depth: with nu E[S] = DS,
         // both depth models give the same scale.
-        let mean_scale: [f64; 3] = std::array::from_fn(|c| d.mean[c] / depth_integral(t[c], h));
+        let depth = per_channel(t, |t| depth_integral(t, h));
+        let mean_scale: [f64; 3] = std::array::from_fn(|c| d.mean[c] / depth[c]);
         Some(Cell {
             expected_count,
             sparkle_scale: mean_scale.map(|m| m / (area_pr * self.ds_per_m)),
