@@ -66,14 +66,45 @@ pub(super) fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
     n
 }
 
+/// Whether any subsample of the texel with top-left corner `corner` is covered: `coverage > 0`,
+/// testing the four around the centre first and stopping at the first covered one.
+pub(super) fn covered(edges: &[Edge; 3], corner: Vec2) -> bool {
+    const ORDER: [(usize, usize); SUB * SUB] = {
+        let mut order = [(0, 0); SUB * SUB];
+        let (mut k, mut ring) = (0, 0);
+        // Rings by distance from the centre: the middle 2 x 2, then the rest.
+        while ring < 2 {
+            let mut j = 0;
+            while j < SUB {
+                let mut i = 0;
+                while i < SUB {
+                    let middle = (i == 1 || i == 2) && (j == 1 || j == 2);
+                    if middle == (ring == 0) {
+                        order[k] = (i, j);
+                        k += 1;
+                    }
+                    i += 1;
+                }
+                j += 1;
+            }
+            ring += 1;
+        }
+        order
+    };
+    ORDER.iter().any(|&(i, j)| {
+        let p = corner + (Vec2::new(i as f32, j as f32) + 0.5) / SUB as f32;
+        edges.iter().all(|e| e.inside(p))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     /// The corners' shortcuts (no subsample where one edge leaves every corner outside, all
     /// sixteen where every corner is inside) count what testing all sixteen against all three
-    /// edges counts, on every texel near every triangle of a sphere's atlas and of slivers at
-    /// every angle.
+    /// edges counts, and `covered` says whether that count is above zero, on every texel near
+    /// every triangle of a sphere's atlas and of slivers at every angle.
     #[test]
     fn coverage_counts_as_every_subsample_against_every_edge() {
         let all = |edges: &[Edge; 3], corner: Vec2| -> u8 {
@@ -108,6 +139,7 @@ mod tests {
                     let corner = Vec2::new(x as f32, y as f32);
                     let want = all(&edges, corner);
                     assert_eq!(coverage(&edges, corner), want, "triangle {p:?}, texel {x},{y}");
+                    assert_eq!(covered(&edges, corner), want > 0, "triangle {p:?}, texel {x},{y}");
                     partial += usize::from(want > 0 && want < 16);
                     cases += 1;
                 }

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::unwrap::UvMesh;
 
-use edge::{Edge, coverage, cross};
+use edge::{Edge, coverage, covered, cross};
 use gutter::dilate;
 
 mod edge;
@@ -290,8 +290,12 @@ impl Rasterizer {
 
     /// The first pass over atlas rows `rows` ([`Owners`]), pieces of rows in parallel.
     pub fn owners(&self, rows: std::ops::Range<usize>) -> Owners {
-        // Pass 1, pieces in parallel: which triangle owns each texel centre, and the covered
-        // subsamples of every texel.
+        self.first_pass(rows, true)
+    }
+
+    /// Pass 1, pieces in parallel: which triangle owns each texel centre, and, when `counting`,
+    /// the covered subsamples of every texel (else they stay 0: a claim needs only one).
+    fn first_pass(&self, rows: std::ops::Range<usize>, counting: bool) -> Owners {
         let (w, n) = (self.resolution as usize, rows.len());
         let pieces = pieces(rows.start, rows.end);
         let mut owner = vec![EMPTY; n * w];
@@ -315,8 +319,10 @@ impl Rasterizer {
                         let row = (y - r.start) * w;
                         // Wholly inside: every subsample and the centre are covered. Loops
                         // without branches, which vectorise.
-                        for s in &mut subsamples[row + i0..row + i1] {
-                            *s = s.saturating_add((SUB * SUB) as u8);
+                        if counting {
+                            for s in &mut subsamples[row + i0..row + i1] {
+                                *s = s.saturating_add((SUB * SUB) as u8);
+                            }
                         }
                         let span = &mut owner[row + i0..row + i1];
                         *overlapping += span.iter().map(|&o| u32::from(o != EMPTY)).sum::<u32>();
@@ -333,12 +339,19 @@ impl Rasterizer {
                         for x in (x0..i0).chain(i1..x1) {
                             let pix = row + x;
                             let corner = Vec2::new(x as f32, y as f32);
+                            let centre = || t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5)));
+                            if !counting {
+                                if centre() && covered(&t.edges, corner) {
+                                    claim(pix, owner);
+                                }
+                                continue;
+                            }
                             let count = coverage(&t.edges, corner);
                             if count == 0 {
                                 continue;
                             }
                             subsamples[pix] = subsamples[pix].saturating_add(count);
-                            if t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))) {
+                            if centre() {
                                 claim(pix, owner);
                             }
                         }
@@ -353,7 +366,7 @@ impl Rasterizer {
     /// How many texel centres of the whole atlas are covered, and how many of them more than one
     /// triangle claims (overlapping UVs): the counts of `band(0..resolution)` without its cells.
     pub fn claims(&self) -> (usize, usize) {
-        let all = self.owners(0..self.resolution as usize);
+        let all = self.first_pass(0..self.resolution as usize, false);
         (all.owner.iter().filter(|&&o| o != EMPTY).count(), all.taken.iter().map(|&n| n as usize).sum())
     }
 }
@@ -683,6 +696,31 @@ mod tests {
         half.triangles.push([0, 1, 2]);
         let whole = rasterize(&half, 100, 0);
         assert_eq!(Rasterizer::new(&half, 100, 0).claims(), (whole.texels.len(), whole.overlapping));
+        // And on a sphere's atlas with every seventh triangle laid twice, where most texels are
+        // on edges and slivers pass between texel centres and subsamples: the probe's claims
+        // (without counting subsamples) are the cells' and overlaps of the full pass.
+        let s = crate::shapes::sphere(0.5, 90);
+        let mut triangles = s.triangles.clone();
+        triangles.extend(s.triangles.iter().step_by(7).copied());
+        let sphere = UvMesh {
+            positions: s.positions,
+            normals: s.normals,
+            uvs: s.uvs.unwrap(),
+            triangles,
+            source: UvSource::Existing { set: 0 },
+        };
+        // A sliver along a row of texel centres, between two rows of subsamples: it covers
+        // centres but no subsample, so it claims nothing.
+        let mut sliver = square(1.0, 0.0, 1.0);
+        sliver.uvs = vec![Vec2::new(0.1, 0.1049), Vec2::new(0.9, 0.1049), Vec2::new(0.5, 0.1052), Vec2::ZERO];
+        sliver.triangles = vec![[0, 1, 2]];
+        assert_eq!(rasterize(&sliver, 100, 0).texels.len(), 0);
+        assert_eq!(Rasterizer::new(&sliver, 100, 0).claims(), (0, 0));
+        for res in [300, 512] {
+            let whole = rasterize(&sphere, res, 0);
+            assert!(whole.overlapping > 1000, "{}", whole.overlapping);
+            assert_eq!(Rasterizer::new(&sphere, res, 0).claims(), (whole.texels.len(), whole.overlapping));
+        }
     }
 
     #[test]
