@@ -561,6 +561,22 @@ mod tests {
         })
     }
 
+    /// One cell of unit area at normal `n` under a distant light `l` of angular radius `radius`
+    /// (rad) and a distant viewer `v`.
+    fn distant(n: DVec3, l: DVec3, v: DVec3, radius: f64) -> CellGeometry {
+        CellGeometry { normal: n, to_light: l, to_view: v, light_radius: radius, area_m2: 1.0, double_sided: false }
+    }
+
+    /// A ring of flake normals 0.5 degree wide at 5 degrees on a faint pedestal to 30 degrees:
+    /// narrower than the table's step.
+    fn ring() -> crate::paint::Orientation {
+        let deg = |d: &[f64]| d.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
+        crate::paint::Orientation::Table {
+            beta_rad: deg(&[0.0, 4.75, 5.0, 5.25, 30.0]),
+            density: vec![0.02, 0.02, 1.0, 0.02, 0.02],
+        }
+    }
+
     /// Near the horizon (light or view within `acos(cos_grazing)` of it) the table interpolates
     /// the mean over its factors that go to zero there: wherever it answers, the mean is within
     /// the stated error of exact evaluation (a Gaussian's `step² / 8`, a table's `step² / 2`),
@@ -568,13 +584,9 @@ mod tests {
     /// quarters), where it answered only in cells with no corner in the band before.
     #[test]
     fn near_the_horizon_the_mean_is_within_the_stated_error() {
-        use crate::paint::{Orientation, Paint};
-        let deg = |d: &[f64]| d.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
+        use crate::paint::Paint;
         let silver = crate::paint::preset("silver").unwrap();
-        let ring = Orientation::Table {
-            beta_rad: deg(&[0.0, 4.75, 5.0, 5.25, 30.0]),
-            density: vec![0.02, 0.02, 1.0, 0.02, 0.02],
-        };
+        let ring = ring();
         let step = Settings::default().normal_table_step;
         let cases = [
             ("silver", silver.clone(), step * step / 8.0),
@@ -598,14 +610,7 @@ mod tests {
                 if !(n.dot(l).min(n.dot(v)) > 0.0 && n.dot(l).min(n.dot(v)) < t.cos_grazing) {
                     continue;
                 }
-                let g = CellGeometry {
-                    normal: n,
-                    to_light: l,
-                    to_view: v,
-                    light_radius: radius,
-                    area_m2: 1.0,
-                    double_sided: false,
-                };
+                let g = distant(n, l, v, radius);
                 let Some(exact) = m.cell(&g) else { continue };
                 band += 1;
                 let Some(got) = t.lookup(&m, n.as_vec3()) else { continue };
@@ -633,14 +638,7 @@ mod tests {
             let t = NormalTable::new(&m, l, v, 0.0047, false).unwrap();
             let mut worst = 0.0f64;
             for n in normals(4000) {
-                let g = CellGeometry {
-                    normal: n,
-                    to_light: l,
-                    to_view: v,
-                    light_radius: 0.0047,
-                    area_m2: 1.0,
-                    double_sided: false,
-                };
+                let g = distant(n, l, v, 0.0047);
                 let (Some(exact), Some(got)) = (m.cell(&g), t.lookup(&m, n.as_vec3())) else { continue };
                 for (e, g) in exact.mean().iter().zip(got.mean()) {
                     worst = worst.max((g as f64 / e - 1.0).abs());
@@ -693,10 +691,7 @@ mod tests {
         use crate::paint::{Orientation, Paint};
         let deg = |d: &[f64]| d.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
         let silver = crate::paint::preset("silver").unwrap();
-        let ring = Orientation::Table {
-            beta_rad: deg(&[0.0, 4.75, 5.0, 5.25, 30.0]),
-            density: vec![0.02, 0.02, 1.0, 0.02, 0.02],
-        };
+        let ring = ring();
         let core = Orientation::Table {
             beta_rad: deg(&[0.0, 0.5, 1.0, 2.0, 10.0, 20.0, 30.0]),
             density: vec![40.0, 30.0, 1.0, 0.8, 0.5, 0.1, 0.0],
@@ -729,14 +724,7 @@ mod tests {
                 let cap = if k % 2 == 0 { 50f64 } else { 1.0 };
                 let (th, ph) = (cap.to_radians() * u.sqrt(), std::f64::consts::TAU * w);
                 let n = centre * th.cos() + (t1 * ph.cos() + t2 * ph.sin()) * th.sin();
-                let g = CellGeometry {
-                    normal: n,
-                    to_light: l,
-                    to_view: v,
-                    light_radius: radius,
-                    area_m2: 1.0,
-                    double_sided: false,
-                };
+                let g = distant(n, l, v, radius);
                 let Some(got) = t.lookup(&m, n.as_vec3()) else { continue };
                 answered += 1;
                 let exact = m.cell(&g).map_or(0.0, |c| c.expected_count);
