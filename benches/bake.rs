@@ -235,12 +235,14 @@ fn raster() {
     let panel = sparklebake::unwrap::unwrap(&panel, res, 4);
     for (name, mesh) in [("closed sphere, own UVs", &sphere), ("curved panel, unwrapped", &panel)] {
         let r = sparklebake::raster::Rasterizer::new(mesh, res, 4);
-        let bands: Vec<std::ops::Range<u32>> = (0..res).step_by(32).map(|y| y..(y + 32).min(res)).collect();
+        let rows = job::PASS_ROWS;
+        let bands: Vec<std::ops::Range<u32>> =
+            (0..res).step_by(rows as usize).map(|y| y..(y + rows).min(res)).collect();
         let (mut best, mut texels) = (f64::INFINITY, 0);
         for _ in 0..7 {
             let t0 = std::time::Instant::now();
             texels = bands
-                .chunks(8 * rayon::current_num_threads())
+                .chunks(job::WINDOW_BANDS_PER_THREAD * rayon::current_num_threads())
                 .map(|group| {
                     let owners = r.owners_for(group).expect("a window has bands");
                     group.par_iter().map(|b| r.band_of(&owners, b.clone()).cells().len()).sum::<usize>()

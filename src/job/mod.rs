@@ -12,7 +12,8 @@ use crate::scene::{BakeJob, Layout};
 
 use finish::finish;
 use layout::{Source, grid_shape, plan};
-use pass::{PASS_ROWS, WINDOW_BANDS_PER_THREAD, pass};
+use pass::pass;
+pub use pass::{PASS_ROWS, WINDOW_BANDS_PER_THREAD};
 use prepare::prepare;
 use shard::shard_part;
 

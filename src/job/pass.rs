@@ -22,10 +22,10 @@ use crate::output::UvReport;
 
 /// Atlas rows per band of the pass: a multiple of the EXR block height, small enough that a
 /// band's texels and planes stay in cache.
-pub(super) const PASS_ROWS: u32 = 32;
+pub const PASS_ROWS: u32 = 32;
 
 /// Bands per thread in a window of the pass (see the window loop in [`pass`]).
-pub(super) const WINDOW_BANDS_PER_THREAD: usize = 8;
+pub const WINDOW_BANDS_PER_THREAD: usize = 8;
 
 /// The bands of the pass: rows cut every [`PASS_ROWS`] and at the ends of a shard's rows.
 pub(super) fn pass_bands(resolution: u32, shard_rows: Option<&Range<u32>>) -> Vec<Range<u32>> {

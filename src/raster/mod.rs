@@ -175,7 +175,7 @@ impl Rasterizer {
     pub fn owners_for<'a>(&self, bands: impl IntoIterator<Item = &'a std::ops::Range<u32>>) -> Option<Owners> {
         let reach = bands.into_iter().map(|r| self.band_reach(r.clone()));
         let rows = reach.reduce(|a, b| a.start.min(b.start)..a.end.max(b.end))?;
-        Some(self.owners(rows.start as usize..rows.end as usize))
+        Some(self.first_pass(rows.start as usize..rows.end as usize, true))
     }
 
     /// The cells and gutter of atlas rows `rows`. The gutter reaches `gutter` rows past a band,
@@ -288,12 +288,7 @@ impl Rasterizer {
         TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping }
     }
 
-    /// The first pass over atlas rows `rows` ([`Owners`]), pieces of rows in parallel.
-    pub fn owners(&self, rows: std::ops::Range<usize>) -> Owners {
-        self.first_pass(rows, true)
-    }
-
-    /// Pass 1, pieces in parallel: which triangle owns each texel centre, and, when `counting`,
+    /// Pass 1 over atlas rows `rows` ([`Owners`]), pieces of rows in parallel: which triangle owns each texel centre, and, when `counting`,
     /// the covered subsamples of every texel (else they stay 0: a claim needs only one).
     fn first_pass(&self, rows: std::ops::Range<usize>, counting: bool) -> Owners {
         let (w, n) = (self.resolution as usize, rows.len());

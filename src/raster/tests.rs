@@ -92,7 +92,7 @@ fn bands_piece_together_into_the_whole_atlas() {
     assert!(whole.gutter.len() > 100 && whole.texels.len() > 3000);
     let r = Rasterizer::new(&m, 100, 4);
     // One first pass shared by bands (as the bake's windows share one) or a band's own.
-    let shared = r.owners(0..100);
+    let shared = r.first_pass(0..100, true);
     for height in [1u32, 7, 32, 45] {
         let (mut cells, mut gutter, mut overlapping) = (Vec::new(), Vec::new(), 0);
         for y0 in (0..100).step_by(height as usize) {

@@ -101,18 +101,25 @@ struct GridCell {
     factored: bool,
 }
 
+impl Node {
+    /// The logarithm that a cell interpolates: of the mean, or near the horizon (`factored`) of
+    /// the mean over [`grazing_factor`].
+    fn ln(&self, factored: bool) -> f32 {
+        if factored { self.ln_rest } else { self.ln_mean }
+    }
+}
+
 impl GridCell {
-    fn new(n00: &Node, n10: &Node, n01: &Node, n11: &Node, bound_per_m2: f32, rough: bool) -> Self {
-        let valid = |n: &Node| n.count_per_m2 >= 0.0 && n.ln_mean > f32::NEG_INFINITY;
+    /// `factored`: a corner is near the horizon.
+    fn new(corners: [&Node; 4], bound_per_m2: f32, rough: bool, factored: bool) -> Self {
+        let [n00, n10, n01, n11] = corners;
+        let valid = |n: &Node| n.count_per_m2 >= 0.0 && n.ln(factored) > f32::NEG_INFINITY;
         let smooth = valid(n00) && valid(n10) && valid(n01) && valid(n11) && !rough;
-        let factored = n00.grazing || n10.grazing || n01.grazing || n11.grazing;
         let field = |n: &Node, q: usize| {
             if q == 0 {
                 n.count_per_m2
-            } else if q == 1 && factored {
-                n.ln_rest
             } else if q == 1 {
-                n.ln_mean
+                n.ln(factored)
             } else {
                 n.ratio[q - 2]
             }
@@ -323,16 +330,15 @@ impl NormalTable {
                 let at = (i / TILE) * side + i % TILE;
                 let corners = [at, at + 1, at + side, at + side + 1].map(|k| &nodes[k]);
                 let (bound, mut rough) = self.bound(model, corners.map(|(_, reach)| *reach));
-                let [n00, n10, n01, n11] = corners.map(|(node, _)| node);
+                let nodes = corners.map(|(node, _)| node);
+                let factored = nodes.iter().any(|n| n.grazing);
                 if check_centre && !rough {
                     let (cx, cy) = ((tx * TILE + i % TILE) as f64 + 0.5, (ty * TILE + i / TILE) as f64 + 0.5);
-                    let factored = [n00, n10, n01, n11].iter().any(|n| n.grazing);
-                    let ln = |n: &Node| if factored { n.ln_rest } else { n.ln_mean };
-                    let centre = ln(&self.node(model, cx, cy).0) as f64;
-                    let interpolated = 0.25 * (ln(n00) + ln(n10) + ln(n01) + ln(n11)) as f64;
+                    let centre = self.node(model, cx, cy).0.ln(factored) as f64;
+                    let interpolated = 0.25 * nodes.iter().map(|n| n.ln(factored)).sum::<f32>() as f64;
                     rough = !((centre - interpolated).abs() <= stated);
                 }
-                GridCell::new(n00, n10, n01, n11, bound, rough)
+                GridCell::new(nodes, bound, rough, factored)
             })
             .collect()
     }
@@ -359,24 +365,11 @@ impl NormalTable {
         // (`ln_rest`), which a lookup evaluates at its own normal. Over the light disc the mean
         // is not that product: such texels are evaluated exactly.
         let grazing = normal.dot(self.to_light).abs().min(normal.dot(self.to_view).abs()) < self.cos_grazing;
-        let none = (
-            Node {
-                count_per_m2: -1.0,
-                ln_mean: f32::NEG_INFINITY,
-                ln_rest: f32::NEG_INFINITY,
-                ratio: [0.0; 3],
-                grazing,
-            },
-            None,
-        );
         match model.evaluate(&g) {
             Some((cell, r)) if !(grazing && cell.finite_light) => {
                 let mean = cell.mean();
                 let reference = mean[self.reference];
                 let factor = grazing_factor(&r);
-                if grazing && !(reference > 0.0 && factor > 0.0) {
-                    return none;
-                }
                 let node = Node {
                     count_per_m2: cell.expected_count as f32,
                     ln_mean: if reference > 0.0 { reference.ln() as f32 } else { f32::NEG_INFINITY },
@@ -390,7 +383,16 @@ impl NormalTable {
                 };
                 (node, Some(self.reach(model, &cell, &r)))
             }
-            _ => none,
+            _ => {
+                let nothing = Node {
+                    count_per_m2: -1.0,
+                    ln_mean: f32::NEG_INFINITY,
+                    ln_rest: f32::NEG_INFINITY,
+                    ratio: [0.0; 3],
+                    grazing,
+                };
+                (nothing, None)
+            }
         }
     }
 
