@@ -196,3 +196,50 @@ fn the_bound_holds_for_any_table_index_and_light() {
         );
     }
 }
+
+/// What docs/MODEL.md states of the table's mean for a Gaussian, at binder indices from 1 up:
+/// within the one-dimensional `step² / 8` from index 1.5, and within three times it from 1,
+/// where the specular flake normal turns nearly as fast as the paint normal and bilinear
+/// interpolation over a square cell misses twice the one-dimensional figure. Every normal within
+/// 70 degrees of the half vector that the table answers for, under the sun, two geometries. Near
+/// index 1 the error passes `step² / 8`: the larger bound is needed there.
+#[test]
+fn the_mean_error_by_binder_index_is_as_stated() {
+    let silver = crate::paint::preset("silver").unwrap();
+    let step = Settings::default().normal_table_step;
+    let one_dimensional = step * step / 8.0;
+    let radius = 0.267f64.to_radians();
+    let geometries = [
+        (DVec3::new(0.9, 0.35, 0.1).normalize(), DVec3::new(-0.3, 0.9, 0.2).normalize()),
+        (DVec3::new(0.6, 0.8, 0.2).normalize(), DVec3::new(-0.3, 0.5, 0.8).normalize()),
+    ];
+    let mut largest = 0.0f64;
+    for ior in [1.0, 1.02, 1.1, 1.2, 1.33, 1.5, 2.0, 3.0] {
+        let m = Model::new(&crate::paint::Paint { ior, ..silver.clone() }, Settings::default()).unwrap();
+        let bound = if ior >= 1.5 { one_dimensional } else { 3.0 * one_dimensional };
+        for (l, v) in geometries {
+            let t = NormalTable::new(&m, l, v, radius, false).unwrap();
+            let centre = (l + v).normalize();
+            let (t1, t2) = centre.any_orthonormal_pair();
+            let (mut answered, mut worst) = (0, 0.0f64);
+            for k in 0..100_000 {
+                let (u, w) = ((k as f64 + 0.5) / 100_000.0, (k as f64 * 0.618_033_988_75).fract());
+                let (th, ph) = (70f64.to_radians() * u.sqrt(), std::f64::consts::TAU * w);
+                let n = centre * th.cos() + (t1 * ph.cos() + t2 * ph.sin()) * th.sin();
+                let (Some(exact), Some(got)) = (m.cell(&distant(n, l, v, radius)), t.lookup(&m, n.as_vec3())) else {
+                    continue;
+                };
+                answered += 1;
+                for (e, g) in exact.mean().iter().zip(got.mean()) {
+                    if *e > 0.0 {
+                        worst = worst.max((g as f64 / e - 1.0).abs());
+                    }
+                }
+            }
+            assert!(answered > 10_000, "index {ior}: the table answers for {answered} normals");
+            assert!(worst < bound, "index {ior}, light {l}: mean error {worst:e} against the stated {bound:e}");
+            largest = largest.max(worst);
+        }
+    }
+    assert!(largest > one_dimensional, "near index 1 the error {largest:e} should pass {one_dimensional:e}");
+}
