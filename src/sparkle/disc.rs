@@ -392,8 +392,11 @@ impl Model {
         let n = r.normal;
         let (pv, sv) = fresnel_terms(r.cos_theta_v, r.cos_theta_vp, self.eta);
         // The admissible set is the image of the disc: its farthest point from the specular
-        // flake normal lies on the image of the rim. Where part of the rim has no image (below
-        // the horizon, or total internal reflection), the set is bounded by the hemisphere only.
+        // flake normal lies on the image of its boundary. Where the horizon cuts the disc, the
+        // boundary is the rim above it and the horizon's arc across it, which the rim below
+        // projects onto (to within the disc's width): a light at the horizon refracts to the
+        // critical angle, so the set stays as small as the disc. Where part of the rim has no
+        // image otherwise (total internal reflection), it is bounded by the hemisphere only.
         let (t1, t2) = to_light.any_orthonormal_pair();
         let (sd, cd) = delta.sin_cos();
         let mut reach: f64 = 0.0;
@@ -401,7 +404,11 @@ impl Model {
             let (sp, cp) = (2.0 * PI * k as f64 / RIM as f64).sin_cos();
             let l = to_light * cd + (t1 * cp + t2 * sp) * sd;
             let cl = n.dot(l);
-            let image = if cl > 0.0 { refract(l, n, cl, self.inv_eta) } else { None };
+            let image = if cl > 0.0 {
+                refract(l, n, cl, self.inv_eta)
+            } else {
+                (l - n * cl).try_normalize().and_then(|horizon| refract(horizon, n, 0.0, self.inv_eta))
+            };
             match image {
                 Some((vl, _)) => {
                     reach = reach.max((vl + r.view_in).normalize().dot(r.flake_normal).clamp(-1.0, 1.0).acos())
@@ -595,5 +602,57 @@ mod tests {
         }
         assert!(checked > 5_000 && cut > 300, "{checked} discs checked, {cut} of them cut by the horizon");
         eprintln!("{checked} discs ({cut} cut by the horizon): worst relative error {worst:.2e}");
+    }
+
+    /// The exact disc test's reach (coherent flakes plan the grid cells within it) contains
+    /// every flake normal that mirrors a point of the disc into the view, and stays within
+    /// twice the farthest of them where the horizon cuts the disc: a light at the horizon
+    /// refracts to the critical angle, so the set is as small as the disc (the hemisphere's
+    /// reach there made a texel near the terminator plan a million grid cells).
+    #[test]
+    fn the_reach_contains_the_disc_image_and_is_tight_where_the_horizon_cuts_it() {
+        let model = |ior: f64| {
+            Model::new(&paint::Paint { ior, ..paint::preset("silver").unwrap() }, Settings::default()).unwrap()
+        };
+        let mut cut = 0;
+        for ior in [1.2, 1.5, 2.0] {
+            let m = model(ior);
+            for delta_deg in [0.267, 2.0, 8.0] {
+                let delta = f64::to_radians(delta_deg);
+                for (k, elevation) in [0.1, 0.5, 0.9, 1.5, 3.0].into_iter().enumerate() {
+                    let (e, az) = (elevation * delta, k as f64 * 1.3);
+                    let to_light = DVec3::new(e.cos() * az.cos(), e.cos() * az.sin(), e.sin());
+                    let view = DVec3::new(-0.5 * az.cos(), -0.5 * az.sin() + 0.2, 0.8).normalize();
+                    let Some(r) = m.refract(DVec3::Z, to_light, view, false) else { continue };
+                    let disc = m.exact_disc(&r, to_light, delta, 1.0, |d| d);
+                    let (t1, t2) = to_light.any_orthonormal_pair();
+                    let mut farthest = 0.0f64;
+                    for i in 0..20_000 {
+                        let (u, w) = ((i as f64 + 0.5) / 20_000.0, (i as f64 * 0.618_033_988_75).fract());
+                        let (a, phi) = (delta * u.sqrt(), 2.0 * PI * w);
+                        let l = to_light * a.cos() + (t1 * phi.cos() + t2 * phi.sin()) * a.sin();
+                        let Some((vl, _)) = (l.z > 0.0).then(|| refract(l, DVec3::Z, l.z, m.inv_eta)).flatten() else {
+                            continue;
+                        };
+                        let flake = (vl + r.view_in).normalize();
+                        let angle = flake.dot(r.flake_normal).clamp(-1.0, 1.0).acos();
+                        assert!(disc.admits(flake, r.view_in, &m).is_some(), "index {ior}: {l} is on the disc");
+                        assert!(
+                            angle <= disc.reach,
+                            "index {ior}, disc {delta_deg} deg at {elevation} radii: {angle} past the reach {}",
+                            disc.reach
+                        );
+                        farthest = farthest.max(angle);
+                    }
+                    cut += usize::from(elevation < 1.0);
+                    assert!(
+                        disc.reach <= 2.0 * farthest + 1e-6,
+                        "index {ior}, disc {delta_deg} deg at {elevation} radii: reach {} against {farthest}",
+                        disc.reach
+                    );
+                }
+            }
+        }
+        assert!(cut >= 20, "only {cut} discs cut by the horizon");
     }
 }
