@@ -24,7 +24,10 @@
 //!   between its nodes) than a Gaussian of half its width, so its error is `(step / width)^2 / 2`
 //!   at most; cells across a sharp feature (a ring's edge, a narrow core) are exact. Under a
 //!   binder of index below 1 the grid is finer by how much faster `beta` moves than the normal
-//!   (no table past twice), and each cell's centre is checked against the exact value.
+//!   (no table past twice), and each cell's centre is checked against the exact value. Over a
+//!   square cell the density's part alone is twice that figure times `(d beta / d n)²`, which
+//!   nears 1 at an index near 1: each table first measures its grid's miss at a spread of
+//!   normals ([`NormalTable::largest_miss`]) and is made finer where the figure needs it.
 //!
 //! Near the horizon (light or view more grazing than `cos theta = 2 width`) the logarithm of
 //! the mean bends fast: `cos theta'` and the transmissions go to zero. A cell with a corner there
@@ -225,34 +228,92 @@ impl NormalTable {
             return None;
         }
         let step = step / rate.max(1.0);
-        let cells = ((2.0 * extent / step).ceil() as usize).clamp(TILE, 1 << 14).next_multiple_of(TILE);
-        let tiles_per_side = cells / TILE;
-        let t1 = centre.any_orthonormal_vector();
-        let t2 = centre.cross(t1);
-        let inv_step = cells as f64 / (2.0 * extent);
-        Some(NormalTable {
-            to_light,
-            to_view,
-            light_radius,
-            double_sided,
-            centre,
-            t1,
-            t2,
-            extent,
-            // `d² ln(cos theta) / d theta² = -1 / cos² theta`: past `cos theta = 2 width` it bends
-            // more than a quarter of the density's `1 / width²`.
-            cos_grazing: (2.0 * width).clamp(0.1, 0.5),
-            reference: (0..3).fold(0, |best, c| if model.f0[c] > model.f0[best] { c } else { best }),
-            inv_step,
-            width,
-            cells,
-            tiles_per_side,
-            tiles: (0..tiles_per_side * tiles_per_side).map(|_| OnceLock::new()).collect(),
-            frame32: [centre.as_vec3(), t1.as_vec3(), t2.as_vec3()],
-            offset32: (extent * inv_step) as f32,
-            cos_max32: angle.cos() as f32,
-            inv_step32: inv_step as f32,
-        })
+        let grid = |cells: usize| {
+            let cells = cells.clamp(TILE, 1 << 14).next_multiple_of(TILE);
+            let tiles_per_side = cells / TILE;
+            let t1 = centre.any_orthonormal_vector();
+            let t2 = centre.cross(t1);
+            let inv_step = cells as f64 / (2.0 * extent);
+            NormalTable {
+                to_light,
+                to_view,
+                light_radius,
+                double_sided,
+                centre,
+                t1,
+                t2,
+                extent,
+                // `d² ln(cos theta) / d theta² = -1 / cos² theta`: past `cos theta = 2 width` it
+                // bends more than a quarter of the density's `1 / width²`.
+                cos_grazing: (2.0 * width).clamp(0.1, 0.5),
+                reference: (0..3).fold(0, |best, c| if model.f0[c] > model.f0[best] { c } else { best }),
+                inv_step,
+                width,
+                cells,
+                tiles_per_side,
+                tiles: (0..tiles_per_side * tiles_per_side).map(|_| OnceLock::new()).collect(),
+                frame32: [centre.as_vec3(), t1.as_vec3(), t2.as_vec3()],
+                offset32: (extent * inv_step) as f32,
+                cos_max32: angle.cos() as f32,
+                inv_step32: inv_step as f32,
+            }
+        };
+        let mut table = grid((2.0 * extent / step).ceil() as usize);
+        // The step's figure is a Gaussian's along one line; over the grid's square cells the
+        // density adds twice that times `rate²`, and the other factors (the cosines, Fresnel,
+        // attenuation) add their own curvature. Where cells in the table's cone miss by more
+        // than the figure allows, the grid is made finer by the root of how much: bilinear
+        // interpolation misses by the square of the spacing.
+        let allowed = 0.9 * model.settings.normal_table_step.powi(2) / 8.0;
+        for _ in 0..3 {
+            let missed = table.largest_miss(model, angle);
+            if !(missed > allowed) || table.cells >= 1 << 14 {
+                break;
+            }
+            table = grid((table.cells as f64 * (missed / allowed).sqrt()).ceil() as usize);
+        }
+        Some(table)
+    }
+
+    /// The largest relative error of the mean, any channel, at the centres of cells of this
+    /// grid laid at `PROBES` normals spread evenly over the cone within `angle` of the centre,
+    /// over cells the table would interpolate: where bilinear interpolation of a smooth function
+    /// misses most.
+    fn largest_miss(&self, model: &Model, angle: f64) -> f64 {
+        const PROBES: usize = 128;
+        let mut largest = 0.0f64;
+        for k in 0..PROBES {
+            // A golden-angle spiral, even in solid angle.
+            let (u, w) = ((k as f64 + 0.5) / PROBES as f64, (k as f64 * 0.618_033_988_75).fract());
+            let c = 1.0 - u * (1.0 - angle.cos());
+            let phi = std::f64::consts::TAU * w;
+            let s = (1.0 - c * c).sqrt();
+            let k = (2.0 / (1.0 + c)).sqrt() * self.inv_step;
+            let (gx, gy) =
+                (s * phi.cos() * k + self.extent * self.inv_step, s * phi.sin() * k + self.extent * self.inv_step);
+            let corners = [(gx - 0.5, gy - 0.5), (gx + 0.5, gy - 0.5), (gx - 0.5, gy + 0.5), (gx + 0.5, gy + 0.5)]
+                .map(|(x, y)| self.node(model, x, y));
+            if corners.iter().any(|(_, reach)| reach.is_some_and(|r| r.over_disc)) {
+                continue;
+            }
+            let (bound, rough) = self.bound(model, corners.map(|(_, reach)| reach));
+            let nodes = corners.each_ref().map(|(node, _)| node);
+            let factored = nodes.iter().any(|n| n.grazing);
+            let cell = GridCell::new(nodes, bound, rough, factored);
+            let (exact, _) = self.node(model, gx, gy);
+            if !cell.smooth || !(exact.ln(factored) > f32::NEG_INFINITY) {
+                continue;
+            }
+            let [a, b, c, d] = &cell.coef;
+            let v: [f64; 8] = std::array::from_fn(|q| (a[q] + 0.5 * b[q] + 0.5 * (c[q] + 0.5 * d[q])) as f64);
+            for ch in 0..3 {
+                if exact.ratio[ch] > 0.0 {
+                    let got = (v[1] - exact.ln(factored) as f64).exp() * v[2 + ch] / exact.ratio[ch] as f64;
+                    largest = largest.max((got - 1.0).abs());
+                }
+            }
+        }
+        largest
     }
 
     /// The interpolated expectation at a unit normal, or `None` where the texel must be evaluated

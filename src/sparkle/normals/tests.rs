@@ -198,30 +198,36 @@ fn the_bound_holds_for_any_table_index_and_light() {
 }
 
 /// What docs/MODEL.md states of the table's mean for a Gaussian, at binder indices from 1 up:
-/// within the one-dimensional `step² / 8` from index 1.5, and within three times it from 1,
-/// where the specular flake normal turns nearly as fast as the paint normal and bilinear
-/// interpolation over a square cell misses twice the one-dimensional figure. Every normal within
-/// 70 degrees of the half vector that the table answers for, under the sun, two geometries. Near
-/// index 1 the error passes `step² / 8`: the larger bound is needed there.
+/// within the one-dimensional `step² / 8` wherever eq. (4) holds, and within that plus the
+/// finite-light tolerance where the texel's exact value is the integral over the light disc
+/// (its rule steps between neighbouring normals by up to that tolerance). Near index 1 the
+/// specular flake normal turns nearly as fast as the paint normal and a square cell of the
+/// nominal step misses twice the figure (1.5e-3 at index 1 before the grid was refined by its
+/// probe): the grid must be finer there. Every normal within 70 degrees of the half vector that
+/// the table answers for, under the sun, four light and view pairs (the default scene's among
+/// them).
 #[test]
 fn the_mean_error_by_binder_index_is_as_stated() {
     let silver = crate::paint::preset("silver").unwrap();
-    let step = Settings::default().normal_table_step;
-    let one_dimensional = step * step / 8.0;
+    let settings = Settings::default();
+    let stated = settings.normal_table_step.powi(2) / 8.0;
+    let over_disc = stated + settings.finite_light_tolerance;
     let radius = 0.267f64.to_radians();
     let geometries = [
-        (DVec3::new(0.9, 0.35, 0.1).normalize(), DVec3::new(-0.3, 0.9, 0.2).normalize()),
-        (DVec3::new(0.6, 0.8, 0.2).normalize(), DVec3::new(-0.3, 0.5, 0.8).normalize()),
-    ];
-    let mut largest = 0.0f64;
+        (DVec3::new(0.9, 0.35, 0.1), DVec3::new(-0.3, 0.9, 0.2)),
+        (DVec3::new(0.6, 0.8, 0.2), DVec3::new(-0.3, 0.5, 0.8)),
+        (DVec3::new(0.35, 0.45, 1.0), DVec3::new(-0.3, 0.05, 1.0)),
+        (DVec3::new(0.0, 0.2, 1.0), DVec3::new(0.0, -0.2, 1.0)),
+    ]
+    .map(|(l, v)| (l.normalize(), v.normalize()));
+    let mut disc_texels = 0;
     for ior in [1.0, 1.02, 1.1, 1.2, 1.33, 1.5, 2.0, 3.0] {
-        let m = Model::new(&crate::paint::Paint { ior, ..silver.clone() }, Settings::default()).unwrap();
-        let bound = if ior >= 1.5 { one_dimensional } else { 3.0 * one_dimensional };
+        let m = Model::new(&crate::paint::Paint { ior, ..silver.clone() }, settings).unwrap();
         for (l, v) in geometries {
             let t = NormalTable::new(&m, l, v, radius, false).unwrap();
             let centre = (l + v).normalize();
             let (t1, t2) = centre.any_orthonormal_pair();
-            let (mut answered, mut worst) = (0, 0.0f64);
+            let (mut answered, mut worst, mut worst_disc) = (0, 0.0f64, 0.0f64);
             for k in 0..100_000 {
                 let (u, w) = ((k as f64 + 0.5) / 100_000.0, (k as f64 * 0.618_033_988_75).fract());
                 let (th, ph) = (70f64.to_radians() * u.sqrt(), std::f64::consts::TAU * w);
@@ -230,16 +236,25 @@ fn the_mean_error_by_binder_index_is_as_stated() {
                     continue;
                 };
                 answered += 1;
+                disc_texels += usize::from(exact.finite_light);
                 for (e, g) in exact.mean().iter().zip(got.mean()) {
                     if *e > 0.0 {
-                        worst = worst.max((g as f64 / e - 1.0).abs());
+                        let error = (g as f64 / e - 1.0).abs();
+                        if exact.finite_light {
+                            worst_disc = worst_disc.max(error);
+                        } else {
+                            worst = worst.max(error);
+                        }
                     }
                 }
             }
             assert!(answered > 10_000, "index {ior}: the table answers for {answered} normals");
-            assert!(worst < bound, "index {ior}, light {l}: mean error {worst:e} against the stated {bound:e}");
-            largest = largest.max(worst);
+            assert!(worst < stated, "index {ior}, light {l}: mean error {worst:e} against the stated {stated:e}");
+            assert!(
+                worst_disc < over_disc,
+                "index {ior}, light {l}: over the disc, mean error {worst_disc:e} against {over_disc:e}"
+            );
         }
     }
-    assert!(largest > one_dimensional, "near index 1 the error {largest:e} should pass {one_dimensional:e}");
+    assert!(disc_texels > 1_000, "only {disc_texels} texels over the disc: that bound is not tested");
 }
