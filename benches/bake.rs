@@ -3,7 +3,8 @@
 //! target (2048x2048, 16 layers) and the 4096x4096 panel against the exr crate's write and
 //! the reference OpenEXR library's (`benches/openexr_floor.py`, where Python has it);
 //! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end; `-- raster`: the
-//! rasteriser alone on those meshes; `-- peer`: the bake stage against its numpy peer.
+//! rasteriser alone on those meshes; `-- peer`: the bake stage against its numpy peer; `-- far`
+//! and `-- curved`: coherent flakes under lamps far from the origin and on the sphere.
 
 use std::time::Instant;
 
@@ -67,6 +68,30 @@ fn coherence() {
             s.sparkles()
         );
     }
+}
+
+/// Coherent against independent flakes on a curved mesh, the sample sphere at 512x512 under a
+/// ring of four lights 30 degrees up: every layer has a terminator, where the horizon cuts the
+/// light disc (a texel there planned a million grid cells when its reach was the hemisphere).
+fn curved_coherence() {
+    let mut per_layer = Vec::new();
+    for flakes in ["independent", "coherent"] {
+        let (_, s) = bake(4, |o| {
+            o.mesh = Some("meshes/sphere.glb".into());
+            o.light_set = Some("ring:30:4".into());
+            o.view_dir = None;
+            o.flakes = Some(flakes.into());
+        });
+        let b = stage(&s, "bake");
+        per_layer.push(b / 4.0);
+        println!(
+            "bake: sphere 512x512, ring of 4 lights at 30 degrees, {flakes:>11} flakes: {:6.1} ms per layer ({:.1} M texel-layers/s), {} sparkles",
+            b / 4.0 * 1e3,
+            (s.texels * 4) as f64 / b / 1e6,
+            s.sparkles()
+        );
+    }
+    println!("bake: sphere under a ring: coherent / independent = {:.2}", per_layer[1] / per_layer[0]);
 }
 
 /// Coherent against independent flakes under two lamps 10 cm above a 1 m plane 50 m from the
@@ -319,6 +344,10 @@ fn main() {
         far_lamp();
         return;
     }
+    if std::env::args().skip(1).any(|a| a == "curved") {
+        curved_coherence();
+        return;
+    }
     let threads = rayon::current_num_threads();
     println!("bake: plane 512x512, all channels, half floats, layout layers, independent flakes, {threads} threads");
     for layers in [1usize, 16, 64] {
@@ -336,6 +365,7 @@ fn main() {
         );
     }
     coherence();
+    curved_coherence();
     far_lamp();
     throughput();
     floor();
