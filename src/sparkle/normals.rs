@@ -32,8 +32,9 @@
 //! Near the horizon (light or view more grazing than `cos theta = 2 width`) the logarithm of
 //! the mean bends fast: `cos theta'` and the transmissions go to zero. A cell with a corner there
 //! interpolates the mean over those factors ([`grazing_factor`]), which a lookup multiplies back
-//! at its own normal, exactly. Corners counted over the light disc there are left out: such
-//! texels are evaluated exactly.
+//! at its own normal, exactly. Corners counted over the light disc there are kept where the
+//! disc's mean over that factor is as smooth as the density ([`NormalTable::disc_is_smooth`]);
+//! nearer the horizon, and where it cuts the disc, texels are evaluated exactly.
 //!
 //! Nodes are built on first use, a tile at a time, so a mesh whose normals span a small cone
 //! pays only for that cone. Values depend on nothing but the node, so the result does not
@@ -424,10 +425,11 @@ impl NormalTable {
         // Towards the horizon the cosine of the light and the transmission go to zero and their
         // logarithms bend faster than the density's: there the mean is interpolated over them
         // (`ln_rest`), which a lookup evaluates at its own normal. Over the light disc the mean
-        // is not that product: such texels are evaluated exactly.
+        // is that product only to within the disc's smooth factors, which bend fast nearest
+        // the horizon: there such texels are evaluated exactly.
         let grazing = normal.dot(self.to_light).abs().min(normal.dot(self.to_view).abs()) < self.cos_grazing;
         match model.evaluate(&g) {
-            Some((cell, r)) if !(grazing && cell.finite_light) => {
+            Some((cell, r)) if !(grazing && cell.finite_light && !self.disc_is_smooth(model, &r)) => {
                 let mean = cell.mean();
                 let reference = mean[self.reference];
                 let factor = grazing_factor(&r);
@@ -455,6 +457,16 @@ impl NormalTable {
                 (nothing, None)
             }
         }
+    }
+
+    /// Whether the mean over the light disc, over [`grazing_factor`] at the disc's centre, is
+    /// as smooth near the horizon as the density: eq. (4)'s error there is about
+    /// `s = s_0 / cos² theta'` (the disc's smooth factors, [`Model::smooth_light_error`]), and
+    /// `ln(1 + s)` bends as `6 s / cos² theta'`, which must stay within a quarter of the
+    /// density's `1 / width²`. Below it, and where the horizon cuts the disc, texels are exact.
+    fn disc_is_smooth(&self, model: &Model, r: &super::Refracted) -> bool {
+        let s = model.smooth_light_error(r, self.light_radius);
+        24.0 * s * self.width * self.width < r.cos_theta_l * r.cos_theta_l && r.cos_theta_l > 2.0 * self.light_radius
     }
 
     /// A node's part of the bound (`docs/MODEL.md` section 10, the normal table).

@@ -85,6 +85,42 @@ fn near_the_horizon_the_mean_is_within_the_stated_error() {
     }
 }
 
+/// Where the sun is within a few degrees of a texel's horizon its count and mean come from the
+/// integral over its disc, and the table interpolates those over the grazing factor where that
+/// is as smooth as the density (no nearer the horizon than the disc's smooth factors allow):
+/// the default scene's sun and view, normals whose light is 80 to 89.9 degrees off, within the
+/// stated error of exact evaluation, and the table answers for many of those over the disc.
+#[test]
+fn near_the_horizon_over_the_light_disc_the_mean_is_within_the_stated_error() {
+    let m = Model::new(&crate::paint::preset("silver").unwrap(), Settings::default()).unwrap();
+    let stated = Settings::default().normal_table_step.powi(2) / 8.0;
+    let (l, v) = (DVec3::new(0.35, 0.45, 1.0).normalize(), DVec3::new(-0.3, 0.05, 1.0).normalize());
+    let radius = 0.267f64.to_radians();
+    let t = NormalTable::new(&m, l, v, radius, false).unwrap();
+    let (t1, t2) = l.any_orthonormal_pair();
+    let (mut over_disc, mut answered, mut worst) = (0, 0, 0.0f64);
+    for k in 0..400_000 {
+        let (u, w) = ((k as f64 + 0.5) / 400_000.0, (k as f64 * 0.618_033_988_75).fract());
+        let (th, ph) = ((80.0 + 9.9 * u).to_radians(), std::f64::consts::TAU * w);
+        let n = l * th.cos() + (t1 * ph.cos() + t2 * ph.sin()) * th.sin();
+        let Some(exact) = m.cell(&distant(n, l, v, radius)) else { continue };
+        if !exact.finite_light {
+            continue;
+        }
+        over_disc += 1;
+        let Some(got) = t.lookup(&m, n.as_vec3()) else { continue };
+        answered += 1;
+        assert!(exact.expected_count <= got.bound_per_m2 as f64, "the bound fails at {n}");
+        for (e, g) in exact.mean().iter().zip(got.mean()) {
+            if *e > 0.0 {
+                worst = worst.max((g as f64 / e - 1.0).abs());
+            }
+        }
+    }
+    assert!(worst < stated, "mean error {worst:e} over the disc near the horizon against the stated {stated:e}");
+    assert!(answered * 4 > over_disc, "the table answers {answered} of {over_disc} normals over the disc");
+}
+
 #[test]
 fn interpolation_error_falls_with_the_square_of_the_step() {
     let (l, v) = (DVec3::new(0.3, 1.0, 0.1).normalize(), DVec3::new(-0.2, 1.0, 0.0).normalize());
