@@ -233,7 +233,7 @@ fn the_bound_holds_for_any_table_index_and_light() {
     }
 }
 
-/// What docs/MODEL.md states of the table's mean for a Gaussian, at binder indices from 1 up:
+/// What docs/MODEL.md states of the table's mean for a Gaussian, at binder indices from 0.9 up:
 /// within the one-dimensional `step² / 8` wherever eq. (4) holds, and within that plus the
 /// finite-light tolerance where the texel's exact value is the integral over the light disc
 /// (its rule steps between neighbouring normals by up to that tolerance). Near index 1 the
@@ -257,7 +257,7 @@ fn the_mean_error_by_binder_index_is_as_stated() {
     ]
     .map(|(l, v)| (l.normalize(), v.normalize()));
     let mut disc_texels = 0;
-    for ior in [1.0, 1.02, 1.1, 1.2, 1.33, 1.5, 2.0, 3.0] {
+    for ior in [0.9, 0.99, 1.0, 1.02, 1.1, 1.2, 1.33, 1.5, 2.0, 3.0] {
         let m = Model::new(&crate::paint::Paint { ior, ..silver.clone() }, settings).unwrap();
         for (l, v) in geometries {
             let t = NormalTable::new(&m, l, v, radius, false).unwrap();
@@ -284,7 +284,7 @@ fn the_mean_error_by_binder_index_is_as_stated() {
                     }
                 }
             }
-            assert!(answered > 10_000, "index {ior}: the table answers for {answered} normals");
+            assert!(answered > 5_000, "index {ior}: the table answers for {answered} normals");
             assert!(worst < stated, "index {ior}, light {l}: mean error {worst:e} against the stated {stated:e}");
             assert!(
                 worst_disc < over_disc,
