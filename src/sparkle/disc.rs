@@ -392,27 +392,29 @@ impl Model {
         let n = r.normal;
         let (pv, sv) = fresnel_terms(r.cos_theta_v, r.cos_theta_vp, self.eta);
         // The admissible set is the image of the disc: its farthest point from the specular
-        // flake normal lies on the image of its boundary. Where the horizon cuts the disc, the
-        // boundary is the rim above it and the horizon's arc across it, which the rim below
-        // projects onto (to within the disc's width): a light at the horizon refracts to the
-        // critical angle, so the set stays as small as the disc. Where part of the rim has no
-        // image otherwise (total internal reflection), it is bounded by the hemisphere only.
+        // flake normal lies on the image of its boundary. Where the disc is cut, by the horizon
+        // or (index below 1) by the critical angle past which light cannot enter, the boundary
+        // is the rim inside and the cut's arc across the disc, which the rim outside projects
+        // onto along the meridians (to within the disc's width). Light at the cut refracts to
+        // a bounded direction (the critical angle inside, or grazing the surface from inside),
+        // so the set stays as small as the disc.
         let (t1, t2) = to_light.any_orthonormal_pair();
         let (sd, cd) = delta.sin_cos();
+        // Sine of the largest angle from the normal at which light enters, and the refracted
+        // ray there: `sin theta' = s_cut / eta` along the tangent.
+        let s_cut = self.eta.min(1.0);
+        let (s_in, c_in) = (s_cut * self.inv_eta, (1.0 - (s_cut * self.inv_eta).powi(2)).max(0.0).sqrt());
         let mut reach: f64 = 0.0;
         for k in 0..RIM {
             let (sp, cp) = (2.0 * PI * k as f64 / RIM as f64).sin_cos();
             let l = to_light * cd + (t1 * cp + t2 * sp) * sd;
             let cl = n.dot(l);
-            let image = if cl > 0.0 {
-                refract(l, n, cl, self.inv_eta)
-            } else {
-                (l - n * cl).try_normalize().and_then(|horizon| refract(horizon, n, 0.0, self.inv_eta))
+            let image = match (cl > 0.0).then(|| refract(l, n, cl, self.inv_eta)).flatten() {
+                Some((vl, _)) => Some(vl),
+                None => (l - n * cl).try_normalize().map(|t| t * s_in + n * c_in),
             };
             match image {
-                Some((vl, _)) => {
-                    reach = reach.max((vl + r.view_in).normalize().dot(r.flake_normal).clamp(-1.0, 1.0).acos())
-                }
+                Some(vl) => reach = reach.max((vl + r.view_in).normalize().dot(r.flake_normal).clamp(-1.0, 1.0).acos()),
                 None => {
                     reach = PI / 2.0;
                     break;
@@ -606,21 +608,24 @@ mod tests {
 
     /// The exact disc test's reach (coherent flakes plan the grid cells within it) contains
     /// every flake normal that mirrors a point of the disc into the view, and stays within
-    /// twice the farthest of them where the horizon cuts the disc: a light at the horizon
-    /// refracts to the critical angle, so the set is as small as the disc (the hemisphere's
-    /// reach there made a texel near the terminator plan a million grid cells).
+    /// twice the farthest of them where the horizon, or below index 1 the critical angle, cuts
+    /// the disc: light at the cut refracts to a bounded direction, so the set is as small as
+    /// the disc (the hemisphere's reach there made a texel near the terminator plan a million
+    /// grid cells).
     #[test]
     fn the_reach_contains_the_disc_image_and_is_tight_where_the_horizon_cuts_it() {
         let model = |ior: f64| {
             Model::new(&paint::Paint { ior, ..paint::preset("silver").unwrap() }, Settings::default()).unwrap()
         };
         let mut cut = 0;
-        for ior in [1.2, 1.5, 2.0] {
+        for ior in [0.8, 0.95, 1.2, 1.5, 2.0] {
             let m = model(ior);
+            // Light enters up to the horizon, or below index 1 up to the critical angle.
+            let edge = if ior < 1.0 { f64::asin(ior) } else { PI / 2.0 };
             for delta_deg in [0.267, 2.0, 8.0] {
                 let delta = f64::to_radians(delta_deg);
                 for (k, elevation) in [0.1, 0.5, 0.9, 1.5, 3.0].into_iter().enumerate() {
-                    let (e, az) = (elevation * delta, k as f64 * 1.3);
+                    let (e, az) = (PI / 2.0 - edge + elevation * delta, k as f64 * 1.3);
                     let to_light = DVec3::new(e.cos() * az.cos(), e.cos() * az.sin(), e.sin());
                     let view = DVec3::new(-0.5 * az.cos(), -0.5 * az.sin() + 0.2, 0.8).normalize();
                     let Some(r) = m.refract(DVec3::Z, to_light, view, false) else { continue };
@@ -635,8 +640,12 @@ mod tests {
                             continue;
                         };
                         let flake = (vl + r.view_in).normalize();
+                        if disc.admits(flake, r.view_in, &m).is_none() {
+                            // Past the critical angle on the way out (index below 1): no path.
+                            assert!(ior < 1.0, "index {ior}: {l} is on the disc");
+                            continue;
+                        }
                         let angle = flake.dot(r.flake_normal).clamp(-1.0, 1.0).acos();
-                        assert!(disc.admits(flake, r.view_in, &m).is_some(), "index {ior}: {l} is on the disc");
                         assert!(
                             angle <= disc.reach,
                             "index {ior}, disc {delta_deg} deg at {elevation} radii: {angle} past the reach {}",
