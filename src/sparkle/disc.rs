@@ -22,6 +22,12 @@ use super::{Model, Refracted, depth_integral, fresnel_terms, per_channel, refrac
 /// Boundary points of the disc whose images bound the admissible set in coherent planning.
 const RIM: usize = 24;
 
+/// `(sin, cos)` of the rim points' azimuths, `2 pi k / RIM`: computed once, not once a cell.
+fn rim() -> &'static [(f64, f64); RIM] {
+    static RIM_AZIMUTHS: std::sync::OnceLock<[(f64, f64); RIM]> = std::sync::OnceLock::new();
+    RIM_AZIMUTHS.get_or_init(|| std::array::from_fn(|k| (2.0 * PI * k as f64 / RIM as f64).sin_cos()))
+}
+
 /// The exact integrals of one cell over its light disc.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct DiscIntegral {
@@ -404,9 +410,10 @@ impl Model {
         // ray there: `sin theta' = s_cut / eta` along the tangent.
         let s_cut = self.eta.min(1.0);
         let (s_in, c_in) = (s_cut * self.inv_eta, (1.0 - (s_cut * self.inv_eta).powi(2)).max(0.0).sqrt());
-        let mut reach: f64 = 0.0;
-        for k in 0..RIM {
-            let (sp, cp) = (2.0 * PI * k as f64 / RIM as f64).sin_cos();
+        // The farthest image is the one of least cosine to the specular flake normal (one
+        // `acos` for the rim, not one a point).
+        let mut cos_reach: f64 = 1.0;
+        for &(sp, cp) in rim() {
             let l = to_light * cd + (t1 * cp + t2 * sp) * sd;
             let cl = n.dot(l);
             let image = match (cl > 0.0).then(|| refract(l, n, cl, self.inv_eta)).flatten() {
@@ -414,13 +421,14 @@ impl Model {
                 None => (l - n * cl).try_normalize().map(|t| t * s_in + n * c_in),
             };
             match image {
-                Some(vl) => reach = reach.max((vl + r.view_in).normalize().dot(r.flake_normal).clamp(-1.0, 1.0).acos()),
+                Some(vl) => cos_reach = cos_reach.min((vl + r.view_in).normalize().dot(r.flake_normal)),
                 None => {
-                    reach = PI / 2.0;
+                    cos_reach = 0.0;
                     break;
                 }
             }
         }
+        let reach = cos_reach.clamp(-1.0, 1.0).acos();
         ExactDisc {
             to_light: local(to_light),
             cos_delta: cd,
