@@ -211,14 +211,16 @@ impl Model {
                     continue;
                 }
                 let cos_beta = 1.0 - 0.5 * r2;
-                if accept > self.tables.p(cos_beta) {
-                    continue;
-                }
                 let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
                 let m = DVec3::new(x * k, y * k, cos_beta);
+                // Outside the cone (or past the reach of the disc's image) first: most flakes of
+                // a planned cell are, and the test is one dot product; then the thinning by `P`.
+                let cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.cos_reach);
+                if m.dot(flake_normal) < cos_cone || accept > self.tables.p(cos_beta) {
+                    continue;
+                }
                 // The light path this flake mirrors: the cell's, or its own on a finite light.
                 let own_path = match cone.exact {
-                    None if m.dot(flake_normal) < cone.cos_gamma => continue,
                     None => None,
                     Some(e) => match e.admits(m, cone.view, self) {
                         Some(path) => Some((e, path)),
