@@ -223,16 +223,17 @@ fn lamp_above_a_plane_against_explicit_flakes() {
 #[test]
 fn lights_cut_by_the_horizon_against_explicit_flakes() {
     // The sun half set (its centre 0.1 degrees up), and a 3-degree lamp 1 degree up: the
-    // horizon runs across the disc, and only the part above it lights the flakes. Independent
-    // flakes only: where the horizon cuts the rim, coherent flakes bound the admissible set by
-    // the whole hemisphere, and a million texels of it take minutes.
+    // horizon runs across the disc, and only the part above it lights the flakes. Coherent
+    // flakes plan the grid cells of the cut disc's image, which ends where light at the horizon
+    // refracts to the critical angle (they planned a quarter sphere a texel before, and a
+    // million texels took minutes).
     for (delta, elevation) in [(0.267, 0.1), (3.0, 1.0)] {
         let g = distant(delta, (90.0 - elevation, 0.0), (80.0, 180.0));
         check_modes(
             &format!("Delta {delta} deg, {elevation} deg above the horizon"),
             &gaussian(13.0),
             g,
-            &["independent"],
+            &["independent", "coherent"],
         );
     }
 }
