@@ -207,7 +207,8 @@ pub struct NormalTable {
 
 impl NormalTable {
     /// A table with node spacing `step` (a fraction of the width of the flake-normal density),
-    /// or `None` when `step` is 0 (exact evaluation asked for) or light and view are opposite.
+    /// or `None` when `step` is 0 (exact evaluation asked for), light and view are opposite, or
+    /// the stated error would need a grid of more than four times the nodes per side.
     pub fn new(model: &Model, to_light: DVec3, to_view: DVec3, light_radius: f64, double_sided: bool) -> Option<Self> {
         let width = model.tables.width();
         let step = model.settings.normal_table_step * width;
@@ -265,15 +266,22 @@ impl NormalTable {
         // attenuation) add their own curvature. Where cells in the table's cone miss by more
         // than the figure allows, the grid is made finer by the root of how much: bilinear
         // interpolation misses by the square of the spacing.
+        // A grid that would need more than four times the nodes per side (sixteen times the
+        // memory and build) is not made: every texel is evaluated exactly instead.
         let allowed = 0.9 * model.settings.normal_table_step.powi(2) / 8.0;
-        for _ in 0..3 {
+        let most = (4 * table.cells).min(1 << 14);
+        for _ in 0..4 {
             let missed = table.largest_miss(model, angle);
-            if !(missed > allowed) || table.cells >= 1 << 14 {
-                break;
+            if !(missed > allowed) {
+                return Some(table);
             }
-            table = grid((table.cells as f64 * (missed / allowed).sqrt()).ceil() as usize);
+            let cells = table.cells as f64 * (missed / allowed).sqrt();
+            if !(cells <= most as f64) {
+                return None;
+            }
+            table = grid(cells.ceil() as usize);
         }
-        Some(table)
+        None
     }
 
     /// The largest relative error of the mean, any channel, at the centres of cells of this

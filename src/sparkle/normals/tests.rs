@@ -121,6 +121,17 @@ fn near_the_horizon_over_the_light_disc_the_mean_is_within_the_stated_error() {
     assert!(answered * 4 > over_disc, "the table answers {answered} of {over_disc} normals over the disc");
 }
 
+/// A step so fine that the nominal grid passes its largest size cannot hold its stated error in
+/// single floats; the layer then has no table (every texel exact), rather than a grid of up to
+/// 2^28 nodes that still misses.
+#[test]
+fn a_grid_that_cannot_hold_the_stated_error_is_not_built() {
+    let (l, v) = (DVec3::new(0.3, 1.0, 0.1).normalize(), DVec3::new(-0.2, 1.0, 0.0).normalize());
+    let table = |step: f64| NormalTable::new(&model(step), l, v, 0.0047, false);
+    assert!(table(1.0 / 16.0).is_some_and(|t| t.cells < 1 << 10), "the default step has a table");
+    assert!(table(1e-4).is_none(), "a step of 1e-4 widths has a table");
+}
+
 #[test]
 fn interpolation_error_falls_with_the_square_of_the_step() {
     let (l, v) = (DVec3::new(0.3, 1.0, 0.1).normalize(), DVec3::new(-0.2, 1.0, 0.0).normalize());
