@@ -185,6 +185,7 @@ impl Model {
         }
         let (h, flake_normal) = (plan.h, cone.flake_normal);
         let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
+        let cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.reach.min(PI).cos());
         let mut l = [0.0; 3];
         let mut count = 0u64;
         for &PlannedCell { cell_key, x0, y0, bound, mu } in &plan.cells {
@@ -215,7 +216,6 @@ impl Model {
                 let m = DVec3::new(x * k, y * k, cos_beta);
                 // Outside the cone (or past the reach of the disc's image) first: most flakes of
                 // a planned cell are, and the test is one dot product; then the thinning by `P`.
-                let cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.cos_reach);
                 if m.dot(flake_normal) < cos_cone || accept > self.tables.p(cos_beta) {
                     continue;
                 }

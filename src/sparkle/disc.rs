@@ -71,8 +71,6 @@ pub struct ExactDisc {
     pub(super) scale: f64,
     /// An angle around the specular flake normal that contains every admissible flake normal, rad.
     pub(super) reach: f64,
-    /// `cos reach`.
-    pub(super) cos_reach: f64,
 }
 
 impl Model {
@@ -438,7 +436,6 @@ impl Model {
             scale: 1.0 / (PI * sd * sd * area_m2 * r.cos_theta_vp),
             // The rim is sampled: a margin for the arcs between its points.
             reach: reach * 1.1 + 1e-9,
-            cos_reach: (reach * 1.1 + 1e-9).min(PI).cos(),
         }
     }
 }

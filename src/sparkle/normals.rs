@@ -137,6 +137,13 @@ impl GridCell {
         }
         GridCell { coef, bound_per_m2, smooth, factored }
     }
+
+    /// The five fields at `(fx, fy)` in the cell (fractions of a step from its first corner).
+    #[inline(always)]
+    fn interpolate(&self, fx: f32, fy: f32) -> [f32; 8] {
+        let [a, b, c, d] = &self.coef;
+        std::array::from_fn(|q| a[q] + b[q] * fx + fy * (c[q] + d[q] * fx))
+    }
 }
 
 /// What the table says of one normal.
@@ -270,18 +277,18 @@ impl NormalTable {
         // memory and build) is not made: every texel is evaluated exactly instead.
         let allowed = 0.9 * model.settings.normal_table_step.powi(2) / 8.0;
         let most = (4 * table.cells).min(1 << 14);
-        for _ in 0..4 {
+        for refinements in 0.. {
             let missed = table.largest_miss(model, angle);
             if !(missed > allowed) {
                 return Some(table);
             }
             let cells = table.cells as f64 * (missed / allowed).sqrt();
-            if !(cells <= most as f64) {
+            if refinements == 3 || !(cells <= most as f64) {
                 return None;
             }
             table = grid(cells.ceil() as usize);
         }
-        None
+        unreachable!("the loop returns")
     }
 
     /// The largest relative error of the mean, any channel, at the centres of cells of this
@@ -313,8 +320,7 @@ impl NormalTable {
             if !cell.smooth || !(exact.ln(factored) > f32::NEG_INFINITY) {
                 continue;
             }
-            let [a, b, c, d] = &cell.coef;
-            let v: [f64; 8] = std::array::from_fn(|q| (a[q] + 0.5 * b[q] + 0.5 * (c[q] + 0.5 * d[q])) as f64);
+            let v = cell.interpolate(0.5, 0.5).map(f64::from);
             for ch in 0..3 {
                 if exact.ratio[ch] > 0.0 {
                     let got = (v[1] - exact.ln(factored) as f64).exp() * v[2 + ch] / exact.ratio[ch] as f64;
@@ -365,8 +371,7 @@ impl NormalTable {
             return None;
         }
         let factor = if cell.factored { self.grazing_factor_at(model, normal)? } else { 1.0 };
-        let [a, b, c, d] = &cell.coef;
-        let v: [f32; 8] = std::array::from_fn(|q| a[q] + b[q] * fx + fy * (c[q] + d[q] * fx));
+        let v = cell.interpolate(fx, fy);
         Some(Interpolated {
             count_per_m2: v[0],
             bound_per_m2: cell.bound_per_m2,

@@ -22,6 +22,13 @@ fn distant(n: DVec3, l: DVec3, v: DVec3, radius: f64) -> CellGeometry {
     CellGeometry { normal: n, to_light: l, to_view: v, light_radius: radius, area_m2: 1.0, double_sided: false }
 }
 
+/// The largest relative error of the table's mean against the exact cell's, over the channels
+/// where the exact mean is not zero.
+fn mean_error(exact: &crate::sparkle::Cell, got: &Interpolated) -> f64 {
+    let pairs = exact.mean().into_iter().zip(got.mean());
+    pairs.filter(|(e, _)| *e > 0.0).map(|(e, g)| (g as f64 / e - 1.0).abs()).fold(0.0, f64::max)
+}
+
 /// A ring of flake normals 0.5 degree wide at 5 degrees on a faint pedestal to 30 degrees:
 /// narrower than the table's step.
 fn ring() -> crate::paint::Orientation {
@@ -71,11 +78,7 @@ fn near_the_horizon_the_mean_is_within_the_stated_error() {
             let Some(got) = t.lookup(&m, n.as_vec3()) else { continue };
             answered += 1;
             assert!(exact.expected_count <= got.bound_per_m2 as f64, "{case}: the bound fails at {n}");
-            for (e, g) in exact.mean().iter().zip(got.mean()) {
-                if *e > 0.0 {
-                    worst = worst.max((g as f64 / e - 1.0).abs());
-                }
-            }
+            worst = worst.max(mean_error(&exact, &got));
         }
         assert!(worst < *stated, "{case}: mean error {worst:e} near the horizon against the stated {stated:e}");
         assert!(
@@ -111,11 +114,7 @@ fn near_the_horizon_over_the_light_disc_the_mean_is_within_the_stated_error() {
         let Some(got) = t.lookup(&m, n.as_vec3()) else { continue };
         answered += 1;
         assert!(exact.expected_count <= got.bound_per_m2 as f64, "the bound fails at {n}");
-        for (e, g) in exact.mean().iter().zip(got.mean()) {
-            if *e > 0.0 {
-                worst = worst.max((g as f64 / e - 1.0).abs());
-            }
-        }
+        worst = worst.max(mean_error(&exact, &got));
     }
     assert!(worst < stated, "mean error {worst:e} over the disc near the horizon against the stated {stated:e}");
     assert!(answered * 4 > over_disc, "the table answers {answered} of {over_disc} normals over the disc");
@@ -284,15 +283,11 @@ fn the_mean_error_by_binder_index_is_as_stated() {
                 };
                 answered += 1;
                 disc_texels += usize::from(exact.finite_light);
-                for (e, g) in exact.mean().iter().zip(got.mean()) {
-                    if *e > 0.0 {
-                        let error = (g as f64 / e - 1.0).abs();
-                        if exact.finite_light {
-                            worst_disc = worst_disc.max(error);
-                        } else {
-                            worst = worst.max(error);
-                        }
-                    }
+                let error = mean_error(&exact, &got);
+                if exact.finite_light {
+                    worst_disc = worst_disc.max(error);
+                } else {
+                    worst = worst.max(error);
                 }
             }
             assert!(answered > 5_000, "index {ior}: the table answers for {answered} normals");
