@@ -47,21 +47,24 @@ impl Edge {
 
 /// Covered subsamples (of 16) of the texel with top-left corner `corner`.
 pub(super) fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
-    // An edge function is linear: its extremes over the texel are at the corners, and every
-    // subsample lies strictly inside the texel, so the corners decide most texels exactly.
-    let corners = [Vec2::ZERO, Vec2::X, Vec2::Y, Vec2::ONE].map(|o| corner + o);
-    if edges.iter().any(|e| corners.iter().all(|&c| e.eval(c) < 0.0)) {
-        return 0;
-    }
-    if corners.iter().all(|&c| edges.iter().all(|e| e.eval(c) >= 0.0)) {
-        return (SUB * SUB) as u8;
-    }
+    // Row by row of subsamples, each edge's function split into its part across the row
+    // (`d.y (x - a.x)`, the same in every row) and down it: `Edge::inside` on the same floats
+    // (`-e > 0` is `e * -1 > 0`, the negation exact), in lanes and without its branches.
+    let px: [f32; SUB] = std::array::from_fn(|i| corner.x + (i as f32 + 0.5) / SUB as f32);
+    let across = edges.each_ref().map(|e| px.map(|x| e.from_lesser.1.y * (x - e.from_lesser.0.x)));
     let mut n = 0;
     for j in 0..SUB {
-        for i in 0..SUB {
-            let p = corner + (Vec2::new(i as f32, j as f32) + 0.5) / SUB as f32;
-            n += u8::from(edges.iter().all(|e| e.inside(p)));
+        let y = corner.y + (j as f32 + 0.5) / SUB as f32;
+        let mut inside = [true; SUB];
+        for (e, across) in edges.iter().zip(&across) {
+            let ((a, d), sign) = (e.from_lesser, if e.reversed { -1.0f32 } else { 1.0 });
+            let down = d.x * (y - a.y);
+            for (inside, &across) in inside.iter_mut().zip(across) {
+                let v = (down - across) * sign;
+                *inside &= (v > 0.0) | ((v == 0.0) & e.inclusive);
+            }
         }
+        n += inside.iter().map(|&b| u8::from(b)).sum::<u8>();
     }
     n
 }
