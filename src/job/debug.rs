@@ -56,7 +56,9 @@ pub fn debug_texel(job: &BakeJob, x: u32, y: u32) -> Result<TexelReport, BakeErr
     }
     let mut clock = Clock(Instant::now());
     let prepared = prepare(job, &mut Summary::default(), &mut clock)?;
-    let set = prepared.raster.band(y..y + 1);
+    // The bake's rasteriser, counting the coverage even where no file writes it (the cells are
+    // the same either way).
+    let set = crate::raster::Rasterizer::new(&prepared.uv_mesh, job.resolution, job.gutter).band(y..y + 1);
     let w = job.resolution;
     let pixel = y * w + x;
     let texel = match set.cells().iter().find(|t| t.pixel == pixel) {

@@ -89,6 +89,12 @@ pub(super) fn plan(job: &BakeJob, layers: &[usize]) -> Result<Vec<OutFile>, Bake
     }
 }
 
+/// Whether a file of the bake writes the coverage channel (`A`; always in the grid layout, never
+/// in a shard, whose merge rasterises again): the raster counts subsamples only then.
+pub(super) fn writes_coverage(job: &BakeJob) -> bool {
+    job.shard.is_none() && (job.channels.coverage || job.layout == Layout::Grid)
+}
+
 /// `X.exr` → `X.<layer>.exr`.
 pub fn layer_file(out: &Path, layer: &str) -> PathBuf {
     let stem = out.file_stem().map_or("out".into(), |s| s.to_string_lossy().into_owned());

@@ -107,6 +107,10 @@ pub(super) fn pass(
         Content::Channels { coverage, .. } => coverage,
         Content::Grid { .. } => true,
     });
+    debug_assert!(
+        !needs_coverage || super::layout::writes_coverage(job),
+        "the raster counts coverage where a file writes it"
+    );
     let active = |rows: &Range<u32>| shard_rows.is_none_or(|r| r.start <= rows.start && rows.end <= r.end);
     let task = |rows: &Range<u32>,
                 scratch: &mut bake::Scratch,

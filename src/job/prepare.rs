@@ -31,6 +31,7 @@ pub(super) fn prepare(job: &BakeJob, summary: &mut Summary, clock: &mut Clock) -
     let (model, uv) = rayon::join(|| Model::new(&job.paint, job.settings), || load_and_unwrap(job, summary, clock));
     let (model, (uv_mesh, uv_reason, extent_m)) = (model?, uv?);
     let raster = Rasterizer::new(&uv_mesh, job.resolution, job.gutter);
+    let raster = if super::layout::writes_coverage(job) { raster } else { raster.without_coverage() };
     let (lo, hi) = uv_mesh
         .positions
         .iter()

@@ -24,7 +24,8 @@ pub struct Texel {
     pub normal: Vec3,
     /// `A`: world-space area of the texel on the surface, m².
     pub area_m2: f32,
-    /// Fraction of the texel covered by triangles (4x4 subsamples).
+    /// Fraction of the texel covered by triangles (4x4 subsamples); 0 from a rasteriser made
+    /// [`Rasterizer::without_coverage`].
     pub coverage: f32,
 }
 
@@ -106,6 +107,8 @@ pub struct Rasterizer {
     bins: Vec<Vec<u32>>,
     resolution: u32,
     gutter: u32,
+    /// Whether the first pass counts each texel's covered subsamples (`Texel::coverage`).
+    coverage: bool,
 }
 
 /// Rasterises `mesh` into a `resolution` x `resolution` atlas with `gutter` rings of dilation.
@@ -161,7 +164,14 @@ impl Rasterizer {
                 bins[b].push(i as u32);
             }
         }
-        Rasterizer { tris, bins, resolution, gutter }
+        Rasterizer { tris, bins, resolution, gutter, coverage: true }
+    }
+
+    /// The same rasteriser without the coverage count: the same cells, owners and gutter (a
+    /// centre is claimed where some subsample is covered either way), with `Texel::coverage` 0,
+    /// for bakes that write no coverage channel. The count is about a third of the raster's work.
+    pub fn without_coverage(self) -> Self {
+        Rasterizer { coverage: false, ..self }
     }
 
     /// The atlas rows whose first pass a band of rows `rows` needs: its own, and the `gutter`
@@ -175,7 +185,7 @@ impl Rasterizer {
     pub fn owners_for<'a>(&self, bands: impl IntoIterator<Item = &'a std::ops::Range<u32>>) -> Option<Owners> {
         let reach = bands.into_iter().map(|r| self.band_reach(r.clone()));
         let rows = reach.reduce(|a, b| a.start.min(b.start)..a.end.max(b.end))?;
-        Some(self.first_pass(rows.start as usize..rows.end as usize, true))
+        Some(self.first_pass(rows.start as usize..rows.end as usize, self.coverage))
     }
 
     /// The cells and gutter of atlas rows `rows`. The gutter reaches `gutter` rows past a band,

@@ -164,6 +164,41 @@ fn overlapping_uvs_are_counted() {
     }
 }
 
+/// Without the coverage count the bands have the same cells (but for `coverage`, then 0), gutter
+/// and overlaps: on a sphere's atlas with every seventh triangle laid twice (overlaps, most texels
+/// on edges), with a gutter, and on a sliver that covers texel centres but no subsample.
+#[test]
+fn a_raster_without_coverage_makes_the_same_cells() {
+    let s = crate::shapes::sphere(0.5, 60);
+    let mut triangles = s.triangles.clone();
+    triangles.extend(s.triangles.iter().step_by(7).copied());
+    let sphere = UvMesh {
+        positions: s.positions,
+        normals: s.normals,
+        uvs: s.uvs.unwrap().into_iter().map(|uv| uv * 0.9 + Vec2::splat(0.05)).collect(),
+        triangles,
+        source: UvSource::Existing { set: 0 },
+    };
+    let mut sliver = square(1.0, 0.0, 1.0);
+    sliver.uvs = vec![Vec2::new(0.1, 0.1049), Vec2::new(0.9, 0.1049), Vec2::new(0.5, 0.1052), Vec2::new(0.2, 0.5)];
+    sliver.triangles = vec![[0, 1, 2], [3, 0, 2]];
+    let (mut partial, mut cells) = (0, 0);
+    for (m, res) in [(&sphere, 700), (&sliver, 100)] {
+        let (counted, uncounted) = (Rasterizer::new(m, res, 3), Rasterizer::new(m, res, 3).without_coverage());
+        for y0 in (0..res).step_by(64) {
+            let rows = y0..(y0 + 64).min(res);
+            let (a, b) = (counted.band(rows.clone()), uncounted.band(rows));
+            assert!(b.texels.iter().all(|t| t.coverage == 0.0));
+            let blank = |t: &Texel| Texel { coverage: 0.0, ..*t };
+            assert!(a.texels.iter().map(blank).eq(b.texels.iter().copied()), "rows from {y0}: other cells");
+            assert_eq!((&a.gutter, &a.core, a.overlapping), (&b.gutter, &b.core, b.overlapping));
+            partial += a.cells().iter().filter(|t| t.coverage < 1.0).count();
+            cells += a.cells().len();
+        }
+    }
+    assert!(partial > 300 && cells > 300_000, "{partial} partly covered cells of {cells}");
+}
+
 #[test]
 fn partial_texels_have_fractional_coverage() {
     // A square covering uv 0.25..0.75 of a 10-texel atlas: its border runs through texel middles.
