@@ -224,8 +224,8 @@ pub fn bake_band(
     let planes = &mut scratch.0;
     let runs = band.bake_runs(planes);
     let mut sparse = band.gather(&runs);
-    band.fill_gutter(planes, &mut sparse);
-    band.finish(planes, sparse, &runs)
+    let gutter_over = band.fill_gutter(planes, &mut sparse);
+    band.finish(planes, sparse, &runs, gutter_over)
 }
 
 /// Where a quantity is baked: the `j`-th single-float plane, or the `j`-th plane of few values.
@@ -391,13 +391,13 @@ impl<'a> Band<'a> {
                 match self.value(t, look, &mut memo) {
                     Value::Dark { mean, expected } => {
                         out.stats.max_expected = out.stats.max_expected.max(expected);
-                        write_means(&mut slices, at, mean, half, &self.slots, &mut out.stats);
+                        write_means(&mut slices, at, mean, &self.slots);
                     }
                     // No sparkle: only the means, as for a dark texel (zeros are not listed).
                     Value::Exact(v, expected, clt) if v[..4] == [0.0; 4] => {
                         out.stats.central_limit += u64::from(clt);
                         out.stats.max_expected = out.stats.max_expected.max(expected);
-                        write_means(&mut slices, at, [v[4], v[5], v[6]], half, &self.slots, &mut out.stats);
+                        write_means(&mut slices, at, [v[4], v[5], v[6]], &self.slots);
                     }
                     Value::Exact(v, expected, clt) => {
                         out.stats.central_limit += u64::from(clt);
@@ -405,10 +405,12 @@ impl<'a> Band<'a> {
                         out.stats.max_expected = out.stats.max_expected.max(expected);
                         for (slot, q) in self.slots.of.iter().zip(self.quantities) {
                             let x = v[*q as usize];
-                            out.stats.clamped += u64::from(half && x > HALF_MAX);
                             match *slot {
                                 Slot::Dense(j) => slices[j][at] = x,
-                                Slot::Sparse(j) if x != 0.0 => out.sparse.push((t.pixel - offset, j as u8, x)),
+                                Slot::Sparse(j) if x != 0.0 => {
+                                    out.stats.clamped += u64::from(half && x > HALF_MAX);
+                                    out.sparse.push((t.pixel - offset, j as u8, x));
+                                }
                                 Slot::Sparse(_) => {}
                             }
                         }
@@ -483,9 +485,11 @@ impl<'a> Band<'a> {
     }
 
     /// Gutter pixels repeat their cell; a cell outside the band's rows is evaluated again (its
-    /// stream is keyed by its pixel, so it draws the same).
-    fn fill_gutter(&self, planes: &mut [Vec<f32>], sparse: &mut [Samples]) {
+    /// stream is keyed by its pixel, so it draws the same). Returns how many values it wrote into
+    /// the dense planes beyond the half-float range, which [`Band::finish`] does not count.
+    fn fill_gutter(&self, planes: &mut [Vec<f32>], sparse: &mut [Samples]) -> u64 {
         let (set, offset) = (self.set, self.offset);
+        let mut over = 0;
         for &(pix, src) in &set.gutter {
             let at = pix as usize - offset;
             let t = &set.texels[src as usize];
@@ -493,6 +497,7 @@ impl<'a> Band<'a> {
                 let from = t.pixel as usize - offset;
                 for plane in planes.iter_mut() {
                     plane[at] = plane[from];
+                    over += u64::from(plane[at] > HALF_MAX);
                 }
                 for plane in sparse.iter_mut() {
                     let x = plane.get(from);
@@ -514,15 +519,21 @@ impl<'a> Band<'a> {
             };
             for (slot, q) in self.slots.of.iter().zip(self.quantities) {
                 match *slot {
-                    Slot::Dense(j) => planes[j][at] = v[*q as usize],
+                    Slot::Dense(j) => {
+                        planes[j][at] = v[*q as usize];
+                        over += u64::from(planes[j][at] > HALF_MAX);
+                    }
                     Slot::Sparse(j) => sparse[j].set(at, v[*q as usize]),
                 }
             }
         }
+        over
     }
 
-    /// The planes in the output's type, in the order asked, and the layer's statistics.
-    fn finish(&self, dense: &[Vec<f32>], sparse: Vec<Samples>, runs: &[Run]) -> LayerMaps {
+    /// The planes in the output's type, in the order asked, and the layer's statistics (the
+    /// cells' means beyond the half-float range are counted here, less the `gutter_over` that
+    /// the gutter repeats).
+    fn finish(&self, dense: &[Vec<f32>], sparse: Vec<Samples>, runs: &[Run], gutter_over: u64) -> LayerMaps {
         let mut sparse = sparse.into_iter();
         let planes = self
             .quantities
@@ -545,8 +556,9 @@ impl<'a> Band<'a> {
             // the texel loop, in eight lanes so that it vectorises (a fold through `f32::max`,
             // whose NaN rule the vector max does not have, and a 64-bit count did not). The
             // values are finite, so the largest is the same.
+            let mut over_all = 0u64;
             for plane in dense {
-                let (mut largest, mut underflow) = ([0.0f32; 8], [0u32; 8]);
+                let (mut largest, mut underflow, mut over) = ([0.0f32; 8], [0u32; 8], [0u32; 8]);
                 let chunks = plane.chunks_exact(8);
                 let rest = chunks.remainder();
                 for chunk in chunks {
@@ -554,15 +566,19 @@ impl<'a> Band<'a> {
                         let x = chunk[k];
                         largest[k] = if x > largest[k] { x } else { largest[k] };
                         underflow[k] += u32::from(x > 0.0 && x < HALF_MIN);
+                        over[k] += u32::from(x > HALF_MAX);
                     }
                 }
                 for &x in rest {
                     largest[0] = if x > largest[0] { x } else { largest[0] };
                     underflow[0] += u32::from(x > 0.0 && x < HALF_MIN);
+                    over[0] += u32::from(x > HALF_MAX);
                 }
                 stats.largest = largest.iter().fold(stats.largest, |m, &x| m.max(f64::from(x)));
                 stats.underflow += underflow.iter().map(|&u| u64::from(u)).sum::<u64>();
+                over_all += over.iter().map(|&u| u64::from(u)).sum::<u64>();
             }
+            stats.clamped += over_all - gutter_over;
             for run in runs {
                 for &(_, _, x) in &run.sparse {
                     stats.largest = stats.largest.max(f64::from(x));
@@ -574,26 +590,16 @@ impl<'a> Band<'a> {
     }
 }
 
-/// Writes a texel's means at `at` of the dense planes `slices` (the planes of `slots.means`),
-/// counting those beyond the half-float range when `half`. Most texels are dark or draw
-/// nothing, and most bakes write all three means in order: for those, three stores and a
-/// branch-free count instead of the general loop.
+/// Writes a texel's means at `at` of the dense planes `slices` (the planes of `slots.means`).
+/// Most texels are dark or draw nothing, and most bakes write all three means in order: for
+/// those, three stores instead of the general loop. Values beyond the half-float range are
+/// counted over the whole planes in [`Band::finish`], vectorised.
 #[inline(always)]
-fn write_means(
-    slices: &mut [&mut [f32]],
-    at: usize,
-    mean: [f32; 3],
-    half: bool,
-    slots: &Slots,
-    stats: &mut LayerStats,
-) {
+fn write_means(slices: &mut [&mut [f32]], at: usize, mean: [f32; 3], slots: &Slots) {
     if let (true, [p0, p1, p2]) = (slots.rgb_means, &mut *slices) {
         (p0[at], p1[at], p2[at]) = (mean[0], mean[1], mean[2]);
-        let over = mean.map(|m| u64::from(m > HALF_MAX));
-        stats.clamped += u64::from(half) * (over[0] + over[1] + over[2]);
     } else {
         for &(j, c) in &slots.means {
-            stats.clamped += u64::from(half && mean[c] > HALF_MAX);
             slices[j][at] = mean[c];
         }
     }

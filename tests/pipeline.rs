@@ -528,3 +528,50 @@ fn half_float_underflow_is_reported_with_the_fix() {
     assert!(!stderr.contains("below the smallest half float"), "a warning with --float: {stderr}");
     assert!(!sidecar.contains("\"underflow\""));
 }
+
+/// A mirror-like paint (flakes aligned within 0.01 degrees) between a point-like light and its
+/// mirror view: every cell's means and many of its sparkles pass the largest half float. The
+/// count the half bake reports (its warning and the sidecar's `clamped`) is that of the values
+/// past it in the cells of the same bake in single floats, every channel, and not of the gutter
+/// that repeats them.
+#[test]
+fn half_float_overflow_is_counted_over_the_cells() {
+    let dir = scratch("overflow");
+    let paint = dir.join("mirror.toml");
+    let mirror = "name = \"mirror\"\n[flakes]\narea_per_volume_per_mm = 500.0\ndiameter_um = 200.0\n\
+                  orientation_sigma_deg = 0.01\nf0 = [0.9, 0.9, 0.9]\n[binder]\nior = 1.5\nthickness_um = 20.0\n";
+    std::fs::write(&paint, mirror).unwrap();
+    let bake = |extra: &[&str], name: &str| {
+        let out = bin()
+            .args(["bake", "--mesh", "meshes/plane.glb", "--uv", "unwrap", "--resolution", "64", "--paint"])
+            .arg(&paint)
+            .args(["--light-radius-deg", "0.001", "--light-dir", "0.3,1,0", "--view-dir", "-0.3,1,0", "--out"])
+            .arg(dir.join(name))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let sidecar: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(name).with_extension("json")).unwrap()).unwrap();
+        (String::from_utf8_lossy(&out.stderr).into_owned(), sidecar["layers"][0]["clamped"].as_u64().unwrap())
+    };
+    let (stderr, clamped) = bake(&[], "half.exr");
+    let (_, clamped_float) = bake(&["--float"], "float.exr");
+    let image = read_exr(&dir.join("float.exr")).unwrap();
+    let coverage = image.channel("A").unwrap();
+    let (mut in_cells, mut in_gutter) = (0u64, 0u64);
+    for name in ["R", "G", "B", "N", "mean.R", "mean.G", "mean.B"] {
+        for (x, a) in image.channel(name).unwrap().into_iter().zip(&coverage) {
+            let over = u64::from(x > 65504.0);
+            (in_cells, in_gutter) = if *a > 0.0 { (in_cells + over, in_gutter) } else { (in_cells, in_gutter + over) };
+        }
+    }
+    assert!(
+        in_cells > 3 * 3000 && in_gutter > 1000,
+        "{in_cells} values past the half range in cells, {in_gutter} in the gutter"
+    );
+    assert_eq!(clamped, in_cells, "the half bake counted {clamped}");
+    assert!(stderr.contains(&format!("{in_cells} values exceed the half-float range")), "{stderr}");
+    assert_eq!(clamped_float, 0, "nothing is clamped in single floats");
+    std::fs::remove_dir_all(&dir).ok();
+}
