@@ -123,6 +123,21 @@ fn bands_piece_together_into_the_whole_atlas() {
     }
 }
 
+/// A sphere's atlas (`segments` around, UVs moved by `uv`) with every seventh triangle laid
+/// twice: overlaps, and most texels on edges.
+fn sphere_laid_twice(segments: u32, uv: impl Fn(Vec2) -> Vec2) -> UvMesh {
+    let s = crate::shapes::sphere(0.5, segments);
+    let mut triangles = s.triangles.clone();
+    triangles.extend(s.triangles.iter().step_by(7).copied());
+    UvMesh {
+        positions: s.positions,
+        normals: s.normals,
+        uvs: s.uvs.unwrap().into_iter().map(uv).collect(),
+        triangles,
+        source: UvSource::Existing { set: 0 },
+    }
+}
+
 #[test]
 fn overlapping_uvs_are_counted() {
     let mut m = square(1.0, 0.0, 1.0);
@@ -140,16 +155,7 @@ fn overlapping_uvs_are_counted() {
     // And on a sphere's atlas with every seventh triangle laid twice, where most texels are
     // on edges and slivers pass between texel centres and subsamples: the probe's claims
     // (without counting subsamples) are the cells' and overlaps of the full pass.
-    let s = crate::shapes::sphere(0.5, 90);
-    let mut triangles = s.triangles.clone();
-    triangles.extend(s.triangles.iter().step_by(7).copied());
-    let sphere = UvMesh {
-        positions: s.positions,
-        normals: s.normals,
-        uvs: s.uvs.unwrap(),
-        triangles,
-        source: UvSource::Existing { set: 0 },
-    };
+    let sphere = sphere_laid_twice(90, |uv| uv);
     // A sliver along a row of texel centres, between two rows of subsamples: it covers
     // centres but no subsample, so it claims nothing.
     let mut sliver = square(1.0, 0.0, 1.0);
@@ -169,16 +175,7 @@ fn overlapping_uvs_are_counted() {
 /// on edges), with a gutter, and on a sliver that covers texel centres but no subsample.
 #[test]
 fn a_raster_without_coverage_makes_the_same_cells() {
-    let s = crate::shapes::sphere(0.5, 60);
-    let mut triangles = s.triangles.clone();
-    triangles.extend(s.triangles.iter().step_by(7).copied());
-    let sphere = UvMesh {
-        positions: s.positions,
-        normals: s.normals,
-        uvs: s.uvs.unwrap().into_iter().map(|uv| uv * 0.9 + Vec2::splat(0.05)).collect(),
-        triangles,
-        source: UvSource::Existing { set: 0 },
-    };
+    let sphere = sphere_laid_twice(60, |uv| uv * 0.9 + Vec2::splat(0.05));
     let mut sliver = square(1.0, 0.0, 1.0);
     sliver.uvs = vec![Vec2::new(0.1, 0.1049), Vec2::new(0.9, 0.1049), Vec2::new(0.5, 0.1052), Vec2::new(0.2, 0.5)];
     sliver.triangles = vec![[0, 1, 2], [3, 0, 2]];
