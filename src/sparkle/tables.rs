@@ -8,6 +8,8 @@
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
+use rayon::prelude::*;
+
 use crate::paint::Orientation;
 
 /// A Gaussian density is cut at this many standard deviations (`exp(-40.5)` ~ 3e-18 of the peak).
@@ -130,8 +132,14 @@ impl FlakeTables {
         t.suffix_max = nodes;
         // The quadrature's nodes serve every entry: each node's angle and density once, not once
         // per entry (the same numbers, so the same sums).
+        // Entries in parallel: each is its own sum, so the same on any thread. The tables are
+        // built while the mesh loads and unwraps, and a small mesh waits for them.
         let nodes = t.sigma_nodes();
-        t.sigma = (0..=sigma_entries).map(|i| t.sigma_over(&nodes, i as f64 / sigma_entries as f64)).collect();
+        let sigma = (0..=sigma_entries)
+            .into_par_iter()
+            .map(|i| t.sigma_over(&nodes, i as f64 / sigma_entries as f64))
+            .collect();
+        t.sigma = sigma;
         t
     }
 
