@@ -277,18 +277,18 @@ impl NormalTable {
         // memory and build) is not made: every texel is evaluated exactly instead.
         let allowed = 0.9 * model.settings.normal_table_step.powi(2) / 8.0;
         let most = (4 * table.cells).min(1 << 14);
-        for refinements in 0.. {
+        for refinements in 0..=3 {
             let missed = table.largest_miss(model, angle);
             if !(missed > allowed) {
                 return Some(table);
             }
             let cells = table.cells as f64 * (missed / allowed).sqrt();
             if refinements == 3 || !(cells <= most as f64) {
-                return None;
+                break;
             }
             table = grid(cells.ceil() as usize);
         }
-        unreachable!("the loop returns")
+        None
     }
 
     /// The largest relative error of the mean, any channel, at the centres of cells of this

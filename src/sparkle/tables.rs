@@ -131,9 +131,9 @@ impl FlakeTables {
         }
         t.suffix_max = nodes;
         // The quadrature's nodes serve every entry: each node's angle and density once, not once
-        // per entry (the same numbers, so the same sums).
-        // Entries in parallel: each is its own sum, so the same on any thread. The tables are
-        // built while the mesh loads and unwraps, and a small mesh waits for them.
+        // per entry (the same numbers, so the same sums). The entries are summed in parallel,
+        // each on one thread, so the same on any: the tables are built while the mesh loads and
+        // unwraps, and a small mesh waits for them.
         let nodes = t.sigma_nodes();
         let sigma = (0..=sigma_entries)
             .into_par_iter()
