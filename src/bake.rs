@@ -2,40 +2,13 @@
 //! evaluated in parallel with a random stream keyed by (seed, layer, pixel), so the result does
 //! not depend on the thread count.
 
-use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::raster::{Texel, TexelSet};
 use crate::samples::{HALF_MAX, HALF_MIN, Samples};
-use crate::sparkle::random;
-use crate::sparkle::{
-    AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Interpolated, Model, NormalTable, exp, facing,
-};
-
-/// The light of one layer.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Light {
-    /// A distant light: `to_light` is the unit world-space direction towards it.
-    Directional { to_light: DVec3, radius: AngularRadius },
-    /// A spherical lamp at `position` (world, m) of radius `radius_m`: angular size and
-    /// inverse-square fall-off per texel; maps are then per unit illuminance at 1 m.
-    Sphere { position: DVec3, radius_m: f64 },
-}
-
-/// The observer of one layer.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum View {
-    /// A distant viewer: unit world-space direction towards it.
-    Distant(DVec3),
-    /// A camera at a world-space position, m.
-    Camera(DVec3),
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Layer {
-    pub light: Light,
-    pub view: View,
-}
+use crate::sparkle::Model;
+use crate::sparkle::layer::{BATCH, Memo, Value, Wanted};
+pub use crate::sparkle::layer::{Flakes, Layer, LayerSetup, Light, View};
 
 /// A per-layer quantity written to a map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -129,15 +102,6 @@ impl LayerMaps {
     }
 }
 
-/// How a texel's sparkles are drawn.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Flakes {
-    /// The paper's draw: fresh sparkles per layer, keyed by (seed, layer, texel).
-    Independent,
-    /// One flake population per texel for every layer (sparkles stay on the surface).
-    Coherent(FlakeGrid),
-}
-
 /// How a bake draws: the same for every layer of it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Draw {
@@ -149,8 +113,14 @@ pub struct Draw {
     pub half: bool,
 }
 
-/// Texels per batch of the table's lookup steps (see `NormalTable::coordinates`).
-const BATCH: usize = 32;
+impl Draw {
+    /// Layer `index` of the bake set up for the `quantities` asked of it.
+    pub fn setup(&self, model: &Model, layer: &Layer, index: u64, quantities: &[Quantity]) -> LayerSetup {
+        let wanted =
+            Wanted { sparkles: quantities.iter().any(|q| !q.is_mean()), mean: quantities.iter().any(|q| q.is_mean()) };
+        LayerSetup::new(model, layer, index, self.seed, self.flakes, self.double_sided, wanted)
+    }
+}
 
 /// Rows of the atlas per parallel work item of a band.
 const RUN_ROWS: usize = 8;
@@ -159,31 +129,6 @@ const RUN_ROWS: usize = 8;
 /// (cleared each time: only texel and gutter pixels are written).
 #[derive(Debug, Default)]
 pub struct Scratch(Vec<Vec<f32>>);
-
-/// One layer set up to bake band by band: what does not depend on the texels is made once.
-#[derive(Debug)]
-pub struct LayerSetup {
-    pub layer: Layer,
-    /// The layer's number in the bake: its random streams are keyed by it.
-    pub index: u64,
-    /// For a distant light and viewer, the expectation over normals (`sparkle::NormalTable`).
-    table: Option<NormalTable>,
-}
-
-impl LayerSetup {
-    pub fn new(model: &Model, layer: &Layer, index: u64, quantities: &[Quantity], draw: &Draw) -> Self {
-        let want_sparkles = quantities.iter().any(|q| !q.is_mean());
-        let table = match (layer.light, layer.view) {
-            (Light::Directional { to_light, radius }, View::Distant(to_view))
-                if draw.flakes == Flakes::Independent || !want_sparkles =>
-            {
-                NormalTable::new(model, to_light, to_view, radius.rad(), draw.double_sided)
-            }
-            _ => None,
-        };
-        LayerSetup { layer: *layer, index, table }
-    }
-}
 
 /// Bakes one layer over a whole texel set: [`LayerSetup`] and [`bake_band`] in one.
 pub fn bake_layer(
@@ -195,7 +140,7 @@ pub fn bake_layer(
     draw: &Draw,
     scratch: &mut Scratch,
 ) -> LayerMaps {
-    bake_band(model, set, &LayerSetup::new(model, layer, layer_index, quantities, draw), quantities, draw, scratch)
+    bake_band(model, set, &draw.setup(model, layer, layer_index, quantities), quantities, draw, scratch)
 }
 
 /// Bakes one layer into pixel planes of the quantities asked for, covering the rows of `set`
@@ -277,17 +222,6 @@ struct Run {
     sparse: Vec<(u32, u8, f32)>,
 }
 
-/// What one texel of a layer is.
-enum Value {
-    /// The layer's table says it certainly draws no sparkle: its interpolated mean and `<N>`.
-    Dark { mean: [f32; 3], expected: f64 },
-    /// Evaluated exactly: the values in `Quantity` order, `<N>`, and whether it was drawn from
-    /// the central limit.
-    Exact([f32; 7], f64, bool),
-    /// It cannot sparkle and has no mean (light and view on opposite sides, inside a lamp...).
-    Nothing,
-}
-
 /// One layer over one band of rows: what every step of [`bake_band`] shares.
 struct Band<'a> {
     model: &'a Model,
@@ -296,16 +230,10 @@ struct Band<'a> {
     quantities: &'a [Quantity],
     draw: &'a Draw,
     slots: Slots,
-    /// The layer's key: seed → layer key → pixel key ([`pixel_key`]) names every texel's stream.
-    layer_key: u64,
     width: usize,
     /// The band's first pixel, and its pixel count.
     offset: usize,
     size: usize,
-    want_sparkles: bool,
-    want_mean: bool,
-    /// Towards a distant light and a distant viewer, when the layer has both.
-    distant: Option<(DVec3, DVec3)>,
 }
 
 impl<'a> Band<'a> {
@@ -324,26 +252,10 @@ impl<'a> Band<'a> {
             quantities,
             draw,
             slots: Slots::new(quantities),
-            layer_key: random::layer_key(draw.seed, setup.index),
             width,
             offset: set.rows.start as usize * width,
             size: set.rows.len() * width,
-            want_sparkles: quantities.iter().any(|q| !q.is_mean()),
-            want_mean: quantities.iter().any(|q| q.is_mean()),
-            distant: match (setup.layer.light, setup.layer.view) {
-                (Light::Directional { to_light, .. }, View::Distant(to_view)) => Some((to_light, to_view)),
-                _ => None,
-            },
         }
-    }
-
-    /// Whether texel `t` faces away from the distant light or viewer: [`Model::refract`]'s
-    /// first test ([`facing`]) on the same numbers, so it decides as the evaluation would,
-    /// before any of it.
-    #[inline(always)]
-    fn faces_away(&self, t: &Texel) -> bool {
-        let Some((to_light, to_view)) = self.distant else { return false };
-        facing(t.normal.as_dvec3(), to_light, to_view, self.draw.double_sided).is_none()
     }
 
     /// Bakes every cell into the dense `planes` and the runs' sparse lists. Texels are sorted by
@@ -374,21 +286,10 @@ impl<'a> Band<'a> {
         let (half, offset) = (self.draw.half, self.offset as u32);
         let mut out = Run::default();
         let mut memo = Memo::default();
-        let (mut grid, mut looks, mut reference) = ([None; BATCH], [None; BATCH], [0.0f32; BATCH]);
-        let mut away = [false; BATCH];
         for (start, batch) in (first..last).step_by(BATCH).zip(cells[first..last].chunks(BATCH)) {
-            for (a, t) in away.iter_mut().zip(batch) {
-                *a = self.faces_away(t);
-            }
-            self.look_up(start, batch, &away, &mut grid, &mut looks, &mut reference);
-            for (k, t) in batch.iter().enumerate() {
-                if away[k] {
-                    continue; // nothing: the planes start at zero
-                }
+            let write = |t: &Texel, value: Value| {
                 let at = (t.pixel - pixels.start) as usize;
-                // Set only under a table (and only for this batch's texels).
-                let look = looks[k].map(|l| (l, l.mean_from(reference[k])));
-                match self.value(t, look, &mut memo) {
+                match value {
                     Value::Dark { mean, expected } => {
                         out.stats.max_expected = out.stats.max_expected.max(expected);
                         write_means(&mut slices, at, mean, &self.slots);
@@ -417,59 +318,11 @@ impl<'a> Band<'a> {
                     }
                     Value::Nothing => {} // the planes start at zero
                 }
-            }
+            };
+            let flat = |k: usize| on_flat_run(cells, start + k, self.width);
+            self.setup.decide(self.model, batch, flat, &mut memo, write);
         }
         out
-    }
-
-    /// For a batch of texels under the layer's table, each step a loop of independent work: where
-    /// each falls in the table, what the table holds there, and the exponential of its logarithm.
-    /// Texels that face `away` are not looked up.
-    #[inline(always)]
-    fn look_up(
-        &self,
-        start: usize,
-        batch: &[Texel],
-        away: &[bool; BATCH],
-        grid: &mut [Option<(f32, f32)>; BATCH],
-        looks: &mut [Option<Interpolated>; BATCH],
-        reference: &mut [f32; BATCH],
-    ) {
-        let Some(tb) = self.setup.table.as_ref() else { return };
-        let cells = self.set.cells();
-        for (k, (g, t)) in grid.iter_mut().zip(batch).enumerate() {
-            let looked_up = !away[k] && !on_flat_run(cells, start + k, self.width);
-            *g = looked_up.then(|| tb.coordinates(t.normal)).flatten();
-        }
-        for (((look, g), r), t) in looks.iter_mut().zip(&grid[..batch.len()]).zip(reference.iter_mut()).zip(batch) {
-            *look = g.and_then(|g| tb.at(self.model, g, t.normal));
-            *r = look.map_or(f32::NEG_INFINITY, |l| l.ln_reference);
-        }
-        // In place, a loop of independent exponentials that vectorises.
-        for r in reference.iter_mut() {
-            *r = exp(*r);
-        }
-    }
-
-    /// One texel that does not face away ([`Band::faces_away`], which the callers test first):
-    /// dark by the table, or evaluated exactly. `look` is what the table holds at its normal,
-    /// with its mean. The dark test comes before the memo, so that a texel's values never depend
-    /// on which texel came before it.
-    #[inline(always)]
-    fn value(&self, t: &Texel, look: Option<(Interpolated, [f32; 3])>, memo: &mut Memo) -> Value {
-        if let Some((look, mean)) = look {
-            // The table's bound of `<N>` over the grid cell decides (see `sparkle::NormalTable`).
-            let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
-            let key = || random::pixel_key(self.layer_key, t.pixel as u64);
-            let bound = look.bound_per_m2 as f64 * t.area_m2 as f64;
-            if !self.want_sparkles || self.model.certainly_none(bound, key()) {
-                return Value::Dark { mean, expected };
-            }
-        }
-        match self.exact(t, memo) {
-            Some((v, expected, clt)) => Value::Exact(v, expected, clt),
-            None => Value::Nothing,
-        }
     }
 
     /// The sparse planes, zeroed, with the runs' sparkle values written in.
@@ -507,16 +360,19 @@ impl<'a> Band<'a> {
                 }
                 continue;
             }
-            if self.faces_away(t) {
-                continue; // nothing: the planes start at zero
-            }
-            let table = self.setup.table.as_ref().filter(|_| !on_flat_run(&set.texels, src as usize, self.width));
-            let look = table.and_then(|tb| tb.lookup(self.model, t.normal)).map(|l| (l, l.mean()));
-            let v = match self.value(t, look, &mut Memo::default()) {
-                Value::Dark { mean, .. } => [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],
-                Value::Exact(v, ..) => v,
-                Value::Nothing => [0.0; 7],
-            };
+            let flat = on_flat_run(&set.texels, src as usize, self.width);
+            let mut v = [0.0; 7];
+            self.setup.decide(
+                self.model,
+                std::slice::from_ref(t),
+                |_| flat,
+                &mut Memo::default(),
+                |_, value| match value {
+                    Value::Dark { mean, .. } => v = [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],
+                    Value::Exact(exact, ..) => v = exact,
+                    Value::Nothing => {}
+                },
+            );
             for (slot, q) in self.slots.of.iter().zip(self.quantities) {
                 match *slot {
                     Slot::Dense(j) => {
@@ -534,19 +390,6 @@ impl<'a> Band<'a> {
     /// cells' means beyond the half-float range are counted here, less the `gutter_over` that
     /// the gutter repeats).
     fn finish(&self, dense: &[Vec<f32>], sparse: Vec<Samples>, runs: &[Run], gutter_over: u64) -> LayerMaps {
-        let mut sparse = sparse.into_iter();
-        let planes = self
-            .quantities
-            .iter()
-            .zip(&self.slots.of)
-            .map(|(q, slot)| {
-                let values = match *slot {
-                    Slot::Dense(j) => Samples::from_f32(&dense[j], self.draw.half),
-                    Slot::Sparse(_) => sparse.next().expect("one plane per sparse quantity"),
-                };
-                (*q, values)
-            })
-            .collect();
         let mut stats = LayerStats::default();
         for run in runs {
             stats.add(&run.stats);
@@ -586,6 +429,19 @@ impl<'a> Band<'a> {
                 }
             }
         }
+        let mut sparse = sparse.into_iter();
+        let planes = self
+            .quantities
+            .iter()
+            .zip(&self.slots.of)
+            .map(|(q, slot)| {
+                let values = match *slot {
+                    Slot::Dense(j) => Samples::from_f32(&dense[j], self.draw.half),
+                    Slot::Sparse(_) => sparse.next().expect("one plane per sparse quantity"),
+                };
+                (*q, values)
+            })
+            .collect();
         LayerMaps { planes, stats }
     }
 }
@@ -613,107 +469,4 @@ fn on_flat_run(texels: &[Texel], i: usize, width: usize) -> bool {
     let (t, row) = (&texels[i], texels[i].pixel as usize / width);
     let beside = |n: &Texel| n.normal == t.normal && n.pixel as usize / width == row && n.pixel.abs_diff(t.pixel) == 1;
     (i > 0 && beside(&texels[i - 1])) || texels.get(i + 1).is_some_and(beside)
-}
-
-/// The last evaluated cell of a band, for reuse by the next texel with the same geometry.
-#[derive(Default)]
-struct Memo {
-    /// The next texel of this normal and area may reuse what follows.
-    valid: bool,
-    normal: glam::Vec3,
-    area: f32,
-    evaluated: Option<(Cell, Option<Cone>)>,
-    /// The analytic mean of the cell, when the bake writes it.
-    mean: [f64; 3],
-    /// The grid cells of the cone, in coherent mode.
-    plan: CoherentPlan,
-}
-
-/// The cell of texel `t` under `layer`, and the factor its values take from a lamp's
-/// inverse-square fall-off (1 for a distant light); `None` inside a lamp.
-pub fn geometry(t: &Texel, layer: &Layer, double_sided: bool) -> Option<(CellGeometry, f64)> {
-    let p = t.position.as_dvec3();
-    let (to_light, light_radius, scale) = match layer.light {
-        Light::Directional { to_light, radius } => (to_light, radius.rad(), 1.0),
-        Light::Sphere { position, radius_m } => {
-            let d = position - p;
-            let dist = d.length();
-            if !(dist > radius_m) {
-                return None; // inside the lamp
-            }
-            (d / dist, (radius_m / dist).asin(), 1.0 / (dist * dist))
-        }
-    };
-    let to_view = match layer.view {
-        View::Distant(v) => v,
-        View::Camera(c) => (c - p).normalize_or_zero(),
-    };
-    let g = CellGeometry {
-        normal: t.normal.as_dvec3(),
-        to_light,
-        to_view,
-        light_radius,
-        area_m2: t.area_m2 as f64,
-        double_sided,
-    };
-    Some((g, scale))
-}
-
-impl Band<'_> {
-    /// The values of one texel in `Quantity` order, its `<N>`, and whether it was drawn from the
-    /// central limit; `None` when it cannot sparkle.
-    #[inline]
-    fn exact(&self, t: &Texel, memo: &mut Memo) -> Option<([f32; 7], f64, bool)> {
-        let (model, layer, layer_key, draw) = (self.model, &self.setup.layer, self.layer_key, self.draw);
-        let (want_sparkles, want_mean) = (self.want_sparkles, self.want_mean);
-        let (g, scale) = geometry(t, layer, draw.double_sided)?;
-        let area_m2 = g.area_m2;
-        let (seed, pixel) = (draw.seed, t.pixel as u64);
-        // Under a distant light and viewer a cell's expectation is a pure function of its normal
-        // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
-        let position_free = matches!((layer.light, layer.view), (Light::Directional { .. }, View::Distant(_)));
-        if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
-            let evaluated = match draw.flakes {
-                Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
-                _ => model.cell(&g).map(|c| (c, None)),
-            };
-            let mean = match evaluated {
-                Some((c, _)) if want_mean => c.mean(),
-                _ => [0.0; 3],
-            };
-            if let (Flakes::Coherent(grid), Some((c, Some(cone)))) = (draw.flakes, evaluated) {
-                model.plan_coherent(&c, &cone, grid, area_m2, seed, &mut memo.plan);
-            }
-            (memo.valid, memo.normal, memo.area, memo.evaluated, memo.mean) =
-                (position_free, t.normal, t.area_m2, evaluated, mean);
-        }
-        // By reference: the cell and its cone are large, and most texels only read a little.
-        let (cell, cone) = memo.evaluated.as_ref()?;
-        let mean = memo.mean;
-        let mut v = [0.0f32; 7];
-        let mut clt = false;
-        if want_sparkles {
-            let s = match (draw.flakes, cone) {
-                (Flakes::Coherent(_), Some(cone)) => {
-                    let (s, normal) = model.sample_planned(cell, cone, &memo.plan, layer_key, pixel);
-                    clt = normal;
-                    s
-                }
-                _ => {
-                    clt = model.central_limit(cell);
-                    model.sample(cell, random::pixel_key(layer_key, pixel))
-                }
-            };
-            for c in 0..3 {
-                v[c] = (s.luminance[c] * scale) as f32;
-            }
-            v[3] = s.count as f32;
-        }
-        if want_mean {
-            for c in 0..3 {
-                v[4 + c] = (mean[c] * scale) as f32;
-            }
-        }
-        Some((v, cell.expected_count, clt))
-    }
 }

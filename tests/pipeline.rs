@@ -385,7 +385,7 @@ fn output_bytes_do_not_depend_on_the_thread_count() {
 /// that reaches across bands, in both flake modes.
 #[test]
 fn bands_bake_the_same_values_as_the_whole_atlas() {
-    use sparklebake::bake::{LayerSetup, Scratch, bake_band};
+    use sparklebake::bake::{Scratch, bake_band};
     use sparklebake::raster::Rasterizer;
     use sparklebake::sparkle::FlakeGrid;
     // A sphere whose lower half is faceted: every triangle there has its own face normal. With
@@ -428,7 +428,7 @@ fn bands_bake_the_same_values_as_the_whole_atlas() {
             let want = bake_layer(&model, &whole, &layer, 3, &Quantity::ALL, &draw, &mut Scratch::default());
             assert!(want.stats.sparkles > 20.0, "{flakes:?}: too few sparkles to compare ({})", want.stats.sparkles);
             let raster = Rasterizer::new(&mesh, res, 4);
-            let setup = LayerSetup::new(&model, &layer, 3, &Quantity::ALL, &draw);
+            let setup = draw.setup(&model, &layer, 3, &Quantity::ALL);
             for height in [5u32, 64] {
                 let mut scratch = Scratch::default();
                 for y0 in (0..res).step_by(height as usize) {

@@ -5,11 +5,11 @@
 use std::fmt;
 use std::time::Instant;
 
-use crate::bake::{self, LayerSetup, Quantity, Scratch};
+use crate::bake::{self, Quantity, Scratch};
 use crate::config::ParamError;
 use crate::raster::Texel;
 use crate::scene::BakeJob;
-use crate::sparkle::{Cell, Refracted};
+use crate::sparkle::{Cell, Refracted, layer};
 
 use super::Clock;
 use super::prepare::prepare;
@@ -72,10 +72,10 @@ pub fn debug_texel(job: &BakeJob, x: u32, y: u32) -> Result<TexelReport, BakeErr
     let mut scratch = Scratch::default();
     let mut layers = Vec::new();
     for (i, named) in job.layers.iter().enumerate() {
-        let setup = LayerSetup::new(model, &named.layer, i as u64, &quantities, &draw);
+        let setup = draw.setup(model, &named.layer, i as u64, &quantities);
         let maps = bake::bake_band(model, &set, &setup, &quantities, &draw, &mut scratch);
         let written = quantities.iter().map(|&q| (q, maps.get(q).map_or(0.0, |p| p.get(x as usize)))).collect();
-        let geometry = texel.and_then(|(t, _)| bake::geometry(&t, &named.layer, draw.double_sided));
+        let geometry = texel.and_then(|(t, _)| layer::geometry(&t, &named.layer, draw.double_sided));
         let (to_light, to_view, light_radius_rad, falloff) = match geometry {
             Some((g, s)) => (g.to_light, g.to_view, g.light_radius, s),
             None => (glam::DVec3::ZERO, glam::DVec3::ZERO, 0.0, 0.0),

@@ -123,10 +123,8 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
     let (layer_ids, rows) = shard_part(job);
     let quantities = job.channels.quantities();
     let draw = job.draw(prepared.centre);
-    let setups: Vec<LayerSetup> = layer_ids
-        .iter()
-        .map(|&i| LayerSetup::new(&prepared.model, &job.layers[i].layer, i as u64, &quantities, &draw))
-        .collect();
+    let setups: Vec<LayerSetup> =
+        layer_ids.iter().map(|&i| draw.setup(&prepared.model, &job.layers[i].layer, i as u64, &quantities)).collect();
     let source = Source::Bake { draw, setups: &setups };
     let files = plan(job, &layer_ids)?;
     let outcome = pass(job, &prepared, &layer_ids, rows.as_ref(), &source, files, &mut summary, &mut clock, observe)?;

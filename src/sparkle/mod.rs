@@ -1,4 +1,5 @@
-//! The per-cell sparkle model of `docs/MODEL.md` sections 2-7, with nothing of meshes.
+//! The per-cell sparkle model of `docs/MODEL.md` sections 2-7. Only [`layer`], which takes the
+//! raster stage's texels as one layer's cells, knows of the atlas; the rest knows nothing of meshes.
 //!
 //! Principal types:
 //! - [`Model`]: one paint with its tables and the accuracy settings, built once per bake.
@@ -13,6 +14,7 @@ mod brdf;
 mod coherent;
 mod cubature;
 mod disc;
+pub mod layer;
 mod normals;
 pub mod random;
 pub mod tables;
@@ -26,6 +28,7 @@ use crate::paint::Paint;
 pub use brdf::Brdf;
 pub use coherent::{CoherentPlan, Cone, FlakeGrid};
 pub use disc::ExactDisc;
+pub use layer::{Flakes, Layer, LayerSetup, Light, View};
 pub use normals::{Interpolated, NormalTable, exp};
 use random::normal_cdf;
 pub use random::{CellRng, stream_key};
