@@ -281,6 +281,7 @@ impl<'a> Band<'a> {
     /// The cells of pixels `pixels`, into `slices` (the run's part of each dense plane).
     fn bake_run(&self, pixels: std::ops::Range<u32>, mut slices: Vec<&mut [f32]>) -> Run {
         let cells = self.set.cells();
+        let flat_run = &self.set.flat_run[self.set.core.clone()];
         let first = cells.partition_point(|t| t.pixel < pixels.start);
         let last = cells.partition_point(|t| t.pixel < pixels.end);
         let (half, offset) = (self.draw.half, self.offset as u32);
@@ -319,7 +320,7 @@ impl<'a> Band<'a> {
                     Value::Nothing => {} // the planes start at zero
                 }
             };
-            let flat = |k: usize| on_flat_run(cells, start + k, self.width);
+            let flat = |k: usize| flat_run[start + k];
             self.setup.decide(self.model, batch, flat, &mut memo, write);
         }
         out
@@ -360,7 +361,7 @@ impl<'a> Band<'a> {
                 }
                 continue;
             }
-            let flat = on_flat_run(&set.texels, src as usize, self.width);
+            let flat = set.flat_run[src as usize];
             let mut v = [0.0; 7];
             self.setup.decide(
                 self.model,
@@ -459,14 +460,4 @@ fn write_means(slices: &mut [&mut [f32]], at: usize, mean: [f32; 3], slots: &Slo
             slices[j][at] = mean[c];
         }
     }
-}
-
-/// Whether texel `i` shares its normal with the texel beside it in its row: it lies on a flat
-/// triangle, where one exact evaluation serves the whole run (the memo) and the table over
-/// normals is not used. Decided within the row, so that every division of the atlas into bands
-/// makes the same choice for every texel (a gutter pixel repeats its cell to the bit).
-fn on_flat_run(texels: &[Texel], i: usize, width: usize) -> bool {
-    let (t, row) = (&texels[i], texels[i].pixel as usize / width);
-    let beside = |n: &Texel| n.normal == t.normal && n.pixel as usize / width == row && n.pixel.abs_diff(t.pixel) == 1;
-    (i > 0 && beside(&texels[i - 1])) || texels.get(i + 1).is_some_and(beside)
 }

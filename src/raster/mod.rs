@@ -46,6 +46,10 @@ pub struct TexelSet {
     /// Texel centres in `rows` claimed by more than one triangle (overlapping UVs); the first
     /// one wins.
     pub overlapping: usize,
+    /// Per texel of `texels`: whether it shares its normal bit for bit with the texel beside it
+    /// in its row, so that it lies on a flat run of a flat triangle. Decided within the row, so
+    /// that every division of the atlas into bands gives every texel the same answer.
+    pub flat_run: Vec<bool>,
 }
 
 impl TexelSet {
@@ -222,7 +226,7 @@ impl Rasterizer {
         drop(source);
         // Outside the band's rows only the cells that the gutter repeats are made, and their
         // covered neighbours in the row, which decide whether a cell lies on a flat run (the
-        // bake's `on_flat_run`) as they do in the whole atlas.
+        // `TexelSet::flat_run`) as they do in the whole atlas.
         let mut keep = vec![false; owner.len()];
         for &(_, src) in &gutter {
             let s = src as usize;
@@ -295,7 +299,8 @@ impl Rasterizer {
             gutter.into_iter().map(|(pix, src)| ((ya * w) as u32 + pix, owner[src as usize])).collect();
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
         let core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
-        TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping }
+        let flat_run = flat_runs(&texels, w);
+        TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping, flat_run }
     }
 
     /// Pass 1 over atlas rows `rows` ([`Owners`]), pieces of rows in parallel: which triangle owns each texel centre, and, when `counting`,
@@ -551,3 +556,17 @@ fn split_lengths<T>(v: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&m
 
 #[cfg(test)]
 mod tests;
+
+/// [`TexelSet::flat_run`] of `texels` (in pixel order) in an atlas `width` texels wide.
+fn flat_runs(texels: &[Texel], width: usize) -> Vec<bool> {
+    let beside = |a: &Texel, b: &Texel| {
+        a.normal == b.normal && a.pixel as usize / width == b.pixel as usize / width && a.pixel.abs_diff(b.pixel) == 1
+    };
+    let mut flat = vec![false; texels.len()];
+    for (i, pair) in texels.windows(2).enumerate() {
+        if beside(&pair[0], &pair[1]) {
+            (flat[i], flat[i + 1]) = (true, true);
+        }
+    }
+    flat
+}

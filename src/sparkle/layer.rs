@@ -201,15 +201,18 @@ impl LayerSetup {
 
     /// The values of one cell in [`Value::Exact`]'s order, its `<N>`, and whether it was drawn
     /// from the central limit; `None` when it cannot sparkle.
-    #[inline]
+    #[inline(always)]
     fn exact(&self, model: &Model, t: &Texel, memo: &mut Memo) -> Option<([f32; 7], f64, bool)> {
         let Wanted { sparkles: want_sparkles, mean: want_mean } = self.wanted;
-        let (g, scale) = geometry(t, &self.layer, self.double_sided)?;
         let pixel = t.pixel as u64;
         // Under a distant light and viewer a cell's expectation is a pure function of its normal
-        // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused.
+        // and area: neighbouring texels of a flat triangle share it bit for bit, so it is reused,
+        // and so is its geometry, whose fall-off factor is then 1.
         let position_free = self.distant.is_some();
+        let mut scale = 1.0;
         if !(memo.valid && memo.normal == t.normal && memo.area == t.area_m2) {
+            let g;
+            (g, scale) = geometry(t, &self.layer, self.double_sided)?;
             let evaluated = match self.flakes {
                 Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
                 _ => model.cell(&g).map(|c| (c, None)),
