@@ -165,7 +165,7 @@ impl Model {
                 let tag = CELL_TAG | ((i as u64 & 0x7fff_ffff) << 32) | (j as u64 & 0xffff_ffff);
                 // Seed → grid cell key → pixel key, as seed → layer key → pixel key for a layer.
                 let cell_key = layer_key_hashed(seed_hash, tag);
-                plan.cells.push(PlannedCell { cell_key, x0, y0, bound, mu: density * bound * h * h });
+                plan.cells.push(PlannedCell { cell_key, mu: density * bound * h * h, x0, y0, bound });
             }
         }
     }
@@ -183,12 +183,10 @@ impl Model {
         if self.central_limit(cell) {
             return (self.sample_normal(cell, &mut CellRng::from_key(pixel_key(layer_key, pixel))), true);
         }
-        let (h, flake_normal) = (plan.h, cone.flake_normal);
-        let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
-        let cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.reach.min(PI).cos());
         let mut l = [0.0; 3];
         let mut count = 0u64;
-        for &PlannedCell { cell_key, x0, y0, bound, mu } in &plan.cells {
+        // The hot loop: one key and one uniform per planned grid cell; most draw no flake.
+        for (i, &PlannedCell { cell_key, mu, .. }) in plan.cells.iter().enumerate() {
             let key = pixel_key(cell_key, pixel);
             // The count comes from a uniform hashed from the key: an empty grid cell, the
             // usual case, costs no generator.
@@ -197,70 +195,92 @@ impl Model {
             } else {
                 CellRng::from_key(!key).poisson(mu)
             };
-            if n == 0 {
-                continue;
-            }
-            let mut rng = CellRng::from_key(key);
-            for f in 0..n {
-                // A flake's normal comes from the cell's stream, three uniforms each; its area,
-                // depth and visibility from a stream of its own, drawn only when it is in the
-                // cone. Neither depends on the layer, so the population is the same for all.
-                let (x, y) = (x0 + h * rng.uniform(), y0 + h * rng.uniform());
-                let accept = rng.uniform() * bound;
-                let r2 = x * x + y * y;
-                if r2 > 2.0 {
-                    continue;
-                }
-                let cos_beta = 1.0 - 0.5 * r2;
-                let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
-                let m = DVec3::new(x * k, y * k, cos_beta);
-                // Outside the cone (or past the reach of the disc's image) first: most flakes of
-                // a planned cell are, and the test is one dot product; then the thinning by `P`.
-                if m.dot(flake_normal) < cos_cone || accept > self.tables.p(cos_beta) {
-                    continue;
-                }
-                // The light path this flake mirrors: the cell's, or its own on a finite light.
-                let own_path = match cone.exact {
-                    None => None,
-                    Some(e) => match e.admits(m, cone.view, self) {
-                        Some(path) => Some((e, path)),
-                        None => continue,
-                    },
-                };
-                let mut own = CellRng::from_key(stream_key(key, FLAKE_TAG, f));
-                let s = own.positive_normal(self.area.0, self.area.1);
-                let z = own.uniform() * self.thickness_m;
-                let visible = own.uniform();
-                if z > cell.depth_m {
-                    continue;
-                }
-                let (attenuation, t_min, scale) = match own_path {
-                    None => (cell.attenuation, t_min, cone.scale),
-                    Some((e, (cos_lp, transmission))) => {
-                        let t = self.attenuation_at(cos_lp, cone.view.z);
-                        (t, t[0].min(t[1]).min(t[2]), e.scale * transmission)
-                    }
-                };
-                let atten_base = match self.settings.depth_model {
-                    DepthModel::Masking => 0.0,
-                    DepthModel::NoMasking => {
-                        if visible >= (-t_min * z).exp() {
-                            continue; // masked or shadowed by the flakes above
-                        }
-                        t_min
-                    }
-                };
-                let cos_alpha = m.dot(cone.view).clamp(0.0, 1.0);
-                let rp = schlick(self.f0, cos_alpha);
-                let e = scale * s * cos_alpha;
-                let decay = per_channel(attenuation.map(|t| t - atten_base), |rate| (-rate * z).exp());
-                for c in 0..3 {
-                    l[c] += rp[c] * e * decay[c];
-                }
-                count += 1;
+            if n > 0 {
+                self.shine_planned(cell, cone, plan, i, key, n, &mut l, &mut count);
             }
         }
         (Sample { luminance: l, count: count as f64 }, false)
+    }
+
+    /// The `n` flakes of planned grid cell `i` of a texel, whose stream is `key`: those in the
+    /// cone and through the thinning by `P` shine, added to `l` and `count`. Out of the hot loop
+    /// of [`Model::sample_planned`], which calls it for the few grid cells that hold a flake.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(never)]
+    fn shine_planned(
+        &self,
+        cell: &Cell,
+        cone: &Cone,
+        plan: &CoherentPlan,
+        i: usize,
+        key: u64,
+        n: u64,
+        l: &mut [f64; 3],
+        count: &mut u64,
+    ) {
+        let (h, flake_normal) = (plan.h, cone.flake_normal);
+        let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
+        let cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.reach.min(PI).cos());
+        let PlannedCell { x0, y0, bound, .. } = plan.cells[i];
+        let mut rng = CellRng::from_key(key);
+        for f in 0..n {
+            // A flake's normal comes from the cell's stream, three uniforms each; its area,
+            // depth and visibility from a stream of its own, drawn only when it is in the
+            // cone. Neither depends on the layer, so the population is the same for all.
+            let (x, y) = (x0 + h * rng.uniform(), y0 + h * rng.uniform());
+            let accept = rng.uniform() * bound;
+            let r2 = x * x + y * y;
+            if r2 > 2.0 {
+                continue;
+            }
+            let cos_beta = 1.0 - 0.5 * r2;
+            let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
+            let m = DVec3::new(x * k, y * k, cos_beta);
+            // Outside the cone (or past the reach of the disc's image) first: most flakes of
+            // a planned cell are, and the test is one dot product; then the thinning by `P`.
+            if m.dot(flake_normal) < cos_cone || accept > self.tables.p(cos_beta) {
+                continue;
+            }
+            // The light path this flake mirrors: the cell's, or its own on a finite light.
+            let own_path = match cone.exact {
+                None => None,
+                Some(e) => match e.admits(m, cone.view, self) {
+                    Some(path) => Some((e, path)),
+                    None => continue,
+                },
+            };
+            let mut own = CellRng::from_key(stream_key(key, FLAKE_TAG, f));
+            let s = own.positive_normal(self.area.0, self.area.1);
+            let z = own.uniform() * self.thickness_m;
+            let visible = own.uniform();
+            if z > cell.depth_m {
+                continue;
+            }
+            let (attenuation, t_min, scale) = match own_path {
+                None => (cell.attenuation, t_min, cone.scale),
+                Some((e, (cos_lp, transmission))) => {
+                    let t = self.attenuation_at(cos_lp, cone.view.z);
+                    (t, t[0].min(t[1]).min(t[2]), e.scale * transmission)
+                }
+            };
+            let atten_base = match self.settings.depth_model {
+                DepthModel::Masking => 0.0,
+                DepthModel::NoMasking => {
+                    if visible >= (-t_min * z).exp() {
+                        continue; // masked or shadowed by the flakes above
+                    }
+                    t_min
+                }
+            };
+            let cos_alpha = m.dot(cone.view).clamp(0.0, 1.0);
+            let rp = schlick(self.f0, cos_alpha);
+            let e = scale * s * cos_alpha;
+            let decay = per_channel(attenuation.map(|t| t - atten_base), |rate| (-rate * z).exp());
+            for c in 0..3 {
+                l[c] += rp[c] * e * decay[c];
+            }
+            *count += 1;
+        }
     }
 }
 
@@ -276,9 +296,10 @@ struct PlannedCell {
     /// The grid cell's part of its streams' keys: `stream_key(seed, tag, pixel)` is
     /// `pixel_key(cell_key, pixel)`.
     cell_key: u64,
+    /// The mean count at the bound of `P`.
+    mu: f64,
     x0: f64,
     y0: f64,
-    /// Upper bound of `P` over the cell, and the mean count at that bound.
+    /// Upper bound of `P` over the cell.
     bound: f64,
-    mu: f64,
 }
