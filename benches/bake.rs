@@ -4,7 +4,8 @@
 //! the reference OpenEXR library's (`benches/openexr_floor.py`, where Python has it);
 //! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end; `-- raster`: the
 //! rasteriser alone on those meshes; `-- peer`: the bake stage against its numpy peer; `-- far`
-//! and `-- curved`: coherent flakes under lamps far from the origin and on the sphere.
+//! and `-- curved`: coherent flakes under lamps far from the origin and on the sphere;
+//! `-- throughput`: the throughput target alone.
 
 use std::time::Instant;
 
@@ -346,6 +347,10 @@ fn main() {
     }
     if std::env::args().skip(1).any(|a| a == "curved") {
         curved_coherence();
+        return;
+    }
+    if std::env::args().skip(1).any(|a| a == "throughput") {
+        throughput();
         return;
     }
     let threads = rayon::current_num_threads();

@@ -189,9 +189,14 @@ impl Model {
         for (i, &PlannedCell { cell_key, mu, .. }) in plan.cells.iter().enumerate() {
             let key = pixel_key(cell_key, pixel);
             // The count comes from a uniform hashed from the key: an empty grid cell, the
-            // usual case, costs no generator.
+            // usual case, costs no generator. Below `1 - mu` the count is 0: the first test of
+            // `poisson_inversion`, which a mean of `POISSON_INVERSION_BELOW` or more never passes.
+            let u = key_uniform(key);
+            if u < 1.0 - mu {
+                continue;
+            }
             let n = if mu < POISSON_INVERSION_BELOW {
-                poisson_inversion(mu, key_uniform(key))
+                poisson_inversion(mu, u)
             } else {
                 CellRng::from_key(!key).poisson(mu)
             };
