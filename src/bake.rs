@@ -296,7 +296,7 @@ impl<'a> Band<'a> {
                         write_means(&mut slices, at, mean, &self.slots);
                     }
                     // No sparkle: only the means, as for a dark texel (zeros are not listed).
-                    Value::Exact(v, expected, clt) if v[..4] == [0.0; 4] => {
+                    Value::Exact(v, expected, clt) if v[0] == 0.0 && v[1] == 0.0 && v[2] == 0.0 && v[3] == 0.0 => {
                         out.stats.central_limit += u64::from(clt);
                         out.stats.max_expected = out.stats.max_expected.max(expected);
                         write_means(&mut slices, at, [v[4], v[5], v[6]], &self.slots);

@@ -146,15 +146,20 @@ impl LayerSetup {
             // Where each cell falls in the table, what the table holds there, and the exponential
             // of its logarithm: three loops, each of independent work.
             let mut grid = [None; BATCH];
+            let mut any = false;
             for (k, (g, t)) in grid.iter_mut().zip(texels).enumerate() {
                 *g = (!away[k] && !flat(k)).then(|| tb.coordinates(t.normal)).flatten();
+                any |= g.is_some();
             }
-            for (((look, g), r), t) in looks.iter_mut().zip(&grid[..n]).zip(reference.iter_mut()).zip(texels) {
-                *look = g.and_then(|g| tb.at(model, g, t.normal));
-                *r = look.map_or(f32::NEG_INFINITY, |l: Interpolated| l.ln_reference);
-            }
-            for r in reference.iter_mut() {
-                *r = exp(*r);
+            // A batch of a flat run looks nothing up.
+            if any {
+                for (((look, g), r), t) in looks.iter_mut().zip(&grid[..n]).zip(reference.iter_mut()).zip(texels) {
+                    *look = g.and_then(|g| tb.at(model, g, t.normal));
+                    *r = look.map_or(f32::NEG_INFINITY, |l: Interpolated| l.ln_reference);
+                }
+                for r in reference.iter_mut() {
+                    *r = exp(*r);
+                }
             }
         }
         for (k, t) in texels[..n].iter().enumerate() {
@@ -217,8 +222,10 @@ impl LayerSetup {
                 Flakes::Coherent(_) if want_sparkles => model.coherent_cell(&g).map(|(c, cone)| (c, Some(cone))),
                 _ => model.cell(&g).map(|c| (c, None)),
             };
+            // In the output's single floats with the fall-off applied: a texel the memo serves
+            // has the same factor, 1.
             let mean = match evaluated {
-                Some((c, _)) if want_mean => c.mean(),
+                Some((c, _)) if want_mean => c.mean().map(|m| (m * scale) as f32),
                 _ => [0.0; 3],
             };
             if let (Flakes::Coherent(grid), Some((c, Some(cone)))) = (self.flakes, evaluated) {
@@ -229,7 +236,6 @@ impl LayerSetup {
         }
         // By reference: the cell and its cone are large, and most texels only read a little.
         let (cell, cone) = memo.evaluated.as_ref()?;
-        let mean = memo.mean;
         let mut v = [0.0f32; 7];
         let mut clt = false;
         if want_sparkles {
@@ -250,9 +256,7 @@ impl LayerSetup {
             v[3] = s.count as f32;
         }
         if want_mean {
-            for c in 0..3 {
-                v[4 + c] = (mean[c] * scale) as f32;
-            }
+            v[4..].copy_from_slice(&memo.mean);
         }
         Some((v, cell.expected_count, clt))
     }
@@ -267,8 +271,8 @@ pub struct Memo {
     normal: Vec3,
     area: f32,
     evaluated: Option<(Cell, Option<Cone>)>,
-    /// The analytic mean of the cell, when the bake writes it.
-    mean: [f64; 3],
+    /// The analytic mean of the cell with its fall-off, 1/sr, when the bake writes it.
+    mean: [f32; 3],
     /// The grid cells of the cone, in coherent mode.
     plan: CoherentPlan,
 }

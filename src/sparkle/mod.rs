@@ -442,8 +442,9 @@ impl Model {
     }
 
     /// Draws the sparkles of `cell` (`docs/MODEL.md` section 5) from the stream `key`, made by
-    /// [`stream_key`] from (seed, layer, pixel).
-    #[inline]
+    /// [`stream_key`] from (seed, layer, pixel). Inlined to the count: most cells draw none, and
+    /// the sparkles of the others are drawn out of line ([`Model::sparkles`]).
+    #[inline(always)]
     pub fn sample(&self, cell: &Cell, key: u64) -> Sample {
         let mean_n = cell.expected_count;
         if self.central_limit(cell) {
@@ -462,6 +463,12 @@ impl Model {
         if n == 0 {
             return Sample::default();
         }
+        self.sparkles(cell, key, n)
+    }
+
+    /// The `n` sparkles of `cell` that [`Model::sample`] counted, from the stream `key`.
+    #[inline(never)]
+    fn sparkles(&self, cell: &Cell, key: u64, n: u64) -> Sample {
         let mut rng = CellRng::from_key(key);
         let mut l = [0.0; 3];
         for _ in 0..n {
