@@ -123,6 +123,47 @@ fn bands_piece_together_into_the_whole_atlas() {
     }
 }
 
+/// `flat_run` marks a texel whose normal is a row neighbour's, bit for bit, and a band marks its
+/// cells, and the cells its gutter repeats, as the whole atlas does.
+#[test]
+fn flat_runs_are_the_same_in_every_band() {
+    // A flat square beside a smooth sphere: long flat runs, and texels on none.
+    let sphere = crate::shapes::sphere(0.5, 12);
+    let flat = square(1.0, 0.05, 0.45);
+    let offset = flat.positions.len() as u32;
+    let m = UvMesh {
+        positions: [flat.positions, sphere.positions].concat(),
+        normals: [flat.normals, sphere.normals].concat(),
+        uvs: [flat.uvs, sphere.uvs.unwrap().into_iter().map(|uv| uv * 0.4 + Vec2::splat(0.5)).collect()].concat(),
+        triangles: flat.triangles.into_iter().chain(sphere.triangles.iter().map(|t| t.map(|v| v + offset))).collect(),
+        source: UvSource::Existing { set: 0 },
+    };
+    let whole = rasterize(&m, 100, 4);
+    let marked = whole.flat_run.iter().filter(|&&f| f).count();
+    assert!(marked > 1000 && marked + 500 < whole.texels.len(), "{marked} of {} marked", whole.texels.len());
+    for (i, t) in whole.texels.iter().enumerate() {
+        let beside = |j: usize| {
+            whole.texels.get(j).is_some_and(|n| {
+                n.normal == t.normal && n.pixel / 100 == t.pixel / 100 && n.pixel.abs_diff(t.pixel) == 1
+            })
+        };
+        assert_eq!(whole.flat_run[i], (i > 0 && beside(i - 1)) || beside(i + 1), "texel {}", t.pixel);
+    }
+    let by_pixel: std::collections::HashMap<u32, bool> =
+        whole.texels.iter().zip(&whole.flat_run).map(|(t, &f)| (t.pixel, f)).collect();
+    let r = Rasterizer::new(&m, 100, 4);
+    for height in [1u32, 7, 32] {
+        for y0 in (0..100).step_by(height as usize) {
+            let band = r.band(y0..(y0 + height).min(100));
+            let sources = band.gutter.iter().map(|&(_, src)| src as usize);
+            for i in band.core.clone().chain(sources) {
+                let pixel = band.texels[i].pixel;
+                assert_eq!(band.flat_run[i], by_pixel[&pixel], "band height {height}: texel {pixel}");
+            }
+        }
+    }
+}
+
 /// A sphere's atlas (`segments` around, UVs moved by `uv`) with every seventh triangle laid
 /// twice: overlaps, and most texels on edges.
 fn sphere_laid_twice(segments: u32, uv: impl Fn(Vec2) -> Vec2) -> UvMesh {
