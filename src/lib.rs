@@ -11,7 +11,7 @@
 //! | atlas | [`unwrap`] | a `Mesh` | [`unwrap::UvMesh`]: its own UVs or an unwrap |
 //! | cells | [`raster`] | a `UvMesh` and a band of rows | [`raster::TexelSet`]: position, normal, area per texel |
 //! | physics | [`sparkle`] | one cell's geometry | [`sparkle::Cell`] (`<N>`, the mean) and [`sparkle::Sample`] (the sparkles drawn); knows nothing of meshes |
-//! | one layer's cells | [`sparkle::layer`] | a light, a view, the seed; a batch of cell sites | [`sparkle::layer::Value`] of each cell: dark by the layer's table, or drawn exactly ([`sparkle::layer::LayerSetup::decide`]) |
+//! | one layer's cells | [`sparkle::layer`] | a light, a view, the seed; a batch of the raster's texels | [`sparkle::layer::Value`] of each cell: dark by the layer's table, or drawn exactly ([`sparkle::layer::LayerSetup::decide`]) |
 //! | one layer | [`bake`] | a `TexelSet`, a [`sparkle::layer::LayerSetup`] | [`bake::LayerMaps`]: planes of [`samples::Samples`] |
 //! | files | [`output`] | planes | EXR written band by band, glb, png; every file atomic |
 //! | the run | [`job`] | a `BakeJob` | the files, and a [`job::Summary`] of what was done |

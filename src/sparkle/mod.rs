@@ -443,7 +443,7 @@ impl Model {
 
     /// Draws the sparkles of `cell` (`docs/MODEL.md` section 5) from the stream `key`, made by
     /// [`stream_key`] from (seed, layer, pixel). Inlined to the count: most cells draw none, and
-    /// the sparkles of the others are drawn out of line ([`Model::sparkles`]).
+    /// the sparkles of the others are drawn out of line (`Model::sparkles`).
     #[inline(always)]
     pub fn sample(&self, cell: &Cell, key: u64) -> Sample {
         let mean_n = cell.expected_count;
