@@ -171,7 +171,10 @@ impl Model {
     }
 
     /// [`Model::sample_coherent`] with the grid cells planned; `layer_key` is the layer's
-    /// [`super::random::layer_key`], for the central-limit fallback.
+    /// [`super::random::layer_key`], for the central-limit fallback. Inlined: it runs for every
+    /// texel of every layer, and a call, its sample passed back through memory, cost about 45
+    /// instructions.
+    #[inline(always)]
     pub fn sample_planned(
         &self,
         cell: &Cell,
