@@ -554,9 +554,6 @@ fn split_lengths<T>(v: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&m
         .collect()
 }
 
-#[cfg(test)]
-mod tests;
-
 /// [`TexelSet::flat_run`] of `texels` (in pixel order) in an atlas `width` texels wide.
 fn flat_runs(texels: &[Texel], width: usize) -> Vec<bool> {
     let beside = |a: &Texel, b: &Texel| {
@@ -570,3 +567,6 @@ fn flat_runs(texels: &[Texel], width: usize) -> Vec<bool> {
     }
     flat
 }
+
+#[cfg(test)]
+mod tests;

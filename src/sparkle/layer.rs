@@ -76,11 +76,10 @@ pub enum Value {
 /// One layer set up for its cells: what does not depend on them is made once.
 #[derive(Debug)]
 pub struct LayerSetup {
-    pub layer: Layer,
-    /// The layer's number in the bake.
-    pub index: u64,
+    layer: Layer,
     seed: u64,
-    /// seed → layer key: with the pixel it names every cell's stream.
+    /// seed → layer key (of the layer's number in the bake): with the pixel it names every
+    /// cell's stream.
     layer_key: u64,
     flakes: Flakes,
     /// Flip normals of cells seen from behind.
@@ -116,7 +115,7 @@ impl LayerSetup {
             _ => None,
         };
         let layer_key = random::layer_key(seed, index);
-        LayerSetup { layer: *layer, index, seed, layer_key, flakes, double_sided, wanted, distant, table }
+        LayerSetup { layer: *layer, seed, layer_key, flakes, double_sided, wanted, distant, table }
     }
 
     /// Decides a batch of cells (at most [`BATCH`]) and hands each value to `each` with its
@@ -135,7 +134,8 @@ impl LayerSetup {
         memo: &mut Memo,
         mut each: impl FnMut(&Texel, Value),
     ) {
-        let n = texels.len().min(BATCH);
+        assert!(texels.len() <= BATCH, "a batch holds at most {BATCH} texels");
+        let n = texels.len();
         let mut away = [false; BATCH];
         for (a, t) in away.iter_mut().zip(&texels[..n]) {
             *a = self.faces_away(t.normal);

@@ -28,7 +28,6 @@ use crate::paint::Paint;
 pub use brdf::Brdf;
 pub use coherent::{CoherentPlan, Cone, FlakeGrid};
 pub use disc::ExactDisc;
-pub use layer::{Flakes, Layer, LayerSetup, Light, View};
 pub use normals::{Interpolated, NormalTable, exp};
 use random::normal_cdf;
 pub use random::{CellRng, stream_key};
