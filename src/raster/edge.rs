@@ -1,6 +1,6 @@
 //! Edge functions with the top-left rule, and the coverage of a texel by its 4 x 4 subsamples.
 
-use glam::Vec2;
+use glam::{BVec4A, Vec2, Vec4};
 
 use super::SUB;
 
@@ -47,26 +47,37 @@ impl Edge {
 
 /// Covered subsamples (of 16) of the texel with top-left corner `corner`.
 pub(super) fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
-    // Row by row of subsamples, each edge's function split into its part across the row
-    // (`d.y (x - a.x)`, the same in every row) and down it: `Edge::inside` on the same floats
-    // (`-e > 0` is `e * -1 > 0`, the negation exact), in lanes and without its branches.
-    let px: [f32; SUB] = std::array::from_fn(|i| corner.x + (i as f32 + 0.5) / SUB as f32);
-    let across = edges.each_ref().map(|e| px.map(|x| e.from_lesser.1.y * (x - e.from_lesser.0.x)));
-    let mut n = 0;
-    for j in 0..SUB {
-        let y = corner.y + (j as f32 + 0.5) / SUB as f32;
-        let mut inside = [true; SUB];
-        for (e, across) in edges.iter().zip(&across) {
-            let ((a, d), sign) = (e.from_lesser, if e.reversed { -1.0f32 } else { 1.0 });
-            let down = d.x * (y - a.y);
-            for (inside, &across) in inside.iter_mut().zip(across) {
-                let v = (down - across) * sign;
-                *inside &= (v > 0.0) | ((v == 0.0) & e.inclusive);
-            }
+    // Each edge's function at subsample (i, j) is `sign (down_j - across_i)`, with
+    // `down_j = d.x (y_j - a.y)` and `across_i = d.y (x_i - a.x)`: `Edge::inside` on
+    // the same floats. A float difference is positive, zero or negative exactly as its terms
+    // compare, so the test is `sign down_j > sign across_i` (or equal on an inclusive edge),
+    // the negation exact. Then the least `down` against the largest `across` says that all
+    // sixteen are inside an edge, the largest against the least that none are, and only the
+    // edges that cut the texel are tested lane by lane, a row of four at a time. (The
+    // coordinates are finite: the mesh's UVs are checked when they are read.)
+    let offsets = Vec4::new(0.5, 1.5, 2.5, 3.5) / SUB as f32;
+    let (px, py) = (Vec4::splat(corner.x) + offsets, Vec4::splat(corner.y) + offsets);
+    let mut inside = [BVec4A::splat(true); SUB];
+    for e in edges {
+        let (a, d) = e.from_lesser;
+        let across = Vec4::splat(d.y) * (px - Vec4::splat(a.x));
+        let down = Vec4::splat(d.x) * (py - Vec4::splat(a.y));
+        let (down, across) = if e.reversed { (-down, -across) } else { (down, across) };
+        let (least_down, most_down) = (down.min_element(), down.max_element());
+        let (least_across, most_across) = (across.min_element(), across.max_element());
+        if least_down > most_across || (e.inclusive && least_down == most_across) {
+            continue;
         }
-        n += inside.iter().map(|&b| u8::from(b)).sum::<u8>();
+        if most_down < least_across || (!e.inclusive && most_down == least_across) {
+            return 0;
+        }
+        let inclusive = BVec4A::splat(e.inclusive);
+        for (j, inside) in inside.iter_mut().enumerate() {
+            let down = Vec4::splat(down[j]);
+            *inside &= down.cmpgt(across) | (down.cmpeq(across) & inclusive);
+        }
     }
-    n
+    inside.iter().map(|m| m.bitmask().count_ones() as u8).sum()
 }
 
 /// Whether any subsample of the texel with top-left corner `corner` is covered: `coverage > 0`,

@@ -2,7 +2,7 @@
 //! with world position, shading normal and world-space area; a gutter around the charts points
 //! at the nearest cell so that bilinear filtering and mip-maps do not pull in black.
 
-use glam::{Vec2, Vec3};
+use glam::{Vec2, Vec3, Vec4};
 use rayon::prelude::*;
 
 use crate::unwrap::UvMesh;
@@ -399,35 +399,37 @@ struct RowLine {
 
 impl RowLine {
     /// The cells of a run of the row's texels from column `x`, into `run`, with their subsample
-    /// counts: eight at a time, each step a loop over the eight that vectorises (the same
-    /// operations per texel as one at a time, so the same floats).
+    /// counts: four at a time in vector lanes (the same operations per texel as one at a time,
+    /// so the same floats).
     fn cells(&self, t: &SetupTriangle, row_pixel: u32, x: usize, run: &mut [Texel], subsamples: &[u8]) {
-        const LANES: usize = 8;
+        const LANES: usize = 4;
+        let origin = Vec4::splat(self.origin);
+        let axis = |v: f32, d: f32, dx: Vec4| Vec4::splat(v) + Vec4::splat(d) * dx;
         for (k, (run, subsamples)) in run.chunks_mut(LANES).zip(subsamples.chunks(LANES)).enumerate() {
             let x0 = x + k * LANES;
-            let dx: [f32; LANES] = std::array::from_fn(|i| (x0 + i) as f32 + 0.5 - self.origin);
-            let axis = |v: f32, d: f32| -> [f32; LANES] { std::array::from_fn(|i| v + d * dx[i]) };
+            // Columns below 2^24: `x0 + i` is exact in a float either way.
+            let dx = (Vec4::splat(x0 as f32) + Vec4::new(0.0, 1.0, 2.0, 3.0) + 0.5) - origin;
             let (nx, ny, nz) = (
-                axis(self.normal.x, self.d_normal.x),
-                axis(self.normal.y, self.d_normal.y),
-                axis(self.normal.z, self.d_normal.z),
+                axis(self.normal.x, self.d_normal.x, dx),
+                axis(self.normal.y, self.d_normal.y, dx),
+                axis(self.normal.z, self.d_normal.z, dx),
             );
-            // `Vec3::normalize_or_zero`, lane by lane.
-            let rcp: [f32; LANES] =
-                std::array::from_fn(|i| 1.0 / (nx[i] * nx[i] + ny[i] * ny[i] + nz[i] * nz[i]).sqrt());
-            let unit = |i: usize| {
-                if rcp[i].is_finite() && rcp[i] > 0.0 {
-                    Vec3::new(nx[i] * rcp[i], ny[i] * rcp[i], nz[i] * rcp[i])
-                } else {
-                    Vec3::ZERO
-                }
-            };
+            let p = [
+                axis(self.position.x, self.d_position.x, dx).to_array(),
+                axis(self.position.y, self.d_position.y, dx).to_array(),
+                axis(self.position.z, self.d_position.z, dx).to_array(),
+            ];
+            // `Vec3::normalize_or_zero`, lane by lane and without a branch: a normal it would
+            // make zero (shading normals that cancel) takes the triangle's face normal.
+            let rcp = Vec4::ONE / Vec4::from_array((nx * nx + ny * ny + nz * nz).to_array().map(f32::sqrt));
+            let unit = rcp.is_finite_mask() & rcp.cmpgt(Vec4::ZERO);
+            let n = [nx, ny, nz].map(|c| Vec4::select(unit, c * rcp, Vec4::ZERO).to_array());
+            let unit = unit.bitmask();
             for (i, (slot, &sub)) in run.iter_mut().zip(subsamples).enumerate() {
-                let normal = unit(i);
                 *slot = Texel {
                     pixel: row_pixel + (x0 + i) as u32,
-                    position: self.position + self.d_position * dx[i],
-                    normal: if normal == Vec3::ZERO { t.face_normal() } else { normal },
+                    position: Vec3::new(p[0][i], p[1][i], p[2][i]),
+                    normal: if unit & (1 << i) != 0 { Vec3::new(n[0][i], n[1][i], n[2][i]) } else { t.face_normal() },
                     area_m2: t.texel_area,
                     coverage: (sub as f32 / (SUB * SUB) as f32).min(1.0),
                 };
