@@ -290,11 +290,7 @@ impl Model {
         let inv_len = 1.0 / h.length();
         let cos_beta = h.dot(n) * inv_len;
         let cos_alpha = (vv.dot(h) * inv_len).clamp(0.0, 1.0);
-        // (1 - r_eta(theta')) (1 - r_eta(theta)), both reflectances over one division.
-        let ((pl, sl), (pv, sv)) = (fresnel_terms(cl, clp, self.eta), fresnel_terms(cv, cvp, self.eta));
-        let (sl2, sv2) = (sl * sl, sv * sv);
-        let inv = 1.0 / (sl2 * sv2);
-        let transmission = (1.0 - pl * sv2 * inv) * (1.0 - pv * sl2 * inv);
+        let transmission = self.transmission(cl, clp, cv, cvp);
         Some(Refracted {
             cos_theta_l: cl,
             cos_theta_v: cv,
@@ -307,6 +303,26 @@ impl Model {
             flake_normal: h * inv_len,
             view_in: vv,
         })
+    }
+
+    /// `(1 - r_eta(theta')) (1 - r_eta(theta))` from the cosines outside and inside of the
+    /// light's and the view's paths, both reflectances over one division.
+    #[inline(always)]
+    fn transmission(&self, cl: f64, clp: f64, cv: f64, cvp: f64) -> f64 {
+        let ((pl, sl), (pv, sv)) = (fresnel_terms(cl, clp, self.eta), fresnel_terms(cv, cvp, self.eta));
+        let (sl2, sv2) = (sl * sl, sv * sv);
+        let inv = 1.0 / (sl2 * sv2);
+        (1.0 - pl * sv2 * inv) * (1.0 - pv * sl2 * inv)
+    }
+
+    /// [`Refracted::cos_theta_l`] times [`Refracted::transmission`] of [`Model::refract`]'s
+    /// geometry, the same floats, without the flake normal and the angles that it needs: the
+    /// factors of the mean that go to zero at the horizon, for a table's lookup there.
+    pub(super) fn grazing(&self, normal: DVec3, to_light: DVec3, to_view: DVec3, double_sided: bool) -> Option<f64> {
+        let (n, cl, cv) = facing(normal, to_light, to_view, double_sided)?;
+        let (_, clp) = refract(to_light, n, cl, self.inv_eta)?;
+        let (_, cvp) = refract(to_view, n, cv, self.inv_eta)?;
+        Some(cl * self.transmission(cl, clp, cv, cvp))
     }
 
     /// `T` per channel, the attenuation exponent per unit depth down and back (1/m), given

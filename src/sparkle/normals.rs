@@ -204,10 +204,12 @@ pub struct NormalTable {
     cells: usize,
     tiles_per_side: usize,
     tiles: Vec<OnceLock<Box<[GridCell]>>>,
-    /// The frame (centre, t1, t2), the offset `extent * inv_step`, `cos` of the largest angle
-    /// from the centre covered, and `inv_step`, in single floats as a lookup uses them.
+    /// The frame (centre, t1, t2), the offset `extent * inv_step`, the cells per side, `cos` of
+    /// the largest angle from the centre covered, and `inv_step`, in single floats as a lookup
+    /// uses them.
     frame32: [glam::Vec3; 3],
     offset32: f32,
+    cells32: f32,
     cos_max32: f32,
     inv_step32: f32,
 }
@@ -263,6 +265,7 @@ impl NormalTable {
                 tiles: (0..tiles_per_side * tiles_per_side).map(|_| OnceLock::new()).collect(),
                 frame32: [centre.as_vec3(), t1.as_vec3(), t2.as_vec3()],
                 offset32: (extent * inv_step) as f32,
+                cells32: cells as f32,
                 cos_max32: angle.cos() as f32,
                 inv_step32: inv_step as f32,
             }
@@ -352,7 +355,7 @@ impl NormalTable {
         let k = (2.0 / (1.0 + c)).sqrt() * self.inv_step32;
         let x = normal.dot(t1) * k + self.offset32;
         let y = normal.dot(t2) * k + self.offset32;
-        let cells = self.cells as f32;
+        let cells = self.cells32;
         (x >= 0.0 && y >= 0.0 && x < cells && y < cells).then_some((x, y))
     }
 
@@ -360,9 +363,13 @@ impl NormalTable {
     /// [`NormalTable::coordinates`] of `normal`; the third is [`Interpolated::mean`].
     #[inline(always)]
     pub fn at(&self, model: &Model, (x, y): (f32, f32), normal: glam::Vec3) -> Option<Interpolated> {
-        // Both are in [0, cells) with cells <= 2^14: the 32-bit conversion is exact and cheap.
-        let (cx, cy) = ((x as i32 as usize).min(self.cells - 1), (y as i32 as usize).min(self.cells - 1));
+        // Both are in [0, cells) with cells <= 2^14: the conversions through 32-bit signed
+        // integers are exact, and one instruction each where those of `usize` are branchy
+        // sequences (every texel pays them).
+        let last = self.cells as i32 - 1;
+        let (cx, cy) = ((x as i32).min(last), (y as i32).min(last));
         let (fx, fy) = (x - cx as f32, y - cy as f32);
+        let (cx, cy) = (cx as usize, cy as usize);
         let (tx, ty) = (cx / TILE, cy / TILE);
         let tile = self.tiles[ty * self.tiles_per_side + tx].get_or_init(|| self.build(model, tx, ty));
         let cell = &tile[(cy % TILE) * TILE + cx % TILE];
@@ -385,8 +392,7 @@ impl NormalTable {
     /// Out of line: the lookup runs for every texel, this only near the horizon.
     #[inline(never)]
     fn grazing_factor_at(&self, model: &Model, normal: glam::Vec3) -> Option<f32> {
-        let r = model.refract(normal.as_dvec3(), self.to_light, self.to_view, self.double_sided)?;
-        let factor = grazing_factor(&r) as f32;
+        let factor = model.grazing(normal.as_dvec3(), self.to_light, self.to_view, self.double_sided)? as f32;
         (factor > 0.0 && factor.is_finite()).then_some(factor)
     }
 
@@ -576,7 +582,8 @@ impl NormalTable {
 
 /// The factors of the mean that go to zero at the horizon, `cos theta_l (1 - r_eta(theta_l'))
 /// (1 - r_eta(theta_v))`: taken out, what is left is as smooth as the density of flake normals
-/// up to the horizon (the refracted cosines stay above `sqrt(1 - 1 / eta²)`).
+/// up to the horizon (the refracted cosines stay above `sqrt(1 - 1 / eta²)`). A lookup takes
+/// it from [`Model::grazing`], the same floats without the rest of the geometry.
 fn grazing_factor(r: &super::Refracted) -> f64 {
     r.cos_theta_l * r.transmission
 }

@@ -300,3 +300,28 @@ fn the_mean_error_by_binder_index_is_as_stated() {
     }
     assert!(disc_texels > 1_000, "only {disc_texels} texels over the disc: that bound is not tested");
 }
+
+/// The grazing factor a lookup takes from `Model::grazing` is `grazing_factor` of the whole
+/// refracted geometry bit for bit, and `None` exactly where the geometry is, over normals on
+/// both sides of the horizon, one and two sided, at indices above and below 1.
+#[test]
+fn grazing_is_the_factor_of_the_whole_geometry() {
+    let silver = crate::paint::preset("silver").unwrap();
+    let (l, v) = (DVec3::new(0.8, 0.3, 0.1).normalize(), DVec3::new(-0.2, 1.0, 0.3).normalize());
+    let (mut some, mut none) = (0, 0);
+    for ior in [1.5, 0.8] {
+        let m = Model::new(&crate::paint::Paint { ior, ..silver.clone() }, Settings::default()).unwrap();
+        for double_sided in [false, true] {
+            for k in 0..20_000 {
+                let (u, w) = ((k as f64 + 0.5) / 20_000.0, (k as f64 * 0.618_033_988_75).fract());
+                let (c, phi) = (1.0 - 2.0 * u, std::f64::consts::TAU * w);
+                let s = (1.0 - c * c).sqrt();
+                let n = DVec3::new(s * phi.cos(), c, s * phi.sin());
+                let whole = m.refract(n, l, v, double_sided).map(|r| grazing_factor(&r).to_bits());
+                assert_eq!(m.grazing(n, l, v, double_sided).map(f64::to_bits), whole, "normal {n}, ior {ior}");
+                (some, none) = if whole.is_some() { (some + 1, none) } else { (some, none + 1) };
+            }
+        }
+    }
+    assert!(some > 10_000 && none > 10_000, "{some} normals with a factor, {none} without");
+}
