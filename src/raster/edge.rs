@@ -45,39 +45,83 @@ impl Edge {
     }
 }
 
-/// Covered subsamples (of 16) of the texel with top-left corner `corner`.
-pub(super) fn coverage(edges: &[Edge; 3], corner: Vec2) -> u8 {
-    // Each edge's function at subsample (i, j) is `sign (down_j - across_i)`, with
-    // `down_j = d.x (y_j - a.y)` and `across_i = d.y (x_i - a.x)`: `Edge::inside` on
-    // the same floats. A float difference is positive, zero or negative exactly as its terms
-    // compare, so the test is `sign down_j > sign across_i` (or equal on an inclusive edge),
-    // the negation exact. Then the least `down` against the largest `across` says that all
-    // sixteen are inside an edge, the largest against the least that none are, and only the
-    // edges that cut the texel are tested lane by lane, a row of four at a time. (The
-    // coordinates are finite: the mesh's UVs are checked when they are read.)
-    let offsets = Vec4::new(0.5, 1.5, 2.5, 3.5) / SUB as f32;
-    let (px, py) = (Vec4::splat(corner.x) + offsets, Vec4::splat(corner.y) + offsets);
+/// What [`coverage`] needs of a triangle's edges in one row of texels, `y..y + 1`.
+///
+/// Each edge's function at subsample (i, j) is `sign (down_j - across_i)`, with
+/// `down_j = d.x (y_j - a.y)` and `across_i = d.y (x_i - a.x)`: `Edge::inside` on the same
+/// floats. A float difference is positive, zero or negative exactly as its terms compare, so
+/// the test is `sign down_j > sign across_i` (or equal on an inclusive edge), the sign taken
+/// into `d` (the negation exact). `down` depends on the row only, and is made here once.
+pub(super) struct RowTerms {
+    /// Per edge: `sign d.y`, `a.x` and `sign down_j` in lanes, and the least and largest
+    /// `sign down_j`.
+    slope: [Vec4; 3],
+    ax: [Vec4; 3],
+    down: [Vec4; 3],
+    least_down: [f32; 3],
+    most_down: [f32; 3],
+}
+
+/// Subsample offsets in a texel, texels.
+const OFFSETS: Vec4 = Vec4::new(0.125, 0.375, 0.625, 0.875);
+
+impl RowTerms {
+    #[inline(always)]
+    pub(super) fn new(edges: &[Edge; 3], y: f32) -> Self {
+        debug_assert_eq!(OFFSETS, Vec4::new(0.5, 1.5, 2.5, 3.5) / SUB as f32);
+        let py = Vec4::splat(y) + OFFSETS;
+        let signed = |e: &Edge, v: f32| if e.reversed { -v } else { v };
+        let down = edges.each_ref().map(|e| {
+            let (a, d) = e.from_lesser;
+            Vec4::splat(signed(e, d.x)) * (py - Vec4::splat(a.y))
+        });
+        RowTerms {
+            slope: edges.each_ref().map(|e| Vec4::splat(signed(e, e.from_lesser.1.y))),
+            ax: edges.each_ref().map(|e| Vec4::splat(e.from_lesser.0.x)),
+            least_down: down.map(|d| d.min_element()),
+            most_down: down.map(|d| d.max_element()),
+            down,
+        }
+    }
+}
+
+/// Covered subsamples (of 16) of the texel at column `x` of the row of `row`.
+#[inline(always)]
+pub(super) fn coverage(edges: &[Edge; 3], row: &RowTerms, x: f32) -> u8 {
+    // The least `down` against the largest `across` says that all sixteen are inside an edge,
+    // the largest against the least that none are, and only the edges that cut the texel are
+    // tested lane by lane, a row of four at a time. `across` is monotone along the row (a float
+    // sum, difference and product by one factor are monotone), so its extremes are its end
+    // lanes. (The coordinates are finite: the mesh's UVs are checked when they are read.)
+    let px = Vec4::splat(x) + OFFSETS;
     let mut inside = [BVec4A::splat(true); SUB];
-    for e in edges {
-        let (a, d) = e.from_lesser;
-        let across = Vec4::splat(d.y) * (px - Vec4::splat(a.x));
-        let down = Vec4::splat(d.x) * (py - Vec4::splat(a.y));
-        let (down, across) = if e.reversed { (-down, -across) } else { (down, across) };
-        let (least_down, most_down) = (down.min_element(), down.max_element());
-        let (least_across, most_across) = (across.min_element(), across.max_element());
+    let mut cut = false;
+    for (k, e) in edges.iter().enumerate() {
+        let across = row.slope[k] * (px - row.ax[k]);
+        let (first, last) = (across.x, across.w);
+        let (least_across, most_across) = if first <= last { (first, last) } else { (last, first) };
+        let (least_down, most_down) = (row.least_down[k], row.most_down[k]);
         if least_down > most_across || (e.inclusive && least_down == most_across) {
             continue;
         }
         if most_down < least_across || (!e.inclusive && most_down == least_across) {
             return 0;
         }
+        cut = true;
         let inclusive = BVec4A::splat(e.inclusive);
+        let down = row.down[k];
         for (j, inside) in inside.iter_mut().enumerate() {
             let down = Vec4::splat(down[j]);
             *inside &= down.cmpgt(across) | (down.cmpeq(across) & inclusive);
         }
     }
-    inside.iter().map(|m| m.bitmask().count_ones() as u8).sum()
+    if !cut {
+        return (SUB * SUB) as u8;
+    }
+    // One population count of the sixteen bits (a sequence of a dozen instructions where the
+    // baseline x86-64 has no popcnt).
+    let bits = inside.iter().enumerate().fold(0u32, |bits, (j, m)| bits | m.bitmask() << (SUB * j));
+    bits.count_ones() as u8
 }
 
 /// Whether any subsample of the texel with top-left corner `corner` is covered: `coverage > 0`,
@@ -152,7 +196,8 @@ mod tests {
                 for x in lo.x as i32..hi.x as i32 {
                     let corner = Vec2::new(x as f32, y as f32);
                     let want = all(&edges, corner);
-                    assert_eq!(coverage(&edges, corner), want, "triangle {p:?}, texel {x},{y}");
+                    let row = RowTerms::new(&edges, corner.y);
+                    assert_eq!(coverage(&edges, &row, corner.x), want, "triangle {p:?}, texel {x},{y}");
                     assert_eq!(covered(&edges, corner), want > 0, "triangle {p:?}, texel {x},{y}");
                     partial += usize::from(want > 0 && want < 16);
                     cases += 1;

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::unwrap::UvMesh;
 
-use edge::{Edge, coverage, covered, cross};
+use edge::{Edge, RowTerms, coverage, covered, cross};
 use gutter::dilate;
 
 mod edge;
@@ -101,6 +101,10 @@ struct SetupTriangle {
     normals: [Vec3; 3],
     /// World area of one texel of this triangle, m².
     texel_area: f32,
+    /// Per edge, `1 / d.y` and `d.x / d.y` (for [`SetupTriangle::span`] and
+    /// [`SetupTriangle::inner`]): products where each row took divisions. Their rounding is far
+    /// inside [`EXACT_MARGIN`].
+    per_row: [(f32, f64); 3],
 }
 
 /// A mesh set up to rasterise any band of rows of its atlas: the triangles in pixel space,
@@ -145,8 +149,10 @@ impl Rasterizer {
                 if !(world_area > 0.0) {
                     return None; // no surface behind these texels
                 }
+                let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
                 Some(SetupTriangle {
-                    edges: [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])],
+                    per_row: edges.each_ref().map(|e| (1.0 / e.d.y, e.d.x as f64 / e.d.y as f64)),
+                    edges,
                     inv_area2: 1.0 / area2,
                     lo: p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO),
                     hi: p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale)),
@@ -327,6 +333,7 @@ impl Rasterizer {
                         let (i0, i1) = (i0.clamp(x0, x1), i1.clamp(x0, x1));
                         let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
                         let row = (y - r.start) * w;
+                        let terms = (counting && (x0 < i0 || i1 < x1)).then(|| RowTerms::new(&t.edges, y as f32));
                         // Wholly inside: every subsample and the centre are covered. Loops
                         // without branches, which vectorise.
                         if counting {
@@ -356,7 +363,7 @@ impl Rasterizer {
                                 }
                                 continue;
                             }
-                            let count = coverage(&t.edges, corner);
+                            let count = coverage(&t.edges, terms.as_ref().expect("made when counting"), corner.x);
                             if count == 0 {
                                 continue;
                             }
@@ -469,7 +476,7 @@ impl SetupTriangle {
     #[inline]
     fn span(&self, y: f32) -> Option<(usize, usize)> {
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        for e in &self.edges {
+        for (e, &(inv_dy, _)) in self.edges.iter().zip(&self.per_row) {
             let (p, q) = (e.a, e.a + e.d);
             let (t0, t1) = if e.d.y == 0.0 {
                 if p.y < y || p.y > y + 1.0 {
@@ -477,7 +484,7 @@ impl SetupTriangle {
                 }
                 (0.0, 1.0)
             } else {
-                let (ta, tb) = ((y - p.y) / e.d.y, (y + 1.0 - p.y) / e.d.y);
+                let (ta, tb) = ((y - p.y) * inv_dy, (y + 1.0 - p.y) * inv_dy);
                 (ta.min(tb).max(0.0), ta.max(tb).min(1.0))
             };
             if t0 > t1 {
@@ -489,8 +496,11 @@ impl SetupTriangle {
                 hi = hi.max(x);
             }
         }
+        // Truncation is the floor of what is not negative, and a negative column clamps to 0
+        // either way: the floors without the library calls that they are on x86-64.
         (lo <= hi).then(|| {
-            ((lo - EXACT_MARGIN).floor().max(0.0) as usize, ((hi + EXACT_MARGIN).floor() + 1.0).max(0.0) as usize)
+            let (first, last) = (lo - EXACT_MARGIN, hi + EXACT_MARGIN);
+            (first.max(0.0) as usize, if last >= 0.0 { last as usize + 1 } else { 0 })
         })
     }
 
@@ -500,7 +510,7 @@ impl SetupTriangle {
     #[inline]
     fn inner(&self, y: f32) -> (usize, usize) {
         let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for e in &self.edges {
+        for (e, &(_, x_per_y)) in self.edges.iter().zip(&self.per_row) {
             let (ax, ay, dx, dy) = (e.a.x as f64, e.a.y as f64, e.d.x as f64, e.d.y as f64);
             for yy in [y as f64, y as f64 + 1.0] {
                 // e = dx (yy - ay) - dy (x - ax) >= 0 at the texel's corners x and x + 1.
@@ -509,7 +519,7 @@ impl SetupTriangle {
                         return (0, 0);
                     }
                 } else {
-                    let bound = ax + dx * (yy - ay) / dy;
+                    let bound = ax + x_per_y * (yy - ay);
                     if dy > 0.0 {
                         hi = hi.min(bound - 1.0);
                     } else {
