@@ -282,25 +282,42 @@ fn add_preview(
     let get = |q: Quantity| maps.iter().find(|(p, _)| *p == q).map(|(_, s)| s).expect("preview quantities baked");
     let planes = [get(Quantity::R), get(Quantity::G), get(Quantity::B), get(Quantity::MeanG)];
     let scale = 1.0 / (k * k) as f32;
-    let (mut line, mut sums) = (vec![0.0f32; pw * k], vec![[0.0f32; 4]; pw]);
+    // A plane's sums apart from the others', so that the loops over a row vectorise.
+    let (mut line, mut sums) = (vec![0.0f32; pw * k], [(); 4].map(|_| vec![0.0f32; pw]));
     let (first, last) = (rows.start as usize, (rows.end as usize).min(ph * k));
     for py in first / k..last.div_ceil(k) {
-        sums.fill([0.0; 4]);
+        sums.iter_mut().for_each(|s| s.fill(0.0));
         for y in (py * k).max(first)..((py + 1) * k).min(last) {
             let row = (y - first) * w;
-            for (c, plane) in planes.iter().enumerate() {
+            for (plane, sums) in planes.iter().zip(&mut sums) {
                 plane.read_into(row, &mut line);
-                for (s, box_row) in sums.iter_mut().zip(line.chunks_exact(k)) {
-                    s[c] += box_row.iter().sum::<f32>() * scale;
+                match k {
+                    1 => add_box_rows::<1>(sums, &line, scale),
+                    2 => add_box_rows::<2>(sums, &line, scale),
+                    4 => add_box_rows::<4>(sums, &line, scale),
+                    _ => {
+                        for (s, box_row) in sums.iter_mut().zip(line.chunks_exact(k)) {
+                            *s += box_row.iter().sum::<f32>() * scale;
+                        }
+                    }
                 }
             }
         }
         let mut image = preview.lock().expect("no band panics while it holds the preview");
-        for (dst, src) in image[py * pw..(py + 1) * pw].iter_mut().zip(&sums) {
+        for (x, dst) in image[py * pw..(py + 1) * pw].iter_mut().enumerate() {
             for c in 0..4 {
-                dst[c] += src[c];
+                dst[c] += sums[c][x];
             }
         }
+    }
+}
+
+/// Adds each box row of `K` values of `line`, times `scale`, into `sums`: the general loop's
+/// floats (`sum` starts from -0, and `-0 + a` is `a` bit for bit) with the box width known, so
+/// that the loop vectorises across boxes.
+fn add_box_rows<const K: usize>(sums: &mut [f32], line: &[f32], scale: f32) {
+    for (s, box_row) in sums.iter_mut().zip(line.chunks_exact(K)) {
+        *s += box_row[1..].iter().fold(box_row[0], |sum, &x| sum + x) * scale;
     }
 }
 
