@@ -426,19 +426,29 @@ impl RowLine {
                 axis(self.position.y, self.d_position.y, dx).to_array(),
                 axis(self.position.z, self.d_position.z, dx).to_array(),
             ];
-            // `Vec3::normalize_or_zero`, lane by lane and without a branch: a normal it would
-            // make zero (shading normals that cancel) takes the triangle's face normal.
+            // `Vec3::normalize_or_zero`, lane by lane: a normal it would make zero (shading
+            // normals that cancel, which is rare) takes the triangle's face normal.
             let rcp = Vec4::ONE / Vec4::from_array((nx * nx + ny * ny + nz * nz).to_array().map(f32::sqrt));
             let unit = rcp.is_finite_mask() & rcp.cmpgt(Vec4::ZERO);
-            let n = [nx, ny, nz].map(|c| Vec4::select(unit, c * rcp, Vec4::ZERO).to_array());
-            let unit = unit.bitmask();
-            for (i, (slot, &sub)) in run.iter_mut().zip(subsamples).enumerate() {
+            let n = if unit.all() {
+                [nx * rcp, ny * rcp, nz * rcp].map(|c| c.to_array())
+            } else {
+                let face = t.face_normal();
+                [(nx, face.x), (ny, face.y), (nz, face.z)]
+                    .map(|(c, f)| Vec4::select(unit, c * rcp, Vec4::splat(f)).to_array())
+            };
+            let mut counts = [0.0f32; LANES];
+            for (c, &sub) in counts.iter_mut().zip(subsamples) {
+                *c = sub as f32;
+            }
+            let coverage = (Vec4::from_array(counts) / (SUB * SUB) as f32).min(Vec4::ONE).to_array();
+            for (i, slot) in run.iter_mut().enumerate() {
                 *slot = Texel {
                     pixel: row_pixel + (x0 + i) as u32,
                     position: Vec3::new(p[0][i], p[1][i], p[2][i]),
-                    normal: if unit & (1 << i) != 0 { Vec3::new(n[0][i], n[1][i], n[2][i]) } else { t.face_normal() },
+                    normal: Vec3::new(n[0][i], n[1][i], n[2][i]),
                     area_m2: t.texel_area,
-                    coverage: (sub as f32 / (SUB * SUB) as f32).min(1.0),
+                    coverage: coverage[i],
                 };
             }
         }

@@ -307,3 +307,30 @@ fn span_and_inner_decide_as_the_corner_test() {
         "{tested} texels corner-tested on {rows} rows, {partial} partly covered"
     );
 }
+
+/// Texels whose shading normals cancel take the face normal: with the normals of the square's
+/// first triangle all zero and the fourth vertex's tilted, the first triangle's texels carry
+/// its face normal and the second's the tilted one, side by side in runs of every length and
+/// phase (the cells are made four at a time).
+#[test]
+fn cancelled_normals_take_the_face_normal() {
+    let tilted = Vec3::new(1.0, 1.0, 0.0).normalize();
+    for res in [64, 61, 37, 30] {
+        let mut m = square(1.0, 0.0, 1.0);
+        m.normals = vec![Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, tilted];
+        let [a, b, c] = [0, 1, 2].map(|i| m.positions[i]);
+        let face = (b - a).cross(c - a).normalize();
+        let set = rasterize(&m, res, 0);
+        let (mut faced, mut interpolated) = (0, 0);
+        for t in &set.texels {
+            if t.normal == face {
+                faced += 1;
+            } else {
+                assert!((t.normal - tilted).length() < 1e-6, "texel {} of {res}² has normal {}", t.pixel, t.normal);
+                interpolated += 1;
+            }
+        }
+        assert_eq!(faced + interpolated, (res * res) as usize);
+        assert!(faced > res as usize * 10 && interpolated > res as usize * 10, "{faced} and {interpolated} at {res}²");
+    }
+}
