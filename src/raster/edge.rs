@@ -161,8 +161,9 @@ mod tests {
 
     /// The corners' shortcuts (no subsample where one edge leaves every corner outside, all
     /// sixteen where every corner is inside) count what testing all sixteen against all three
-    /// edges counts, and `covered` says whether that count is above zero, on every texel near
-    /// every triangle of a sphere's atlas and of slivers at every angle.
+    /// edges counts, `covered` says whether that count is above zero, and a texel of sixteen has
+    /// its centre inside (which the first pass takes without a test), on every texel near every
+    /// triangle of a sphere's atlas and of slivers at every angle.
     #[test]
     fn coverage_counts_as_every_subsample_against_every_edge() {
         let all = |edges: &[Edge; 3], corner: Vec2| -> u8 {
@@ -187,7 +188,7 @@ mod tests {
                 (Vec2::from_angle(angle), Vec2::from_angle(angle).perp() * (0.05 + (k % 7) as f32 * 0.4));
             uv_tris.push([at, at + dir * 6.0, at + dir * 3.0 + across]);
         }
-        let (mut partial, mut cases) = (0usize, 0usize);
+        let (mut partial, mut cases, mut full) = (0usize, 0usize, 0usize);
         for p in uv_tris {
             let p = if cross(p[1] - p[0], p[2] - p[0]) < 0.0 { [p[0], p[2], p[1]] } else { p };
             let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
@@ -198,12 +199,17 @@ mod tests {
                     let want = all(&edges, corner);
                     let row = RowTerms::new(&edges, corner.y);
                     assert_eq!(coverage(&edges, &row, corner.x), want, "triangle {p:?}, texel {x},{y}");
+                    if want == 16 {
+                        let centre = corner + Vec2::splat(0.5);
+                        assert!(edges.iter().all(|e| e.inside(centre)), "triangle {p:?}, centre of {x},{y}");
+                        full += 1;
+                    }
                     assert_eq!(covered(&edges, corner), want > 0, "triangle {p:?}, texel {x},{y}");
                     partial += usize::from(want > 0 && want < 16);
                     cases += 1;
                 }
             }
         }
-        assert!(partial > 100_000 && cases > 1_000_000, "{partial} partial texels of {cases}");
+        assert!(partial > 100_000 && cases > 1_000_000 && full > 100_000, "{partial} partial and {full} full of {cases}");
     }
 }

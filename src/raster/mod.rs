@@ -368,7 +368,10 @@ impl Rasterizer {
                                 continue;
                             }
                             subsamples[pix] = subsamples[pix].saturating_add(count);
-                            if centre() {
+                            // All sixteen subsamples inside put the centre inside: an edge's
+                            // terms at the centre lie between those of the subsamples around it
+                            // (the float operations are monotone), so it needs no test.
+                            if count == (SUB * SUB) as u8 || centre() {
                                 claim(pix, owner);
                             }
                         }
@@ -495,15 +498,18 @@ impl SetupTriangle {
                 (0.0, 1.0)
             } else {
                 let (ta, tb) = ((y - p.y) * inv_dy, (y + 1.0 - p.y) * inv_dy);
-                (ta.min(tb).max(0.0), ta.max(tb).min(1.0))
+                let (ta, tb) = if ta <= tb { (ta, tb) } else { (tb, ta) };
+                (if ta > 0.0 { ta } else { 0.0 }, if tb < 1.0 { tb } else { 1.0 })
             };
             if t0 > t1 {
                 continue;
             }
+            // Comparisons rather than `f32::min` and `max`, which also order NaNs (never met
+            // here) at a few instructions more.
             for t in [t0, t1] {
                 let x = p.x + t * (q.x - p.x);
-                lo = lo.min(x);
-                hi = hi.max(x);
+                lo = if x < lo { x } else { lo };
+                hi = if x > hi { x } else { hi };
             }
         }
         // Truncation is the floor of what is not negative, and a negative column clamps to 0
