@@ -210,6 +210,9 @@ mod tests {
                 }
             }
         }
-        assert!(partial > 100_000 && cases > 1_000_000 && full > 100_000, "{partial} partial and {full} full of {cases}");
+        assert!(
+            partial > 100_000 && cases > 1_000_000 && full > 100_000,
+            "{partial} partial and {full} full of {cases}"
+        );
     }
 }

@@ -284,8 +284,10 @@ fn span_and_inner_decide_as_the_corner_test() {
                 assert!(i0 >= i1 || (x0 <= i0 && i1 <= x1), "inner {i0}..{i1} outside span {x0}..{x1}");
                 for x in (t.lo.x as usize).saturating_sub(2)..t.hi.x as usize + 2 {
                     let corner = Vec2::new(x as f32, y as f32);
-                    let (count, centre) =
-                        (coverage(&t.edges, &edge::RowTerms::new(&t.edges, y as f32), x as f32), t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))));
+                    let (count, centre) = (
+                        coverage(&t.edges, &edge::RowTerms::new(&t.edges, y as f32), x as f32),
+                        t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5))),
+                    );
                     if !(x0..x1).contains(&x) {
                         assert!(count == 0 && !centre, "texel {x},{y} left out of {x0}..{x1} has {count} subsamples");
                     } else if (i0..i1).contains(&x) {
