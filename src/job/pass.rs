@@ -291,15 +291,12 @@ fn add_preview(
             let row = (y - first) * w;
             for (plane, sums) in planes.iter().zip(&mut sums) {
                 plane.read_into(row, &mut line);
+                // The common widths (atlases up to 1024², 2048² and 4096²) as constants.
                 match k {
-                    1 => add_box_rows::<1>(sums, &line, scale),
-                    2 => add_box_rows::<2>(sums, &line, scale),
-                    4 => add_box_rows::<4>(sums, &line, scale),
-                    _ => {
-                        for (s, box_row) in sums.iter_mut().zip(line.chunks_exact(k)) {
-                            *s += box_row.iter().sum::<f32>() * scale;
-                        }
-                    }
+                    1 => add_box_rows(sums, &line, 1, scale),
+                    2 => add_box_rows(sums, &line, 2, scale),
+                    4 => add_box_rows(sums, &line, 4, scale),
+                    _ => add_box_rows(sums, &line, k, scale),
                 }
             }
         }
@@ -312,11 +309,11 @@ fn add_preview(
     }
 }
 
-/// Adds each box row of `K` values of `line`, times `scale`, into `sums`: the general loop's
-/// floats (`sum` starts from -0, and `-0 + a` is `a` bit for bit) with the box width known, so
-/// that the loop vectorises across boxes.
-fn add_box_rows<const K: usize>(sums: &mut [f32], line: &[f32], scale: f32) {
-    for (s, box_row) in sums.iter_mut().zip(line.chunks_exact(K)) {
+/// Adds each box row of `k` values of `line`, times `scale`, into `sums`. Inlined, so that a
+/// caller's constant width makes a loop that vectorises across boxes.
+#[inline(always)]
+fn add_box_rows(sums: &mut [f32], line: &[f32], k: usize, scale: f32) {
+    for (s, box_row) in sums.iter_mut().zip(line.chunks_exact(k)) {
         *s += box_row[1..].iter().fold(box_row[0], |sum, &x| sum + x) * scale;
     }
 }
