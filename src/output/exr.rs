@@ -258,19 +258,21 @@ const ZIP_LEVEL: i32 = 4;
 /// its bytes, which readers recognise by the size. A pure function of the bytes: zlib-rs's
 /// output does not depend on the CPU.
 fn zip_split(split: &[u8]) -> Result<Vec<u8>, EncodeError> {
-    /// Space kept from block to block on each thread: the differences and zlib's output
-    /// (fresh megabyte buffers per block cost page faults and zeroing).
+    /// Space kept from block to block on each thread: the differences, zlib's output and its
+    /// state (fresh megabyte buffers and a fresh state per block cost page faults and zeroing;
+    /// a reset state compresses as a new one).
     #[derive(Default)]
     struct Space {
         predicted: Vec<u8>,
         out: Vec<u8>,
+        zlib: Option<zlib_rs::Deflate>,
     }
     thread_local! {
         static SPACE: std::cell::RefCell<Space> = std::cell::RefCell::new(Space::default());
     }
     let n = split.len();
     let Some(&first) = split.first() else { return Ok(Vec::new()) };
-    SPACE.with_borrow_mut(|Space { predicted, out }| {
+    SPACE.with_borrow_mut(|Space { predicted, out, zlib }| {
         predicted.clear();
         predicted.push(first);
         predicted.extend(split[1..].iter().zip(split).map(|(b, before)| b.wrapping_sub(*before).wrapping_add(128)));
@@ -278,10 +280,19 @@ fn zip_split(split: &[u8]) -> Result<Vec<u8>, EncodeError> {
         if out.len() < bound {
             out.resize(bound, 0);
         }
-        let (written, code) = zlib_rs::compress_slice(out, predicted, zlib_rs::DeflateConfig::new(ZIP_LEVEL));
-        if code != zlib_rs::ReturnCode::Ok {
-            return Err(EncodeError::Codec(format!("zlib failed to compress a block ({code:?})")));
+        let zlib = match zlib {
+            Some(z) => {
+                z.reset();
+                z
+            }
+            None => zlib.insert(zlib_rs::Deflate::new_with_config(zlib_rs::DeflateConfig::new(ZIP_LEVEL))),
+        };
+        // The whole output bound at once: one call ends the stream.
+        let status = zlib.compress(predicted, out, zlib_rs::DeflateFlush::Finish);
+        if status != Ok(zlib_rs::Status::StreamEnd) {
+            return Err(EncodeError::Codec(format!("zlib failed to compress a block ({status:?})")));
         }
+        let written = &out[..zlib.total_out() as usize];
         if written.len() < n {
             return Ok(written.to_vec());
         }
