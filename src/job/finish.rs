@@ -4,11 +4,13 @@
 use std::ops::Range;
 use std::path::PathBuf;
 
+use rayon::prelude::*;
+
 use crate::bake::{Light, View};
 use crate::output::{self, ShardPart, ShardRecord, Sidecar, SidecarLayer, WriteError};
 use crate::scene::{BakeJob, Layout};
 
-use super::layout::{grid_shape, layer_file, sibling};
+use super::layout::{OutFile, grid_shape, layer_file, sibling};
 use super::pass::Outcome;
 use super::prepare::Prepared;
 use super::summary::{BakeError, Summary};
@@ -23,8 +25,14 @@ pub(super) fn finish(
     outcome: Outcome,
     summary: &mut Summary,
 ) -> Result<(), BakeError> {
-    let mut out: Vec<(PathBuf, Vec<u8>)> = Vec::new();
-    if let Some(shard) = job.shard {
+    // Every file is encoded, then written, on its own task: the EXRs' headers and blocks, the
+    // mesh and the preview are independent, and each write waits on the disk (`sync_all`) more
+    // than it computes.
+    let encode = |f: OutFile, meta: &str| -> Result<(PathBuf, Vec<u8>), BakeError> {
+        let bytes = f.writer.finish(meta).map_err(|e| WriteError::encoding(&f.path, e))?;
+        Ok((f.path, bytes))
+    };
+    let out: Vec<Result<(PathBuf, Vec<u8>), BakeError>> = if let Some(shard) = job.shard {
         let record = ShardRecord {
             layer_stats: summary.layers.iter().map(|s| s.to_tuple()).collect(),
             layer_underflow: if summary.layers.iter().any(|s| s.underflow > 0) {
@@ -41,35 +49,49 @@ pub(super) fn finish(
             },
         };
         let meta = serde_json::to_string(&record).expect("json of plain values");
-        for f in outcome.files {
-            let bytes = f.writer.finish(&meta).map_err(|e| WriteError::encoding(&f.path, e))?;
-            out.push((f.path, bytes));
-        }
+        outcome.files.into_par_iter().map(|f| encode(f, &meta)).collect()
     } else {
-        let name = job.mesh.file_stem().map_or("mesh".into(), |s| s.to_string_lossy().into_owned());
-        out.push((sibling(&job.out, "glb"), output::encode_glb(&prepared.uv_mesh, &name)));
-        if let Some(p) = outcome.preview {
-            // R, G, B and mean.G interleaved, read in place: copies of the channels would cost
-            // more in fresh pages than the tone mapping.
-            let white = p.sums.iter().map(|s| s[3]).fold(0.0f32, f32::max);
-            let png = output::encode_png(p.w as u32, p.h as u32, &p.sums, if white > 0.0 { white } else { 1.0 })
-                .map_err(|e| WriteError::encoding(&sibling(&job.out, "png"), e))?;
-            out.push((sibling(&job.out, "png"), png));
-        }
         let meta = metadata(job, summary, None);
-        out.push((sibling(&job.out, "json"), meta.clone().into_bytes()));
-        for f in outcome.files {
-            let meta = match f.layer {
+        let metas: Vec<String> = outcome
+            .files
+            .iter()
+            .map(|f| match f.layer {
                 Some(i) => metadata(job, summary, Some(i)),
                 None => meta.clone(),
-            };
-            let bytes = f.writer.finish(&meta).map_err(|e| WriteError::encoding(&f.path, e))?;
-            out.push((f.path, bytes));
-        }
-    }
-    for (path, bytes) in out {
-        output::write_atomic(&path, &bytes)?;
-        summary.files.push(path);
+            })
+            .collect();
+        let sidecar = sibling(&job.out, "json");
+        let Outcome { files, preview } = outcome;
+        let name = job.mesh.file_stem().map_or("mesh".into(), |s| s.to_string_lossy().into_owned());
+        let glb = || Ok((sibling(&job.out, "glb"), output::encode_glb(&prepared.uv_mesh, &name)));
+        let png = || {
+            preview.map(|p| {
+                // R, G, B and mean.G interleaved, read in place: copies of the channels would
+                // cost more in fresh pages than the tone mapping.
+                let white = p.sums.iter().map(|s| s[3]).fold(0.0f32, f32::max);
+                let path = sibling(&job.out, "png");
+                match output::encode_png(p.w as u32, p.h as u32, &p.sums, if white > 0.0 { white } else { 1.0 }) {
+                    Ok(png) => Ok((path, png)),
+                    Err(e) => Err(WriteError::encoding(&path, e).into()),
+                }
+            })
+        };
+        let ((glb, png), exrs) = rayon::join(
+            || rayon::join(glb, png),
+            || files.into_par_iter().zip(metas).map(|(f, meta)| encode(f, &meta)).collect::<Vec<_>>(),
+        );
+        let mut out: Vec<_> = std::iter::once(glb).chain(png).collect();
+        out.push(Ok((sidecar, meta.into_bytes())));
+        out.extend(exrs);
+        out
+    };
+    // Nothing is written unless every file encoded. A failed write names the first file in the
+    // list that failed; the others stay whole, written under a temporary name and renamed.
+    let out = out.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let written: Vec<Result<PathBuf, WriteError>> =
+        out.into_par_iter().map(|(path, bytes)| output::write_atomic(&path, &bytes).map(|()| path)).collect();
+    for path in written {
+        summary.files.push(path?);
     }
     Ok(())
 }
