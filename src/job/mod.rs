@@ -62,10 +62,11 @@ pub fn estimate_memory(job: &BakeJob) -> u64 {
     let band_pixels = ((PASS_ROWS + 2 * job.gutter) as u64 * job.resolution as u64).min(pixels);
     let per_band = band_pixels * (std::mem::size_of::<crate::raster::Texel>() as u64 + 5)
         + band_pixels * (quantities * 4 + layers * quantities * sample) * 2;
-    // A window's first pass of the raster: an owner (4 bytes) and a subsample count per pixel.
+    // Two windows' first passes of the raster (one in use, the next being made): an owner
+    // (4 bytes) and a subsample count per pixel.
     let threads = rayon::current_num_threads() as u64;
     let window_rows = WINDOW_BANDS_PER_THREAD as u64 * threads * PASS_ROWS as u64 + 2 * job.gutter as u64;
-    let first_pass = (window_rows * job.resolution as u64).min(pixels) * 5;
+    let first_pass = 2 * (window_rows * job.resolution as u64).min(pixels) * 5;
     outputs + 2 * threads * per_band + first_pass
 }
 

@@ -173,19 +173,29 @@ pub(super) fn pass(
     // band; eight bands a thread keep that wait small (4096² panel: 2 a thread took 4 % longer
     // than 8 or 32), and memory grows little with the window, since a thread works on a band
     // at a time but for what it steals while it waits (peak 78, 83 and 90 MB for 2, 8 and 32).
+    // One first pass of the raster (which triangle owns each texel centre) serves a window's
+    // bands and the rows their gutters reach into: each band's own would rasterise the gutter
+    // rows of its neighbours again. The next window's first pass runs beside this window's
+    // bands, so that a thread that runs out of bands has work, and neither waits at the
+    // window's end.
     let window = WINDOW_BANDS_PER_THREAD * rayon::current_num_threads();
-    for group in bands.chunks(window) {
-        // One first pass of the raster (which triangle owns each texel centre) for the window's
-        // bands and the rows their gutters reach into: each band's own would rasterise the
-        // gutter rows of its neighbours again. It runs on every thread, so its CPU time is its
-        // wall time on each.
-        let t = Instant::now();
-        let owners = prepared.raster.owners_for(group.iter().filter(|r| active(r)));
-        cpu[0] += t.elapsed().as_secs_f64() * rayon::current_num_threads() as f64;
-        let outs: Vec<Result<BandOut, BakeError>> = group
-            .par_iter()
-            .map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files, owners.as_ref()))
-            .collect();
+    let groups: Vec<&[Range<u32>]> = bands.chunks(window).collect();
+    let first_pass =
+        |group: Option<&&[Range<u32>]>| group.and_then(|g| prepared.raster.owners_for(g.iter().filter(|r| active(r))));
+    let mut next = first_pass(groups.first());
+    for (i, group) in groups.iter().enumerate() {
+        let owners = next.take();
+        let outs: Vec<Result<BandOut, BakeError>>;
+        (outs, next) = rayon::join(
+            || {
+                group
+                    .par_iter()
+                    .map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files, owners.as_ref()))
+                    .collect()
+            },
+            || first_pass(groups.get(i + 1)),
+        );
+        cpu[0] += owners.as_ref().map_or(0.0, Owners::cpu_seconds);
         drop(owners);
         for out in outs {
             let out = out?;

@@ -2,6 +2,8 @@
 //! with world position, shading normal and world-space area; a gutter around the charts points
 //! at the nearest cell so that bilinear filtering and mip-maps do not pull in black.
 
+use std::time::Instant;
+
 use glam::{Vec2, Vec3, Vec4};
 use rayon::prelude::*;
 
@@ -73,6 +75,16 @@ pub struct Owners {
     owner: Vec<u32>,
     subsamples: Vec<u8>,
     taken: Vec<u32>,
+    /// CPU time the pass took, s, summed over its pieces: it runs beside other work, so its
+    /// wall time does not tell.
+    cpu_s: f64,
+}
+
+impl Owners {
+    /// CPU time this first pass took, s (for a bake's stage times).
+    pub fn cpu_seconds(&self) -> f64 {
+        self.cpu_s
+    }
 }
 
 /// No triangle owns the pixel.
@@ -312,16 +324,19 @@ impl Rasterizer {
     /// Pass 1 over atlas rows `rows` ([`Owners`]), pieces of rows in parallel: which triangle owns each texel centre, and, when `counting`,
     /// the covered subsamples of every texel (else they stay 0: a claim needs only one).
     fn first_pass(&self, rows: std::ops::Range<usize>, counting: bool) -> Owners {
+        let started = Instant::now();
         let (w, n) = (self.resolution as usize, rows.len());
         let pieces = pieces(rows.start, rows.end);
         let mut owner = vec![EMPTY; n * w];
         let mut subsamples = vec![0u8; n * w];
         let sub_pieces = split_rows(&mut subsamples, &pieces, w);
-        let taken: Vec<Vec<u32>> = split_rows(&mut owner, &pieces, w)
+        let setup_s = started.elapsed().as_secs_f64();
+        let taken: Vec<(Vec<u32>, f64)> = split_rows(&mut owner, &pieces, w)
             .into_par_iter()
             .zip(sub_pieces)
             .zip(pieces.par_iter())
             .map(|((owner, subsamples), r)| {
+                let started = Instant::now();
                 let mut taken = vec![0u32; r.len()];
                 for &ti in &self.bins[r.start / BIN] {
                     let t = &self.tris[ti as usize];
@@ -377,10 +392,11 @@ impl Rasterizer {
                         }
                     }
                 }
-                taken
+                (taken, started.elapsed().as_secs_f64())
             })
             .collect();
-        Owners { rows, owner, subsamples, taken: taken.concat() }
+        let cpu_s = setup_s + taken.iter().map(|(_, s)| s).sum::<f64>();
+        Owners { rows, owner, subsamples, taken: taken.into_iter().flat_map(|(t, _)| t).collect(), cpu_s }
     }
 
     /// How many texel centres of the whole atlas are covered, and how many of them more than one
