@@ -243,9 +243,10 @@ fn meshes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The rasteriser alone, band by band as the pass runs it (windows of eight bands of 32 rows a
-/// thread: the window's first pass, then its bands in parallel, each with its gutter), on the
-/// 16k-triangle sphere and the unwrapped panel at 2048²: covered texels per second of wall time.
+/// The rasteriser alone, band by band as the pass runs it (windows of `WINDOW_BANDS_PER_THREAD`
+/// bands of 32 rows a thread: the window's bands in parallel, each with its gutter, beside the
+/// next window's first pass), on the 16k-triangle sphere and the unwrapped panel at 2048²:
+/// covered texels per second of wall time.
 fn raster() {
     use rayon::prelude::*;
     let res = 2048;
@@ -267,13 +268,18 @@ fn raster() {
         let (mut best, mut texels) = (f64::INFINITY, 0);
         for _ in 0..7 {
             let t0 = std::time::Instant::now();
-            texels = bands
-                .chunks(job::WINDOW_BANDS_PER_THREAD * rayon::current_num_threads())
-                .map(|group| {
-                    let owners = r.owners_for(group).expect("a window has bands");
-                    group.par_iter().map(|b| r.band_of(&owners, b.clone()).cells().len()).sum::<usize>()
-                })
-                .sum();
+            let groups: Vec<_> = bands.chunks(job::WINDOW_BANDS_PER_THREAD * rayon::current_num_threads()).collect();
+            let mut next = r.owners_for(groups[0]);
+            texels = 0;
+            for i in 0..groups.len() {
+                let owners = next.take().expect("a window has bands");
+                let count;
+                (count, next) = rayon::join(
+                    || groups[i].par_iter().map(|b| r.band_of(&owners, b.clone()).cells().len()).sum::<usize>(),
+                    || groups.get(i + 1).and_then(|g| r.owners_for(*g)),
+                );
+                texels += count;
+            }
             best = best.min(t0.elapsed().as_secs_f64());
         }
         println!(

@@ -25,7 +25,7 @@ use crate::output::UvReport;
 pub const PASS_ROWS: u32 = 32;
 
 /// Bands per thread in a window of the pass (see the window loop in [`pass`]).
-pub const WINDOW_BANDS_PER_THREAD: usize = 8;
+pub const WINDOW_BANDS_PER_THREAD: usize = 2;
 
 /// The bands of the pass: rows cut every [`PASS_ROWS`] and at the ends of a shard's rows.
 pub(super) fn pass_bands(resolution: u32, shard_rows: Option<&Range<u32>>) -> Vec<Range<u32>> {
@@ -169,15 +169,14 @@ pub(super) fn pass(
             cpu: [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()],
         })
     };
-    // A window of bands at a time, for progress. Every window ends waiting for its slowest
-    // band; eight bands a thread keep that wait small (4096² panel: 2 a thread took 4 % longer
-    // than 8 or 32), and memory grows little with the window, since a thread works on a band
-    // at a time but for what it steals while it waits (peak 78, 83 and 90 MB for 2, 8 and 32).
-    // One first pass of the raster (which triangle owns each texel centre) serves a window's
-    // bands and the rows their gutters reach into: each band's own would rasterise the gutter
-    // rows of its neighbours again. The next window's first pass runs beside this window's
-    // bands, so that a thread that runs out of bands has work, and neither waits at the
-    // window's end.
+    // A window of bands at a time, for progress and so that the first pass of the raster
+    // (which triangle owns each texel centre) is held for a window's rows only. One first pass
+    // serves a window's bands and the rows their gutters reach into: each band's own would
+    // rasterise the gutter rows of its neighbours again. The next window's first pass runs
+    // beside this window's bands, so that a thread that runs out of bands has work and neither
+    // waits at the window's end; the window can then be small. Two bands a thread against
+    // eight: the same wall time (16k-triangle sphere at 2048², 1.00 over 16 paired runs) and
+    // 6 MB less at the peak.
     let window = WINDOW_BANDS_PER_THREAD * rayon::current_num_threads();
     let groups: Vec<&[Range<u32>]> = bands.chunks(window).collect();
     let first_pass =
