@@ -147,9 +147,19 @@ impl LayerSetup {
             // of its logarithm: three loops, each of independent work.
             let mut grid = [None; BATCH];
             let mut any = false;
-            for (k, (g, t)) in grid.iter_mut().zip(texels).enumerate() {
-                *g = (!away[k] && !flat(k)).then(|| tb.coordinates(t.normal)).flatten();
-                any |= g.is_some();
+            for (q, chunk) in texels.chunks(4).enumerate() {
+                let k0 = 4 * q;
+                // Runs of cells that face away are common (the far side of a closed mesh).
+                if away[k0..k0 + chunk.len()].iter().all(|&a| a) {
+                    continue;
+                }
+                // A short last chunk is padded, and its padding not read.
+                let normals = std::array::from_fn(|i| chunk.get(i).map_or(Vec3::ZERO, |t| t.normal));
+                for (i, g) in tb.coordinates4(normals).into_iter().enumerate().take(chunk.len()) {
+                    let k = k0 + i;
+                    grid[k] = g.filter(|_| !away[k] && !flat(k));
+                    any |= grid[k].is_some();
+                }
             }
             // A batch of a flat run looks nothing up.
             if any {

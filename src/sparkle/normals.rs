@@ -359,6 +359,33 @@ impl NormalTable {
         (x >= 0.0 && y >= 0.0 && x < cells && y < cells).then_some((x, y))
     }
 
+    /// [`NormalTable::coordinates`] of four normals at once, in vector lanes: the same
+    /// operations in the same order, so the same floats, at a quarter of the instructions.
+    #[inline(always)]
+    pub fn coordinates4(&self, normals: [glam::Vec3; 4]) -> [Option<(f32, f32)>; 4] {
+        use glam::Vec4;
+        let [centre, t1, t2] = self.frame32;
+        let (nx, ny, nz) = (
+            Vec4::from_array(normals.map(|n| n.x)),
+            Vec4::from_array(normals.map(|n| n.y)),
+            Vec4::from_array(normals.map(|n| n.z)),
+        );
+        // `Vec3::dot`'s order: (x a.x + y a.y) + z a.z.
+        let dot = |a: glam::Vec3| nx * a.x + ny * a.y + nz * a.z;
+        let c = dot(centre);
+        let k = Vec4::from_array((Vec4::splat(2.0) / (Vec4::ONE + c)).to_array().map(f32::sqrt)) * self.inv_step32;
+        let x = dot(t1) * k + Vec4::splat(self.offset32);
+        let y = dot(t2) * k + Vec4::splat(self.offset32);
+        let cells = Vec4::splat(self.cells32);
+        let inside = c.cmpgt(Vec4::splat(self.cos_max32))
+            & x.cmpge(Vec4::ZERO)
+            & y.cmpge(Vec4::ZERO)
+            & x.cmplt(cells)
+            & y.cmplt(cells);
+        let (x, y, inside) = (x.to_array(), y.to_array(), inside.bitmask());
+        std::array::from_fn(|i| (inside & (1 << i) != 0).then_some((x[i], y[i])))
+    }
+
     /// The second step of [`NormalTable::lookup`], at grid coordinates from
     /// [`NormalTable::coordinates`] of `normal`; the third is [`Interpolated::mean`].
     #[inline(always)]

@@ -325,3 +325,32 @@ fn grazing_is_the_factor_of_the_whole_geometry() {
     }
     assert!(some > 10_000 && none > 10_000, "{some} normals with a factor, {none} without");
 }
+
+/// Four normals at once give each one's grid coordinates bit for bit, and `None` exactly where
+/// one at a time does: over the whole sphere of normals, inside and outside the table's cone.
+#[test]
+fn four_normals_at_once_are_one_at_a_time() {
+    let m = model(Settings::default().normal_table_step);
+    let (l, v) = (DVec3::new(0.35, 0.45, 1.0).normalize(), DVec3::new(-0.3, 0.05, 1.0).normalize());
+    let table = NormalTable::new(&m, l, v, 0.0047, false).expect("a table for a sun and a distant view");
+    let (mut inside, mut outside) = (0, 0);
+    let n = 40_000;
+    let sphere: Vec<glam::Vec3> = (0..n)
+        .map(|k| {
+            let (u, w) = ((k as f64 + 0.5) / n as f64, (k as f64 * 0.618_033_988_75).fract());
+            let (c, phi) = (1.0 - 2.0 * u, std::f64::consts::TAU * w);
+            let s = (1.0 - c * c).sqrt();
+            DVec3::new(s * phi.cos(), c, s * phi.sin()).as_vec3()
+        })
+        .collect();
+    for four in sphere.chunks_exact(4) {
+        let got = table.coordinates4([four[0], four[1], four[2], four[3]]);
+        for (normal, got) in four.iter().zip(got) {
+            let one = table.coordinates(*normal);
+            let bits = |c: Option<(f32, f32)>| c.map(|(x, y)| (x.to_bits(), y.to_bits()));
+            assert_eq!(bits(got), bits(one), "normal {normal}");
+            (inside, outside) = if one.is_some() { (inside + 1, outside) } else { (inside, outside + 1) };
+        }
+    }
+    assert!(inside > 5_000 && outside > 5_000, "{inside} normals inside the table, {outside} outside");
+}
