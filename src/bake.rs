@@ -66,6 +66,15 @@ pub struct LayerStats {
 }
 
 impl LayerStats {
+    /// Keeps `expected` if it is the largest `<N>` yet: a comparison where `f64::max` also
+    /// orders NaNs, which `<N>` never is, at a few instructions a texel more.
+    #[inline(always)]
+    fn raise_expected(&mut self, expected: f64) {
+        if expected > self.max_expected {
+            self.max_expected = expected;
+        }
+    }
+
     /// Adds the statistics of another part of the same layer (a run, a band, a shard).
     pub fn add(&mut self, other: &LayerStats) {
         self.sparkles += other.sparkles;
@@ -292,19 +301,19 @@ impl<'a> Band<'a> {
                 let at = (t.pixel - pixels.start) as usize;
                 match value {
                     Value::Dark { mean, expected } => {
-                        out.stats.max_expected = out.stats.max_expected.max(expected);
+                        out.stats.raise_expected(expected);
                         write_means(&mut slices, at, mean, &self.slots);
                     }
                     // No sparkle: only the means, as for a dark texel (zeros are not listed).
                     Value::Exact(v, expected, clt) if v[0] == 0.0 && v[1] == 0.0 && v[2] == 0.0 && v[3] == 0.0 => {
                         out.stats.central_limit += u64::from(clt);
-                        out.stats.max_expected = out.stats.max_expected.max(expected);
+                        out.stats.raise_expected(expected);
                         write_means(&mut slices, at, [v[4], v[5], v[6]], &self.slots);
                     }
                     Value::Exact(v, expected, clt) => {
                         out.stats.central_limit += u64::from(clt);
                         out.stats.sparkles += v[3] as f64;
-                        out.stats.max_expected = out.stats.max_expected.max(expected);
+                        out.stats.raise_expected(expected);
                         for (slot, q) in self.slots.of.iter().zip(self.quantities) {
                             let x = v[*q as usize];
                             match *slot {

@@ -94,7 +94,7 @@ struct Reach {
 /// that a lookup evaluates all five in a few vector operations.
 #[derive(Debug, Clone, Copy)]
 struct GridCell {
-    coef: [[f32; 8]; 4],
+    coef: [[glam::Vec4; 2]; 4],
     /// An upper bound of `<N> / A` over every normal of the cell, 1/m².
     bound_per_m2: f32,
     /// All four corners have a cell and a mean, and the density of flake normals is as smooth
@@ -135,6 +135,7 @@ impl GridCell {
                 [coef[0][q], coef[1][q], coef[2][q], coef[3][q]] = [a, b - a, c - a, d - b - c + a];
             }
         }
+        let coef = coef.map(|k| [glam::Vec4::from_slice(&k[..4]), glam::Vec4::from_slice(&k[4..])]);
         GridCell { coef, bound_per_m2, smooth, factored }
     }
 
@@ -142,7 +143,10 @@ impl GridCell {
     #[inline(always)]
     fn interpolate(&self, fx: f32, fy: f32) -> [f32; 8] {
         let [a, b, c, d] = &self.coef;
-        std::array::from_fn(|q| a[q] + b[q] * fx + fy * (c[q] + d[q] * fx))
+        // Each lane the operations of one field, in their order.
+        let half = |h: usize| (a[h] + b[h] * fx + fy * (c[h] + d[h] * fx)).to_array();
+        let (lo, hi) = (half(0), half(1));
+        [lo[0], lo[1], lo[2], lo[3], hi[0], hi[1], hi[2], hi[3]]
     }
 }
 
@@ -203,7 +207,7 @@ pub struct NormalTable {
     /// Cells per side.
     cells: usize,
     tiles_per_side: usize,
-    tiles: Vec<OnceLock<Box<[GridCell]>>>,
+    tiles: Vec<OnceLock<Box<[GridCell; TILE * TILE]>>>,
     /// The frame (centre, t1, t2), the offset `extent * inv_step`, the cells per side, `cos` of
     /// the largest angle from the centre covered, and `inv_step`, in single floats as a lookup
     /// uses them.
@@ -423,7 +427,7 @@ impl NormalTable {
         (factor > 0.0 && factor.is_finite()).then_some(factor)
     }
 
-    fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[GridCell]> {
+    fn build(&self, model: &Model, tx: usize, ty: usize) -> Box<[GridCell; TILE * TILE]> {
         let side = TILE + 1;
         let nodes: Vec<(Node, Option<Reach>)> = (0..side * side)
             .map(|i| self.node(model, (tx * TILE + i % side) as f64, (ty * TILE + i / side) as f64))
@@ -448,7 +452,9 @@ impl NormalTable {
                 }
                 GridCell::new(nodes, bound, rough, factored)
             })
-            .collect()
+            .collect::<Box<[GridCell]>>()
+            .try_into()
+            .expect("a tile holds TILE² cells")
     }
 
     /// The node at grid coordinates `(gx, gy)` (in cells; whole numbers for the grid's nodes).
