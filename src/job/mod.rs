@@ -5,6 +5,8 @@
 use std::path::Path;
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use crate::bake::LayerSetup;
 use crate::config::ParamError;
 use crate::samples::{HALF_MAX, HALF_MIN};
@@ -124,8 +126,12 @@ pub fn run_observed(job: &BakeJob, observe: &mut dyn FnMut(Progress)) -> Result<
     let (layer_ids, rows) = shard_part(job);
     let quantities = job.channels.quantities();
     let draw = job.draw(prepared.centre);
-    let setups: Vec<LayerSetup> =
-        layer_ids.iter().map(|&i| draw.setup(&prepared.model, &job.layers[i].layer, i as u64, &quantities)).collect();
+    // Each layer's table over normals is measured against the model as it is made: layers in
+    // parallel.
+    let setups: Vec<LayerSetup> = layer_ids
+        .par_iter()
+        .map(|&i| draw.setup(&prepared.model, &job.layers[i].layer, i as u64, &quantities))
+        .collect();
     let source = Source::Bake { draw, setups: &setups };
     let files = plan(job, &layer_ids)?;
     let outcome = pass(job, &prepared, &layer_ids, rows.as_ref(), &source, files, &mut summary, &mut clock, observe)?;
