@@ -149,8 +149,9 @@ impl LayerSetup {
             let mut any = false;
             for (q, chunk) in texels.chunks(4).enumerate() {
                 let k0 = 4 * q;
-                // Runs of cells that face away are common (the far side of a closed mesh).
-                if away[k0..k0 + chunk.len()].iter().all(|&a| a) {
+                // Runs of cells that face away (the far side of a closed mesh) or lie on flat runs
+                // (which the memo serves) look nothing up.
+                if (k0..k0 + chunk.len()).all(|k| away[k] || flat(k)) {
                     continue;
                 }
                 // A short last chunk is padded, and its padding not read.
