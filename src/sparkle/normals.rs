@@ -364,7 +364,7 @@ impl NormalTable {
     }
 
     /// [`NormalTable::coordinates`] of four normals at once, in vector lanes: the same
-    /// operations in the same order, so the same floats, at a quarter of the instructions.
+    /// operations in the same order, so the same floats, four lanes at a time.
     #[inline(always)]
     pub fn coordinates4(&self, normals: [glam::Vec3; 4]) -> [Option<(f32, f32)>; 4] {
         use glam::Vec4;
