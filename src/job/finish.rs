@@ -51,9 +51,9 @@ pub(super) fn finish(
         let meta = serde_json::to_string(&record).expect("json of plain values");
         outcome.files.into_par_iter().map(|f| encode(f, &meta)).collect()
     } else {
+        let Outcome { files, preview } = outcome;
         let meta = metadata(job, summary, None);
-        let metas: Vec<String> = outcome
-            .files
+        let metas: Vec<String> = files
             .iter()
             .map(|f| match f.layer {
                 Some(i) => metadata(job, summary, Some(i)),
@@ -61,7 +61,6 @@ pub(super) fn finish(
             })
             .collect();
         let sidecar = sibling(&job.out, "json");
-        let Outcome { files, preview } = outcome;
         let name = job.mesh.file_stem().map_or("mesh".into(), |s| s.to_string_lossy().into_owned());
         let glb = || Ok((sibling(&job.out, "glb"), output::encode_glb(&prepared.uv_mesh, &name)));
         let png = || {

@@ -180,8 +180,8 @@ pub(super) fn pass(
     let window = WINDOW_BANDS_PER_THREAD * rayon::current_num_threads();
     let groups: Vec<&[Range<u32>]> = bands.chunks(window).collect();
     let first_pass =
-        |group: Option<&&[Range<u32>]>| group.and_then(|g| prepared.raster.owners_for(g.iter().filter(|r| active(r))));
-    let mut next = first_pass(groups.first());
+        |group: Option<&[Range<u32>]>| group.and_then(|g| prepared.raster.owners_for(g.iter().filter(|r| active(r))));
+    let mut next = first_pass(groups.first().copied());
     for (i, group) in groups.iter().enumerate() {
         let owners = next.take();
         let outs: Vec<Result<BandOut, BakeError>>;
@@ -192,7 +192,7 @@ pub(super) fn pass(
                     .map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files, owners.as_ref()))
                     .collect()
             },
-            || first_pass(groups.get(i + 1)),
+            || first_pass(groups.get(i + 1).copied()),
         );
         cpu[0] += owners.as_ref().map_or(0.0, Owners::cpu_seconds);
         drop(owners);

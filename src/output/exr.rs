@@ -280,13 +280,9 @@ fn zip_split(split: &[u8]) -> Result<Vec<u8>, EncodeError> {
         if out.len() < bound {
             out.resize(bound, 0);
         }
-        let zlib = match zlib {
-            Some(z) => {
-                z.reset();
-                z
-            }
-            None => zlib.insert(zlib_rs::Deflate::new_with_config(zlib_rs::DeflateConfig::new(ZIP_LEVEL))),
-        };
+        let zlib =
+            zlib.get_or_insert_with(|| zlib_rs::Deflate::new_with_config(zlib_rs::DeflateConfig::new(ZIP_LEVEL)));
+        zlib.reset();
         // The whole output bound at once: one call ends the stream.
         let status = zlib.compress(predicted, out, zlib_rs::DeflateFlush::Finish);
         if status != Ok(zlib_rs::Status::StreamEnd) {

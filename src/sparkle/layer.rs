@@ -16,7 +16,7 @@ use super::{AngularRadius, Cell, CellGeometry, CoherentPlan, Cone, FlakeGrid, Mo
 use crate::raster::Texel;
 
 /// Cells per call of [`LayerSetup::decide`]: the table's look-up runs in steps over a batch, each
-/// step a loop of independent work (see [`NormalTable::coordinates`]).
+/// step a loop of independent work (see [`NormalTable::coordinates4`]).
 pub const BATCH: usize = 32;
 
 /// The light of one layer.

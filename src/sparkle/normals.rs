@@ -339,32 +339,24 @@ impl NormalTable {
     }
 
     /// The interpolated expectation at a unit normal, or `None` where the texel must be evaluated
-    /// exactly (outside the table, or next to a node where the model gives no cell). In single
-    /// floats: it runs for every texel, and its inputs and outputs are single floats.
+    /// exactly (outside the table, or next to a node where the model gives no cell), in single
+    /// floats: the steps a bake runs over a batch of texels ([`NormalTable::coordinates4`],
+    /// [`NormalTable::at`], [`Interpolated::mean`]), for one normal.
     #[inline(always)]
     pub fn lookup(&self, model: &Model, normal: glam::Vec3) -> Option<Interpolated> {
         self.at(model, self.coordinates(normal)?, normal)
     }
 
     /// The first step of [`NormalTable::lookup`]: where a normal falls in the grid, in cells, or
-    /// `None` outside it. A lookup is one long chain of dependent operations; in steps, a caller
-    /// can run each step over a batch of texels, whose chains are independent and overlap.
+    /// `None` outside it: [`NormalTable::coordinates4`] on one normal.
     #[inline(always)]
     pub fn coordinates(&self, normal: glam::Vec3) -> Option<(f32, f32)> {
-        let [centre, t1, t2] = self.frame32;
-        let c = normal.dot(centre);
-        if !(c > self.cos_max32) {
-            return None;
-        }
-        let k = (2.0 / (1.0 + c)).sqrt() * self.inv_step32;
-        let x = normal.dot(t1) * k + self.offset32;
-        let y = normal.dot(t2) * k + self.offset32;
-        let cells = self.cells32;
-        (x >= 0.0 && y >= 0.0 && x < cells && y < cells).then_some((x, y))
+        self.coordinates4([normal; 4])[0]
     }
 
-    /// [`NormalTable::coordinates`] of four normals at once, in vector lanes: the same
-    /// operations in the same order, so the same floats, four lanes at a time.
+    /// Where four normals fall in the grid, in cells (`None` outside it), in vector lanes: a
+    /// lookup is one long chain of dependent operations, and a caller runs each step over a
+    /// batch of texels, whose chains are independent and overlap.
     #[inline(always)]
     pub fn coordinates4(&self, normals: [glam::Vec3; 4]) -> [Option<(f32, f32)>; 4] {
         use glam::Vec4;

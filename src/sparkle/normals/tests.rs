@@ -326,8 +326,9 @@ fn grazing_is_the_factor_of_the_whole_geometry() {
     assert!(some > 10_000 && none > 10_000, "{some} normals with a factor, {none} without");
 }
 
-/// Four normals at once give each one's grid coordinates bit for bit, and `None` exactly where
-/// one at a time does: over the whole sphere of normals, inside and outside the table's cone.
+/// Four normals at once give each one the grid coordinates it has alone, bit for bit, and
+/// `None` exactly where it has none alone: no lane reads another's, over the whole sphere of
+/// normals, inside and outside the table's cone.
 #[test]
 fn four_normals_at_once_are_one_at_a_time() {
     let m = model(Settings::default().normal_table_step);
