@@ -75,6 +75,8 @@ pub struct Owners {
     owner: Vec<u32>,
     subsamples: Vec<u8>,
     taken: Vec<u32>,
+    /// Per row, the pixels that a triangle owns.
+    owned: Vec<u32>,
     /// CPU time the pass took, s, summed over its pieces: it runs beside other work, so its
     /// wall time does not tell.
     cpu_s: f64,
@@ -108,6 +110,8 @@ struct SetupTriangle {
     inv_area2: f32,
     lo: Vec2,
     hi: Vec2,
+    /// `lo.x` and `hi.x` as columns, for the rows' clipping.
+    columns: (usize, usize),
     /// World positions and unit shading normals of the vertices, in edge order.
     positions: [Vec3; 3],
     normals: [Vec3; 3],
@@ -117,6 +121,12 @@ struct SetupTriangle {
     /// [`SetupTriangle::inner`]): products where each row took divisions. Their rounding is far
     /// inside [`EXACT_MARGIN`].
     per_row: [(f32, f64); 3],
+    /// What [`SetupTriangle::row_line`] needs that no row changes: per edge
+    /// `d.y (origin - a.x)`, and the change of position and normal per pixel. The same float
+    /// operations as making them per row, done once.
+    across: [f32; 3],
+    d_position: Vec3,
+    d_normal: Vec3,
 }
 
 /// A mesh set up to rasterise any band of rows of its atlas: the triangles in pixel space,
@@ -162,14 +172,25 @@ impl Rasterizer {
                     return None; // no surface behind these texels
                 }
                 let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
+                let (inv_area2, normals) = (1.0 / area2, idx.map(|i| mesh.normals[i]));
+                // Edge functions over twice the area are the barycentrics of the vertex opposite
+                // each edge: along a row they change by `-d.y` per pixel.
+                let slope = edges.each_ref().map(|e| -e.d.y * inv_area2);
+                let origin = edges[0].a.x;
+                let lo = p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO);
+                let hi = p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale));
                 Some(SetupTriangle {
+                    columns: (lo.x as usize, hi.x as usize),
+                    lo,
+                    hi,
                     per_row: edges.each_ref().map(|e| (1.0 / e.d.y, e.d.x as f64 / e.d.y as f64)),
+                    across: edges.each_ref().map(|e| e.d.y * (origin - e.a.x)),
+                    d_position: mix(&positions, slope),
+                    d_normal: mix(&normals, slope),
                     edges,
-                    inv_area2: 1.0 / area2,
-                    lo: p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO),
-                    hi: p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale)),
+                    inv_area2,
                     positions,
-                    normals: idx.map(|i| mesh.normals[i]),
+                    normals,
                     // The triangle's world/UV area ratio times one texel.
                     texel_area: world_area / (0.5 * area2),
                 })
@@ -229,7 +250,7 @@ impl Rasterizer {
         let (core_a, core_b) = (rows.start as usize - ya, rows.end as usize - ya); // band-local rows
         let pieces = pieces(ya, yb);
         let at = (ya - owners.rows.start) * w..(yb - owners.rows.start) * w;
-        let (mut owner, subsamples) = (owners.owner[at.clone()].to_vec(), &owners.subsamples[at]);
+        let (owner, subsamples) = (&owners.owner[at.clone()], &owners.subsamples[at]);
         let taken = &owners.taken[ya - owners.rows.start..yb - owners.rows.start];
         let overlapping = taken[core_a..core_b].iter().map(|&n| n as usize).sum();
         let core_pixels = core_a * w..core_b * w;
@@ -261,60 +282,63 @@ impl Rasterizer {
             .iter()
             .map(|r| {
                 let made = |y: usize| {
-                    let row = (y - ya) * w..(y - ya + 1) * w;
                     if (core_a..core_b).contains(&(y - ya)) {
-                        owner[row].iter().filter(|&&o| o != EMPTY).count()
+                        owners.owned[y - owners.rows.start] as usize
                     } else {
-                        keep[row].iter().filter(|&&k| k).count()
+                        keep[(y - ya) * w..(y - ya + 1) * w].iter().filter(|&&k| k).count()
                     }
                 };
                 (r.start..r.end).map(made).sum::<usize>()
             })
             .collect();
         // Pass 2: the cells, written in place into their final slots (pieces in order give the
-        // texels in pixel order); the owner map then holds texel indices for the gutter.
+        // texels in pixel order).
         let mut texels = vec![Texel::default(); counts.iter().sum()];
-        let offsets = counts.iter().scan(0u32, |o, &count| Some(std::mem::replace(o, *o + count as u32)));
-        let slots: Vec<(u32, &mut [Texel])> = offsets.zip(split_lengths(&mut texels, counts.iter().copied())).collect();
-        split_rows(&mut owner, &pieces, w).into_par_iter().zip(pieces.par_iter()).zip(slots).for_each(
-            |((owner, r), (offset, mut slots))| {
-                let mut index = offset;
-                let subsamples = &subsamples[(r.start - ya) * w..(r.end - ya) * w];
-                let keep = &keep[(r.start - ya) * w..(r.end - ya) * w];
-                for (row, ((owner, subsamples), keep)) in
-                    owner.chunks_exact_mut(w).zip(subsamples.chunks_exact(w)).zip(keep.chunks_exact(w)).enumerate()
-                {
-                    let y = r.start + row;
-                    let in_core = (core_a..core_b).contains(&(y - ya));
-                    let made = |x: usize, o: u32| o != EMPTY && (in_core || keep[x]);
-                    let mut x = 0;
-                    // Run by run of one triangle's cells: its row line once, then a loop over
-                    // the run with nothing to test.
-                    while x < w {
-                        let ti = owner[x];
-                        if !made(x, ti) {
-                            x += 1;
-                            continue;
-                        }
-                        let end = x + 1 + (x + 1..w).take_while(|&e| owner[e] == ti && made(e, ti)).count();
-                        let t = &self.tris[ti as usize];
-                        let line = t.row_line(y);
-                        let (run, rest) = std::mem::take(&mut slots).split_at_mut(end - x);
-                        slots = rest;
-                        for o in &mut owner[x..end] {
-                            *o = index;
-                            index += 1;
-                        }
-                        line.cells(t, (y * w) as u32, x, run, &subsamples[x..end]);
-                        x = end;
+        let slots = split_lengths(&mut texels, counts.iter().copied());
+        slots.into_par_iter().zip(pieces.par_iter()).for_each(|(mut slots, r)| {
+            let owner = &owner[(r.start - ya) * w..(r.end - ya) * w];
+            let subsamples = &subsamples[(r.start - ya) * w..(r.end - ya) * w];
+            let keep = &keep[(r.start - ya) * w..(r.end - ya) * w];
+            for (row, ((owner, subsamples), keep)) in
+                owner.chunks_exact(w).zip(subsamples.chunks_exact(w)).zip(keep.chunks_exact(w)).enumerate()
+            {
+                let y = r.start + row;
+                let in_core = (core_a..core_b).contains(&(y - ya));
+                let made = |x: usize, o: u32| o != EMPTY && (in_core || keep[x]);
+                let mut x = 0;
+                // Run by run of one triangle's cells: its row line once, then a loop over
+                // the run with nothing to test.
+                while x < w {
+                    let ti = owner[x];
+                    if !made(x, ti) {
+                        x += 1;
+                        continue;
                     }
+                    // In the band's rows a cell is made wherever a triangle owns the pixel:
+                    // the run ends where the owner changes.
+                    let end = if in_core {
+                        x + 1 + owner[x + 1..].iter().take_while(|&&o| o == ti).count()
+                    } else {
+                        x + 1 + (x + 1..w).take_while(|&e| owner[e] == ti && made(e, ti)).count()
+                    };
+                    let t = &self.tris[ti as usize];
+                    let line = t.row_line(y);
+                    let (run, rest) = std::mem::take(&mut slots).split_at_mut(end - x);
+                    slots = rest;
+                    line.cells(t, (y * w) as u32, x, run, &subsamples[x..end]);
+                    x = end;
                 }
-                debug_assert!(slots.is_empty(), "every counted texel was made");
-            },
-        );
+            }
+            debug_assert!(slots.is_empty(), "every counted texel was made");
+        });
         drop(keep);
-        let gutter: Vec<(u32, u32)> =
-            gutter.into_iter().map(|(pix, src)| ((ya * w) as u32 + pix, owner[src as usize])).collect();
+        // A gutter pixel's source is a cell: found among the texels, which are in pixel order
+        // (far fewer searches than cells, which thus need no index map).
+        let base = (ya * w) as u32;
+        let gutter: Vec<(u32, u32)> = gutter
+            .into_iter()
+            .map(|(pix, src)| (base + pix, texels.partition_point(|t| t.pixel < base + src) as u32))
+            .collect();
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
         let core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
         let flat_run = flat_runs(&texels, w);
@@ -331,19 +355,19 @@ impl Rasterizer {
         let mut subsamples = vec![0u8; n * w];
         let sub_pieces = split_rows(&mut subsamples, &pieces, w);
         let setup_s = started.elapsed().as_secs_f64();
-        let taken: Vec<(Vec<u32>, f64)> = split_rows(&mut owner, &pieces, w)
+        let claims: Vec<(Vec<u32>, Vec<u32>, f64)> = split_rows(&mut owner, &pieces, w)
             .into_par_iter()
             .zip(sub_pieces)
             .zip(pieces.par_iter())
             .map(|((owner, subsamples), r)| {
                 let started = Instant::now();
-                let mut taken = vec![0u32; r.len()];
+                let (mut taken, mut owned) = (vec![0u32; r.len()], vec![0u32; r.len()]);
                 for &ti in &self.bins[r.start / BIN] {
                     let t = &self.tris[ti as usize];
                     for y in (t.lo.y as usize).max(r.start)..(t.hi.y as usize).min(r.end) {
-                        let overlapping = &mut taken[y - r.start];
+                        let (overlapping, owned) = (&mut taken[y - r.start], &mut owned[y - r.start]);
                         let Some((x0, x1)) = t.span(y as f32) else { continue };
-                        let (x0, x1) = (x0.max(t.lo.x as usize), x1.min(t.hi.x as usize).max(x0));
+                        let (x0, x1) = (x0.max(t.columns.0), x1.min(t.columns.1).max(x0));
                         let (i0, i1) = t.inner(y as f32);
                         let (i0, i1) = (i0.clamp(x0, x1), i1.clamp(x0, x1));
                         let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
@@ -351,21 +375,28 @@ impl Rasterizer {
                         let terms = (counting && (x0 < i0 || i1 < x1)).then(|| RowTerms::new(&t.edges, y as f32));
                         // Wholly inside: every subsample and the centre are covered. Loops
                         // without branches, which vectorise.
-                        if counting {
-                            for s in &mut subsamples[row + i0..row + i1] {
-                                *s = s.saturating_add((SUB * SUB) as u8);
-                            }
-                        }
                         let span = &mut owner[row + i0..row + i1];
-                        *overlapping += span.iter().map(|&o| u32::from(o != EMPTY)).sum::<u32>();
-                        for o in span {
+                        let mut already = 0;
+                        let mut fill = |o: &mut u32| {
+                            already += u32::from(*o != EMPTY);
                             *o = if *o == EMPTY { ti } else { *o };
+                        };
+                        if counting {
+                            for (s, o) in subsamples[row + i0..row + i1].iter_mut().zip(span) {
+                                *s = s.saturating_add((SUB * SUB) as u8);
+                                fill(o);
+                            }
+                        } else {
+                            span.iter_mut().for_each(fill);
                         }
+                        *overlapping += already;
+                        *owned += (i1 - i0) as u32 - already;
                         let mut claim = |pix: usize, owner: &mut [u32]| {
                             if owner[pix] != EMPTY {
                                 *overlapping += 1;
                             } else {
                                 owner[pix] = ti;
+                                *owned += 1;
                             }
                         };
                         for x in (x0..i0).chain(i1..x1) {
@@ -392,18 +423,21 @@ impl Rasterizer {
                         }
                     }
                 }
-                (taken, started.elapsed().as_secs_f64())
+                (taken, owned, started.elapsed().as_secs_f64())
             })
             .collect();
-        let cpu_s = setup_s + taken.iter().map(|(_, s)| s).sum::<f64>();
-        Owners { rows, owner, subsamples, taken: taken.into_iter().flat_map(|(t, _)| t).collect(), cpu_s }
+        let cpu_s = setup_s + claims.iter().map(|(.., s)| s).sum::<f64>();
+        let taken = claims.iter().flat_map(|(t, ..)| t.iter().copied()).collect();
+        let owned = claims.iter().flat_map(|(_, o, _)| o.iter().copied()).collect();
+        Owners { rows, owner, subsamples, taken, owned, cpu_s }
     }
 
     /// How many texel centres of the whole atlas are covered, and how many of them more than one
     /// triangle claims (overlapping UVs): the counts of `band(0..resolution)` without its cells.
     pub fn claims(&self) -> (usize, usize) {
         let all = self.first_pass(0..self.resolution as usize, false);
-        (all.owner.iter().filter(|&&o| o != EMPTY).count(), all.taken.iter().map(|&n| n as usize).sum())
+        let sum = |v: &[u32]| v.iter().map(|&n| n as usize).sum();
+        (sum(&all.owned), sum(&all.taken))
     }
 }
 
@@ -433,8 +467,9 @@ impl RowLine {
         let axis = |v: f32, d: f32, dx: Vec4| Vec4::splat(v) + Vec4::splat(d) * dx;
         for (k, (run, subsamples)) in run.chunks_mut(LANES).zip(subsamples.chunks(LANES)).enumerate() {
             let x0 = x + k * LANES;
-            // Columns below 2^24: `x0 + i` is exact in a float either way.
-            let dx = (Vec4::splat(x0 as f32) + Vec4::new(0.0, 1.0, 2.0, 3.0) + 0.5) - origin;
+            // Columns below 2^24: `x0 + i` is exact in a float either way (and through `u32`,
+            // one conversion instruction where `usize`'s is a branchy sequence).
+            let dx = (Vec4::splat(x0 as u32 as f32) + Vec4::new(0.0, 1.0, 2.0, 3.0) + 0.5) - origin;
             let (nx, ny, nz) = (
                 axis(self.normal.x, self.d_normal.x, dx),
                 axis(self.normal.y, self.d_normal.y, dx),
@@ -456,11 +491,12 @@ impl RowLine {
                 [(nx, face.x), (ny, face.y), (nz, face.z)]
                     .map(|(c, f)| Vec4::select(unit, c * rcp, Vec4::splat(f)).to_array())
             };
-            let mut counts = [0.0f32; LANES];
-            for (c, &sub) in counts.iter_mut().zip(subsamples) {
-                *c = sub as f32;
-            }
-            let coverage = (Vec4::from_array(counts) / (SUB * SUB) as f32).min(Vec4::ONE).to_array();
+            // A whole chunk converts in lanes; the short last one pads with zeros, never read.
+            let counts = match *subsamples {
+                [a, b, c, d] => Vec4::new(a as f32, b as f32, c as f32, d as f32),
+                _ => Vec4::from_array(std::array::from_fn(|i| subsamples.get(i).map_or(0.0, |&s| s as f32))),
+            };
+            let coverage = (counts / (SUB * SUB) as f32).min(Vec4::ONE).to_array();
             for (i, slot) in run.iter_mut().enumerate() {
                 *slot = Texel {
                     pixel: row_pixel + (x0 + i) as u32,
@@ -475,19 +511,21 @@ impl RowLine {
 }
 
 impl SetupTriangle {
+    #[inline]
     fn row_line(&self, y: usize) -> RowLine {
-        let (yc, origin) = (y as f32 + 0.5, self.edges[0].a.x);
+        let yc = y as f32 + 0.5;
         // e(origin + dx, yc) = d.x (yc - a.y) - d.y (origin - a.x) - d.y dx; over twice the
         // area, the barycentric of the vertex opposite the edge.
-        let at = self.edges.each_ref().map(|e| (e.d.x * (yc - e.a.y) - e.d.y * (origin - e.a.x)) * self.inv_area2);
-        let slope = self.edges.each_ref().map(|e| -e.d.y * self.inv_area2);
-        let mix = |v: &[Vec3; 3], b: [f32; 3]| v[0] * b[0] + v[1] * b[1] + v[2] * b[2];
+        let at = [0, 1, 2].map(|k| {
+            let e = &self.edges[k];
+            (e.d.x * (yc - e.a.y) - self.across[k]) * self.inv_area2
+        });
         RowLine {
-            origin,
+            origin: self.edges[0].a.x,
             position: mix(&self.positions, at),
-            d_position: mix(&self.positions, slope),
+            d_position: self.d_position,
             normal: mix(&self.normals, at),
-            d_normal: mix(&self.normals, slope),
+            d_normal: self.d_normal,
         }
     }
 
@@ -569,6 +607,12 @@ impl SetupTriangle {
     }
 }
 
+/// The vertices' values `v` weighted by barycentrics `b`.
+#[inline]
+fn mix(v: &[Vec3; 3], b: [f32; 3]) -> Vec3 {
+    v[0] * b[0] + v[1] * b[1] + v[2] * b[2]
+}
+
 /// Atlas rows `ya..yb` cut at the bin boundaries.
 fn pieces(ya: usize, yb: usize) -> Vec<std::ops::Range<usize>> {
     let mut pieces = Vec::new();
@@ -600,13 +644,21 @@ fn split_lengths<T>(v: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&m
 
 /// [`TexelSet::flat_run`] of `texels` (in pixel order) in an atlas `width` texels wide.
 fn flat_runs(texels: &[Texel], width: usize) -> Vec<bool> {
-    let beside = |a: &Texel, b: &Texel| {
-        a.normal == b.normal && a.pixel as usize / width == b.pixel as usize / width && a.pixel.abs_diff(b.pixel) == 1
-    };
+    let width = width as u32;
     let mut flat = vec![false; texels.len()];
+    // The first pixel past the row of the pair's first texel, brought up to date only for
+    // neighbours of one normal: a division a row at most rather than two a pair (an integer
+    // division costs tens of cycles, and on a flat mesh every pair has one normal).
+    let mut row_end = 0;
     for (i, pair) in texels.windows(2).enumerate() {
-        if beside(&pair[0], &pair[1]) {
-            (flat[i], flat[i + 1]) = (true, true);
+        let (a, b) = (&pair[0], &pair[1]);
+        if a.normal == b.normal && b.pixel == a.pixel + 1 {
+            if a.pixel >= row_end {
+                row_end = (a.pixel / width + 1) * width;
+            }
+            if b.pixel < row_end {
+                (flat[i], flat[i + 1]) = (true, true);
+            }
         }
     }
     flat
