@@ -558,7 +558,8 @@ impl NormalTable {
     /// the smooth factor by its largest corner times its spread over the corners. The spreads
     /// are the corners' with a quarter more for their change across the cell.
     fn bound(&self, model: &Model, corners: [Option<Reach>; 4]) -> (f32, bool) {
-        let Some(c) = corners.into_iter().collect::<Option<Vec<Reach>>>() else { return (f32::INFINITY, true) };
+        let [Some(c0), Some(c1), Some(c2), Some(c3)] = corners else { return (f32::INFINITY, true) };
+        let c = [c0, c1, c2, c3];
         if c.iter().any(|r| r.stiff) {
             return (f32::INFINITY, true);
         }

@@ -60,6 +60,9 @@ pub struct FlakeTables {
     suffix_max: Vec<(f64, f64)>,
     /// The same nodes with their own `P`: the knots of the piecewise-linear `P` over `s`.
     knots: Vec<(f64, f64)>,
+    /// The largest `P` of the knots `i..i + 2^k` at `[k][i]`: the largest over any run of knots
+    /// from two of them (a sparse table), where a table's bounds over normals took a hundred.
+    knot_max: Vec<Vec<f64>>,
     feature: Feature,
 }
 
@@ -95,6 +98,7 @@ impl FlakeTables {
             sigma: Vec::new(),
             suffix_max: Vec::new(),
             knots: Vec::new(),
+            knot_max: Vec::new(),
             feature: match orientation {
                 Orientation::Gaussian { sigma_rad } => Feature::Gaussian(*sigma_rad),
                 Orientation::Table { beta_rad, density } => Feature::Table(
@@ -126,6 +130,13 @@ impl FlakeTables {
             (Evaluation::Direct, Orientation::Gaussian { .. }) => Vec::new(),
         };
         t.knots = nodes.clone();
+        let mut level: Vec<f64> = nodes.iter().map(|&(_, p)| p).collect();
+        let mut width = 1;
+        while !level.is_empty() {
+            let next = (0..level.len().saturating_sub(width)).map(|i| level[i].max(level[i + width])).collect();
+            t.knot_max.push(std::mem::replace(&mut level, next));
+            width *= 2;
+        }
         for i in (0..nodes.len().saturating_sub(1)).rev() {
             nodes[i].1 = nodes[i].1.max(nodes[i + 1].1);
         }
@@ -193,9 +204,17 @@ impl FlakeTables {
         if self.knots.is_empty() {
             return self.p_bound(s_lo);
         }
+        let ends = self.p_at(s_lo).max(self.p_at(s_hi));
+        // The knots in the range (they increase in `s`): the largest of two overlapping runs of
+        // a power of two that cover it.
         let from = self.knots.partition_point(|&(s, _)| s < s_lo);
-        let inner = self.knots[from..].iter().take_while(|&&(s, _)| s <= s_hi).map(|&(_, p)| p);
-        inner.fold(self.p_at(s_lo).max(self.p_at(s_hi)), f64::max)
+        let n = self.knots[from..].partition_point(|&(s, _)| s <= s_hi);
+        if n == 0 {
+            return ends;
+        }
+        let k = n.ilog2() as usize;
+        let level = &self.knot_max[k];
+        ends.max(level[from]).max(level[from + n - (1 << k)])
     }
 
     /// How far the linear interpolation of `ln P` across `[beta_lo, beta_hi]` (rad) can miss it,
@@ -443,6 +462,32 @@ mod tests {
                         assert!(t.p_at(s) <= bound, "{o:?} {evaluation:?}: P({s}) = {} above {bound}", t.p_at(s));
                     }
                 }
+            }
+        }
+    }
+
+    /// The sparse table's maximum is the largest `P` of the knots in the range, bit for bit as
+    /// a fold over them gives it: over ranges of every length from none to all the knots.
+    #[test]
+    fn p_bound_between_takes_the_largest_knot_in_its_range() {
+        let ring = Orientation::Table {
+            beta_rad: [0.0, 4.75, 5.0, 5.25, 30.0].map(f64::to_radians).to_vec(),
+            density: vec![0.02, 0.02, 1.0, 0.02, 0.02],
+        };
+        for (o, evaluation) in
+            [(gauss(13.0), Evaluation::Table(1024)), (gauss(4.0), Evaluation::Table(300)), (ring, Evaluation::Direct)]
+        {
+            let t = FlakeTables::new(&o, evaluation, 64);
+            let n = t.knots.len();
+            for k in 0..3000 {
+                let a = (k * 7919) % (n + 1);
+                let b = (a + (k * 104_729) % (n + 2 - a)).min(n);
+                // Ends between knots, on them, and outside them.
+                let at = |i: usize, f: f64| if i < n { t.knots[i].0 + f * 1e-9 } else { t.s_max + 1e-9 };
+                let (lo, hi) = (at(a, (k % 3) as f64 - 1.0), at(b.max(a), (k % 5) as f64 - 2.0));
+                let folded = t.knots.iter().filter(|&&(s, _)| lo <= s && s <= hi).map(|&(_, p)| p);
+                let want = folded.fold(t.p_at(lo).max(t.p_at(hi)), f64::max);
+                assert_eq!(t.p_bound_between(lo, hi).to_bits(), want.to_bits(), "{o:?}: [{lo}, {hi}]");
             }
         }
     }
