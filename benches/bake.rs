@@ -306,12 +306,18 @@ fn peer() {
         };
         let (ours, theirs) = (c.cells as f64 / c.bake_s / 1e6, c.cells as f64 / c.peer_s / 1e6);
         println!(
-            "peer: curved panel {res}x{res}, {} cells: bake stage {:.0} ms (best of 5) = {ours:.1} M texels/s on {} threads; numpy peer {:.0} ms = {theirs:.2} M texels/s on 1 thread; ratio {:.1}",
+            "peer: curved panel {res}x{res}, {} cells: bake stage alone {:.0} ms (best of 5) = {ours:.1} M texels/s on {} threads; numpy peer {:.0} ms = {theirs:.2} M texels/s on 1 thread; ratio {:.1}",
             c.cells,
             c.bake_s * 1e3,
             c.threads,
             c.peer_s * 1e3,
             ours / theirs,
+        );
+        println!(
+            "peer:   the bake's share of a whole bake by its stage split: {:.0} ms = {:.1} M texels/s, ratio {:.1}",
+            c.split_bake_s * 1e3,
+            c.cells as f64 / c.split_bake_s / 1e6,
+            c.cells as f64 / c.split_bake_s / 1e6 / theirs,
         );
         println!(
             "peer:   average over the cells of mean.R: ours {:.5e}, the peer's {:.5e} ({:+.1e} relative); of R: ours {:.4e} +- {:.1e}, the peer's {:.4e} +- {:.1e} ({} sparkles)",

@@ -7,14 +7,19 @@ use std::path::Path;
 use std::process::Command;
 
 use glam::DVec3;
+use rayon::prelude::*;
 use sparklebake::scene::Options;
 
 /// One bake of the panel and the peer's on the same cells.
 pub struct Comparison {
     pub cells: usize,
-    /// The bake stage of the fastest of the runs, s, and the threads it had.
+    /// The bake stage alone, the fastest of the runs, s, and the threads it had: the layer set
+    /// up and every band of the pass baked, in parallel, from cells rasterised beforehand.
     pub bake_s: f64,
     pub threads: usize,
+    /// The bake's share of a whole bake's pass as its stage split tells it, s: the pass's wall
+    /// time in proportion to the CPU time each stage took.
+    pub split_bake_s: f64,
     /// The peer's fastest of three, s, on one thread.
     pub peer_s: f64,
     pub peer_sparkles: u64,
@@ -38,15 +43,33 @@ pub fn compare(dir: &Path, res: u32, runs: usize) -> Result<Comparison, String> 
         ..Options::default()
     };
     let job = o.build().map_err(|e| e.to_string())?;
-    let mut bake_s = f64::INFINITY;
-    for _ in 0..runs {
-        let s = sparklebake::job::run(&job).map_err(|e| e.to_string())?;
-        bake_s = bake_s.min(s.stages.iter().filter(|(n, _)| *n == "bake").map(|(_, t)| t).sum());
-    }
+    let summary = sparklebake::job::run(&job).map_err(|e| e.to_string())?;
+    let split_bake_s = summary.stages.iter().filter(|(n, _)| *n == "bake").map(|(_, t)| t).sum();
     // The same cells as the bake's: the panel unwrapped and rasterised as the pass does it.
     let panel = sparklebake::mesh::load(&job.mesh).map_err(|e| e.to_string())?;
     let mesh = sparklebake::unwrap::unwrap(&panel, res, job.padding);
-    let set = sparklebake::raster::Rasterizer::new(&mesh, res, job.gutter).band(0..res);
+    let raster = sparklebake::raster::Rasterizer::new(&mesh, res, job.gutter);
+    let set = raster.band(0..res);
+    // The bake stage timed alone over the pass's bands. A fresh setup each run: the layer's
+    // table is made and its tiles built as the bake first meets them, as in a bake.
+    let rows = sparklebake::job::PASS_ROWS;
+    let bands: Vec<_> = (0..res).step_by(rows as usize).map(|y| raster.band(y..(y + rows).min(res))).collect();
+    let model = sparklebake::sparkle::Model::new(&job.paint, job.settings).map_err(|e| e.to_string())?;
+    let draw = job.draw(DVec3::ZERO); // one distant light and view: the centre places lamps only
+    let quantities = job.channels.quantities();
+    let mut bake_s = f64::INFINITY;
+    for _ in 0..runs {
+        let started = std::time::Instant::now();
+        let setup = draw.setup(&model, &job.layers[0].layer, 0, &quantities);
+        let planes: usize = bands
+            .par_iter()
+            .map_init(sparklebake::bake::Scratch::default, |scratch, band| {
+                sparklebake::bake::bake_band(&model, band, &setup, &quantities, &draw, scratch).planes.len()
+            })
+            .sum();
+        bake_s = bake_s.min(started.elapsed().as_secs_f64());
+        assert_eq!(planes, bands.len() * quantities.len(), "every band baked every quantity");
+    }
     let cells = set.cells();
     let mut bytes = Vec::with_capacity(cells.len() * 32);
     for t in cells {
@@ -104,6 +127,7 @@ pub fn compare(dir: &Path, res: u32, runs: usize) -> Result<Comparison, String> 
         cells: cells.len(),
         bake_s,
         threads: rayon::current_num_threads(),
+        split_bake_s,
         peer_s,
         peer_sparkles: sparkles as u64,
         ours_mean,
