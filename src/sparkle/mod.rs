@@ -250,7 +250,10 @@ impl Model {
         settings.validate("settings")?;
         let (mean, sd) = (paint.flake_area_m2, paint.flake_area_sd_m2);
         let (mean_area, mean_area_sq) = truncated_normal_moments(mean, sd);
-        let tables = FlakeTables::new(&paint.orientation, settings.p_evaluation, settings.sigma_table);
+        // Refraction into a binder of index above 1 keeps the rays inside within its critical
+        // angle: `<sigma>` is needed from `cos theta_p = sqrt(1 - 1 / eta²)` up only.
+        let lowest_cos = if paint.ior > 1.0 { (1.0 - 1.0 / (paint.ior * paint.ior)).sqrt() } else { 0.0 };
+        let tables = FlakeTables::reaching(&paint.orientation, settings.p_evaluation, settings.sigma_table, lowest_cos);
         let tau_fixed: [f64; 3] = std::array::from_fn(|c| paint.absorption_per_m[c] + paint.scattering_per_m[c]);
         let tau_flakes: [f64; 3] = std::array::from_fn(|c| paint.ds_per_m * (1.0 - paint.transmittance[c]));
         let inv_width2 = match tables.feature() {

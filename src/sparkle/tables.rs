@@ -52,8 +52,11 @@ pub struct FlakeTables {
     evaluation: Evaluation,
     /// `P` at `s = s_max * i / (len - 1)`.
     p: Vec<f64>,
-    /// `<sigma>` at `cos(theta_p) = i / (len - 1)`.
+    /// `<sigma>` at `cos(theta_p) = i / (len - 1)`; below `sigma_from`, copies of that entry.
     sigma: Vec<f64>,
+    /// The first entry of `sigma` integrated: the binder's refraction keeps every ray inside
+    /// above it, so none reads the entries before.
+    sigma_from: usize,
     /// Nodes `(s, P)` of the piecewise-linear `P` in increasing `s`, with `P` replaced by its
     /// maximum over this and all later nodes: with `P` at `s0` it bounds `P` over `s >= s0`.
     /// Empty for a direct Gaussian, which decreases monotonically.
@@ -80,6 +83,14 @@ impl FlakeTables {
     /// Builds the tables. `sigma_entries` intervals are used for `<sigma>` whatever `evaluation` says:
     /// it is smooth, and its own error is measured separately.
     pub fn new(orientation: &Orientation, evaluation: Evaluation, sigma_entries: usize) -> Self {
+        Self::reaching(orientation, evaluation, sigma_entries, 0.0)
+    }
+
+    /// [`FlakeTables::new`] for a binder whose refracted rays keep `cos theta_p >= lowest_cos`
+    /// (`sqrt(1 - 1 / eta²)` for an index `eta > 1`): `<sigma>` is integrated from two entries
+    /// below it. Each entry is a quadrature of 2049 nodes, and a binder of index 1.5 reaches
+    /// only the last quarter of them.
+    pub fn reaching(orientation: &Orientation, evaluation: Evaluation, sigma_entries: usize, lowest_cos: f64) -> Self {
         let beta_max = match orientation {
             Orientation::Gaussian { sigma_rad } => (GAUSS_CUT * sigma_rad).min(FRAC_PI_2),
             Orientation::Table { beta_rad, .. } => *beta_rad.last().unwrap_or(&FRAC_PI_2),
@@ -96,6 +107,7 @@ impl FlakeTables {
             evaluation,
             p: Vec::new(),
             sigma: Vec::new(),
+            sigma_from: 0,
             suffix_max: Vec::new(),
             knots: Vec::new(),
             knot_max: Vec::new(),
@@ -146,11 +158,15 @@ impl FlakeTables {
         // each on one thread, so the same on any: the tables are built while the mesh loads and
         // unwraps, and a small mesh waits for them.
         let nodes = t.sigma_nodes();
-        let sigma = (0..=sigma_entries)
+        // Two entries of margin: a ray's cosine may round below the bound, and `lerp` reads the
+        // entry below the one it falls in.
+        let from = ((lowest_cos.clamp(0.0, 1.0) * sigma_entries as f64) as usize).saturating_sub(2).min(sigma_entries);
+        let integrated: Vec<f64> = (from..=sigma_entries)
             .into_par_iter()
             .map(|i| t.sigma_over(&nodes, i as f64 / sigma_entries as f64))
             .collect();
-        t.sigma = sigma;
+        t.sigma = std::iter::repeat_n(integrated[0], from).chain(integrated).collect();
+        t.sigma_from = from;
         t
     }
 
@@ -463,6 +479,47 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// A model's `<sigma>` integrated only from its binder's critical angle gives every cell the
+    /// same bits as the whole table: for paints of index above 1 (and 1.02, whose bound is near
+    /// zero), cells anywhere on the hemisphere, grazing light and view included, and lights
+    /// from the sun's size to 20 degrees (the disc integral, and the coherent exact disc).
+    #[test]
+    fn the_sigma_entries_that_refraction_cannot_reach_are_never_read() {
+        use crate::sparkle::{CellGeometry, Model, Settings};
+        use glam::DVec3;
+        let mut state = 0x6a09_e667_f3bc_c909u64;
+        let mut uniform = || {
+            state = crate::sparkle::random::mix64(state);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut direction = |grazing: bool, u: &mut dyn FnMut() -> f64| {
+            let t = if grazing { (80.0 + 9.99 * u()).to_radians() } else { (89.99 * u()).to_radians() };
+            let p = std::f64::consts::TAU * u();
+            DVec3::new(t.sin() * p.cos(), t.sin() * p.sin(), t.cos())
+        };
+        for (name, ior) in [("silver", None), ("pearl", None), ("gold", Some(1.02)), ("fine-silver", Some(2.4))] {
+            let mut paint = crate::paint::preset(name).unwrap();
+            paint.ior = ior.unwrap_or(paint.ior);
+            let model = Model::new(&paint, Settings::default()).unwrap();
+            assert!(model.tables.sigma_from > 0, "{name}: index {} reaches every entry", paint.ior);
+            let mut whole = model.clone();
+            whole.tables =
+                FlakeTables::new(&paint.orientation, Settings::default().p_evaluation, Settings::default().sigma_table);
+            let (mut cells, mut discs) = (0, 0);
+            for i in 0..20_000 {
+                let normal = direction(false, &mut uniform);
+                let (to_light, to_view) = (direction(i % 3 == 0, &mut uniform), direction(i % 5 == 0, &mut uniform));
+                let light_radius = (0.267 + 20.0 * uniform().powi(3)).to_radians();
+                let g = CellGeometry { normal, to_light, to_view, light_radius, area_m2: 1e-6, double_sided: true };
+                let (a, b) = (model.coherent_cell(&g), whole.coherent_cell(&g));
+                assert_eq!(format!("{a:?}"), format!("{b:?}"), "{name}: {g:?}");
+                cells += usize::from(a.is_some());
+                discs += usize::from(a.is_some_and(|(c, _)| c.finite_light));
+            }
+            assert!(cells > 2000 && discs > 200, "{name}: only {cells} cells, {discs} over the disc");
         }
     }
 
