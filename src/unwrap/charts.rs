@@ -461,13 +461,10 @@ fn folds(chart: &Chart, px_per_m: f64) -> bool {
         let (x0, x1) = ((lo.x - 0.5).ceil().max(0.0) as usize, ((hi.x - 0.5).floor() as usize).min(w - 1));
         let (y0, y1) = ((lo.y - 0.5).ceil().max(0.0) as usize, ((hi.y - 0.5).floor() as usize).min(h - 1));
         for y in y0..=y1 {
+            let Some(((x0, x1), sure)) = row_span(&edges, y as f64 + 0.5, x0, x1) else { continue };
             for x in x0..=x1 {
                 let c = DVec2::new(x as f64 + 0.5, y as f64 + 0.5);
-                let inside = edges.iter().all(|(a, d, inclusive)| {
-                    let e = d.perp_dot(c - *a);
-                    e > 0.0 || (e == 0.0 && *inclusive)
-                });
-                if inside {
+                if sure.contains(&x) || inside(&edges, c) {
                     if std::mem::replace(&mut taken[y * w + x], true) {
                         return true;
                     }
@@ -476,6 +473,61 @@ fn folds(chart: &Chart, px_per_m: f64) -> bool {
         }
     }
     false
+}
+
+/// An edge `(a, d, inclusive)` of a counter-clockwise triangle: its function `d x (p - a)`, and
+/// whether a point on it counts as inside (the top-left rule).
+type FoldEdge = (DVec2, DVec2, bool);
+
+/// Whether the sample at `c` is inside the triangle of `edges`.
+fn inside(edges: &[FoldEdge; 3], c: DVec2) -> bool {
+    edges.iter().all(|(a, d, inclusive)| {
+        let e = d.perp_dot(c - *a);
+        e > 0.0 || (e == 0.0 && *inclusive)
+    })
+}
+
+/// The columns `x0..=x1` of the samples of the row at `cy` that can be [`inside`] the triangle
+/// of `edges`, within `x0..=x1` (`None` for none), and those of them that certainly are. Each
+/// edge bounds them on one side, the first widened and the second narrowed by far more than the
+/// rounding of its function (relative to its terms' size, so a nearly horizontal edge, whose
+/// crossing is ill-conditioned, widens much): the samples left out are outside by the exact
+/// test too, and those kept as certain inside, so a fold is found as testing the whole bounding
+/// box finds it, for half the samples and few tests.
+fn row_span(
+    edges: &[FoldEdge; 3],
+    cy: f64,
+    x0: usize,
+    x1: usize,
+) -> Option<((usize, usize), std::ops::RangeInclusive<usize>)> {
+    let (mut lo, mut hi) = (x0 as f64, x1 as f64);
+    let (mut sure_lo, mut sure_hi) = (lo, hi);
+    for (a, d, inclusive) in edges {
+        let across = d.x * (cy - a.y);
+        if d.y == 0.0 {
+            // The function is `across` all along the row.
+            if across < 0.0 || (across == 0.0 && !*inclusive) {
+                return None;
+            }
+            continue;
+        }
+        // `e = across - d.y (c.x - a.x)` is zero at `c.x = a.x + across / d.y`.
+        let at = a.x + across / d.y;
+        let slack = 1e-9 * (across.abs() + d.y.abs() * (a.x.abs() + hi.abs() + 1.0)) / d.y.abs() + 1e-6;
+        // Sample `x` sits at `c.x = x + 0.5`.
+        if d.y > 0.0 {
+            hi = hi.min(at + slack - 0.5);
+            sure_hi = sure_hi.min(at - slack - 0.5);
+        } else {
+            lo = lo.max(at - slack - 0.5);
+            sure_lo = sure_lo.max(at + slack - 0.5);
+        }
+    }
+    let (first, last) = (lo.ceil().max(x0 as f64), hi.floor().min(x1 as f64));
+    // An empty range where nothing is certain (`1..=0`).
+    let (sure_first, sure_last) = (sure_lo.ceil().max(x0 as f64), sure_hi.floor().min(x1 as f64));
+    let sure = if sure_first <= sure_last { sure_first as usize..=sure_last as usize } else { 1..=0 };
+    (first <= last).then_some(((first as usize, last as usize), sure))
 }
 
 /// The faces of `faces` cut by the median of their centroids along the chart's long axis, each
@@ -593,6 +645,73 @@ mod tests {
         assert!(charts.len() > 1);
         assert!(charts.iter().all(|c| !folds(c, 100.0)));
         assert_eq!(charts.iter().map(|c| c.faces.len()).sum::<usize>(), triangles.len());
+    }
+
+    /// A row's span holds every sample of the row that the exact test puts inside, and its
+    /// certain part none that it puts outside, for
+    /// triangles of every shape: slivers at every angle, nearly horizontal and vertical edges,
+    /// edges through sample centres, far from the origin.
+    #[test]
+    fn a_row_span_leaves_out_no_sample_inside() {
+        let mut state = 0x3c6e_f372_fe94_f82bu64;
+        let mut uniform = || {
+            state = crate::sparkle::random::mix64(state);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut inside_samples, mut skipped, mut certain) = (0usize, 0usize, 0usize);
+        for k in 0..20_000 {
+            let origin = DVec2::new(3000.0 * uniform(), 3000.0 * uniform());
+            let size = [0.5, 3.0, 20.0, 200.0][k % 4];
+            let mut p = [origin, origin + DVec2::new(size * uniform(), size * uniform()), origin];
+            p[2] = match k % 5 {
+                // Nearly horizontal, on sample centres, and a sliver.
+                0 => p[1] + DVec2::new(-size, 1e-9 * uniform()),
+                1 => (p[1] * 2.0).round() / 2.0 + DVec2::new(0.5, -size * uniform()),
+                2 => origin + (p[1] - origin) * 0.5 + DVec2::new(1e-7, -1e-7),
+                // Every vertex on a sample centre, so that the edges run through centres.
+                3 => {
+                    let centre = |q: DVec2| q.floor() + 0.5;
+                    (p[0], p[1]) = (centre(origin), centre(origin) + (DVec2::new(uniform(), uniform()) * size).floor());
+                    centre(origin) + (DVec2::new(uniform() - 0.5, uniform()) * size).floor()
+                }
+                _ => origin + DVec2::new(size * (uniform() - 0.5), size * uniform()),
+            };
+            if k % 5 == 1 {
+                p[0] = (p[0] * 2.0).round() / 2.0;
+            }
+            let signed = (p[1] - p[0]).perp_dot(p[2] - p[0]);
+            if signed < 0.0 {
+                p.swap(1, 2);
+            }
+            if !((p[1] - p[0]).perp_dot(p[2] - p[0]) > 0.0) {
+                continue;
+            }
+            let edges = [(p[1], p[2]), (p[2], p[0]), (p[0], p[1])].map(|(a, b)| {
+                let d = b - a;
+                (a, d, d.y < 0.0 || (d.y == 0.0 && d.x > 0.0))
+            });
+            let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
+            let (x0, x1) = ((lo.x - 0.5).ceil().max(0.0) as usize, (hi.x - 0.5).floor().max(0.0) as usize);
+            for y in (lo.y - 0.5).ceil().max(0.0) as usize..=(hi.y - 0.5).floor().max(0.0) as usize {
+                let span = row_span(&edges, y as f64 + 0.5, x0, x1);
+                for x in x0..=x1 {
+                    let within = span.as_ref().is_some_and(|&((a, b), _)| a <= x && x <= b);
+                    let sure = span.as_ref().is_some_and(|(_, sure)| sure.contains(&x));
+                    if inside(&edges, DVec2::new(x as f64 + 0.5, y as f64 + 0.5)) {
+                        inside_samples += 1;
+                        certain += usize::from(sure);
+                        assert!(within, "{p:?}: sample {x},{y} outside {span:?}");
+                    } else {
+                        assert!(!sure, "{p:?}: sample {x},{y} outside, but certain in {span:?}");
+                        skipped += usize::from(!within);
+                    }
+                }
+            }
+        }
+        assert!(
+            inside_samples > 1_000_000 && skipped > 1_000_000 && certain * 10 > inside_samples * 8,
+            "{inside_samples} inside ({certain} certain), {skipped} skipped"
+        );
     }
 
     /// Two faces on one edge with a third face on it too: the edge is cut, none is lost.
