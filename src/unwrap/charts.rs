@@ -443,36 +443,57 @@ fn folds(chart: &Chart, px_per_m: f64) -> bool {
         s *= (4.0e6 / cells).sqrt();
     }
     let (w, h) = ((chart.size.x * s).ceil() as usize + 1, (chart.size.y * s).ceil() as usize + 1);
-    let mut taken = vec![false; w * h];
-    for k in &chart.corners {
-        let mut p = tri(k).map(|q| q * s);
-        if signed(p) < 0.0 {
-            p.swap(1, 2); // counter-clockwise for the edge functions
+    // The faces' edges and sample ranges, made once.
+    let faces: Vec<([FoldEdge; 3], (usize, usize), (usize, usize))> = chart
+        .corners
+        .iter()
+        .filter_map(|k| {
+            let mut p = tri(k).map(|q| q * s);
+            if signed(p) < 0.0 {
+                p.swap(1, 2); // counter-clockwise for the edge functions
+            }
+            if !(signed(p) > 0.0) {
+                return None;
+            }
+            let lo = p[0].min(p[1]).min(p[2]);
+            let hi = p[0].max(p[1]).max(p[2]);
+            let edges = [(p[1], p[2]), (p[2], p[0]), (p[0], p[1])].map(|(a, b)| {
+                let d = b - a;
+                (a, d, d.y < 0.0 || (d.y == 0.0 && d.x > 0.0))
+            });
+            let xs = ((lo.x - 0.5).ceil().max(0.0) as usize, ((hi.x - 0.5).floor() as usize).min(w - 1));
+            let ys = ((lo.y - 0.5).ceil().max(0.0) as usize, ((hi.y - 0.5).floor() as usize).min(h - 1));
+            (ys.0 <= ys.1).then_some((edges, xs, ys))
+        })
+        .collect();
+    // Bands of rows in parallel: every claim of a sample comes from a face over its row, so a
+    // band finds the folds of its rows alone (one chart can be the whole mesh).
+    const BAND: usize = 64;
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); h.div_ceil(BAND)];
+    for (i, (_, _, (y0, y1))) in faces.iter().enumerate() {
+        for bin in &mut bins[y0 / BAND..=y1 / BAND] {
+            bin.push(i as u32);
         }
-        if !(signed(p) > 0.0) {
-            continue;
-        }
-        let lo = p[0].min(p[1]).min(p[2]);
-        let hi = p[0].max(p[1]).max(p[2]);
-        let edges = [(p[1], p[2]), (p[2], p[0]), (p[0], p[1])].map(|(a, b)| {
-            let d = b - a;
-            (a, d, d.y < 0.0 || (d.y == 0.0 && d.x > 0.0))
-        });
-        let (x0, x1) = ((lo.x - 0.5).ceil().max(0.0) as usize, ((hi.x - 0.5).floor() as usize).min(w - 1));
-        let (y0, y1) = ((lo.y - 0.5).ceil().max(0.0) as usize, ((hi.y - 0.5).floor() as usize).min(h - 1));
-        for y in y0..=y1 {
-            let Some(((x0, x1), sure)) = row_span(&edges, y as f64 + 0.5, x0, x1) else { continue };
-            for x in x0..=x1 {
-                let c = DVec2::new(x as f64 + 0.5, y as f64 + 0.5);
-                if sure.contains(&x) || inside(&edges, c) {
-                    if std::mem::replace(&mut taken[y * w + x], true) {
+    }
+    bins.par_iter().enumerate().any(|(b, members)| {
+        let rows = b * BAND..((b + 1) * BAND).min(h);
+        let mut taken = vec![false; rows.len() * w];
+        for &i in members {
+            let (edges, (x0, x1), (y0, y1)) = &faces[i as usize];
+            for y in (*y0).max(rows.start)..=(*y1).min(rows.end - 1) {
+                let Some(((x0, x1), sure)) = row_span(edges, y as f64 + 0.5, *x0, *x1) else { continue };
+                for x in x0..=x1 {
+                    let c = DVec2::new(x as f64 + 0.5, y as f64 + 0.5);
+                    if (sure.contains(&x) || inside(edges, c))
+                        && std::mem::replace(&mut taken[(y - rows.start) * w + x], true)
+                    {
                         return true;
                     }
                 }
             }
         }
-    }
-    false
+        false
+    })
 }
 
 /// An edge `(a, d, inclusive)` of a counter-clockwise triangle: its function `d x (p - a)`, and
