@@ -89,6 +89,10 @@ impl Owners {
     }
 }
 
+/// Texels of a row's span below which the first pass tests every one rather than work out the
+/// wholly covered ones.
+const SHORT_SPAN: usize = 4;
+
 /// No triangle owns the pixel.
 const EMPTY: u32 = u32::MAX;
 /// Subsamples per texel side.
@@ -368,7 +372,10 @@ impl Rasterizer {
                         let (overlapping, owned) = (&mut taken[y - r.start], &mut owned[y - r.start]);
                         let Some((x0, x1)) = t.span(y as f32) else { continue };
                         let (x0, x1) = (x0.max(t.columns.0), x1.min(t.columns.1).max(x0));
-                        let (i0, i1) = t.inner(y as f32);
+                        // A short span is tested texel by texel: working out its wholly
+                        // covered part costs more than it saves (the test claims those texels
+                        // too, since they pass it).
+                        let (i0, i1) = if x1 - x0 <= SHORT_SPAN { (x0, x0) } else { t.inner(y as f32) };
                         let (i0, i1) = (i0.clamp(x0, x1), i1.clamp(x0, x1));
                         let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
                         let row = (y - r.start) * w;
