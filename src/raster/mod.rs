@@ -89,10 +89,6 @@ impl Owners {
     }
 }
 
-/// Texels of a row's span below which the first pass tests every one rather than work out the
-/// wholly covered ones.
-const SHORT_SPAN: usize = 4;
-
 /// No triangle owns the pixel.
 const EMPTY: u32 = u32::MAX;
 /// Subsamples per texel side.
@@ -105,6 +101,9 @@ const BIN: usize = 32;
 /// so that both decide exactly as [`coverage`] would, and a small part of a texel, so that few
 /// texels beyond the partly covered ones are tested.
 const EXACT_MARGIN: f32 = 0.125;
+/// A row's span of at most this many texels is tested texel by texel in the first pass: working
+/// out its wholly covered part costs more than it saves.
+const SHORT_SPAN: usize = 4;
 
 /// A triangle set up for rasterising: pixel-space UVs (counter-clockwise), edges, and what its
 /// texels inherit.
@@ -341,7 +340,11 @@ impl Rasterizer {
         let base = (ya * w) as u32;
         let gutter: Vec<(u32, u32)> = gutter
             .into_iter()
-            .map(|(pix, src)| (base + pix, texels.partition_point(|t| t.pixel < base + src) as u32))
+            .map(|(pix, src)| {
+                let at = texels.partition_point(|t| t.pixel < base + src);
+                debug_assert_eq!(texels[at].pixel, base + src, "a gutter pixel repeats a cell");
+                (base + pix, at as u32)
+            })
             .collect();
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
         let core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
@@ -380,8 +383,8 @@ impl Rasterizer {
                         let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
                         let row = (y - r.start) * w;
                         let terms = (counting && (x0 < i0 || i1 < x1)).then(|| RowTerms::new(&t.edges, y as f32));
-                        // Wholly inside: every subsample and the centre are covered. Loops
-                        // without branches, which vectorise.
+                        // Wholly inside: every subsample and the centre are covered. One loop
+                        // without branches.
                         let span = &mut owner[row + i0..row + i1];
                         let mut already = 0;
                         let mut fill = |o: &mut u32| {
