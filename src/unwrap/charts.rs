@@ -674,10 +674,10 @@ mod tests {
     /// edges through sample centres, far from the origin.
     #[test]
     fn a_row_span_leaves_out_no_sample_inside() {
-        let mut state = 0x3c6e_f372_fe94_f82bu64;
+        let mut key = 0x3c6e_f372_fe94_f82bu64;
         let mut uniform = || {
-            state = crate::sparkle::random::mix64(state);
-            (state >> 11) as f64 / (1u64 << 53) as f64
+            key += 1;
+            crate::sparkle::random::key_uniform(key)
         };
         let (mut inside_samples, mut skipped, mut certain) = (0usize, 0usize, 0usize);
         for k in 0..20_000 {
