@@ -483,8 +483,7 @@ fn folds(chart: &Chart, px_per_m: f64) -> bool {
             for y in (*y0).max(rows.start)..=(*y1).min(rows.end - 1) {
                 let Some(((x0, x1), sure)) = row_span(edges, y as f64 + 0.5, *x0, *x1) else { continue };
                 for x in x0..=x1 {
-                    let c = DVec2::new(x as f64 + 0.5, y as f64 + 0.5);
-                    if (sure.contains(&x) || inside(edges, c))
+                    if (sure.contains(&x) || inside(edges, DVec2::new(x as f64 + 0.5, y as f64 + 0.5)))
                         && std::mem::replace(&mut taken[(y - rows.start) * w + x], true)
                     {
                         return true;
@@ -534,7 +533,8 @@ fn row_span(
         }
         // `e = across - d.y (c.x - a.x)` is zero at `c.x = a.x + across / d.y`.
         let at = a.x + across / d.y;
-        let slack = 1e-9 * (across.abs() + d.y.abs() * (a.x.abs() + hi.abs() + 1.0)) / d.y.abs() + 1e-6;
+        // `|c.x| <= x1 + 1` over the row's samples bounds the second term's size.
+        let slack = 1e-9 * (across.abs() + d.y.abs() * (a.x.abs() + x1 as f64 + 1.0)) / d.y.abs() + 1e-6;
         // Sample `x` sits at `c.x = x + 0.5`.
         if d.y > 0.0 {
             hi = hi.min(at + slack - 0.5);
