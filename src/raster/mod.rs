@@ -153,9 +153,12 @@ impl Rasterizer {
     pub fn new(mesh: &UvMesh, resolution: u32, gutter: u32) -> Self {
         let h = resolution as usize;
         let scale = resolution as f32;
+        // In parallel: the setup is on the critical path before the pass, and the overlap probe
+        // of a mesh's own UVs makes one too. `collect` keeps the triangle order.
         let tris: Vec<SetupTriangle> = mesh
             .triangles
-            .iter()
+            .par_iter()
+            .with_min_len(1024)
             .filter_map(|tri| {
                 let mut idx = tri.map(|i| i as usize);
                 let mut p = idx.map(|i| mesh.uvs[i] * scale);
