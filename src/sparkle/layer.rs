@@ -140,7 +140,9 @@ impl LayerSetup {
         for (a, t) in away.iter_mut().zip(&texels[..n]) {
             *a = self.faces_away(t.normal);
         }
-        let mut looks = [None; BATCH];
+        // What the table holds at each cell, where `found` has its bit.
+        let mut looks = [Interpolated::default(); BATCH];
+        let mut found = 0u32;
         let mut reference = [0.0f32; BATCH];
         if let Some(tb) = &self.table {
             // Where each cell falls in the table, what the table holds there, and the exponential
@@ -164,9 +166,12 @@ impl LayerSetup {
             }
             // A batch of a flat run looks nothing up.
             if any {
-                for (((look, g), r), t) in looks.iter_mut().zip(&grid[..n]).zip(reference.iter_mut()).zip(texels) {
-                    *look = g.and_then(|g| tb.at(model, g, t.normal));
-                    *r = look.map_or(f32::NEG_INFINITY, |l: Interpolated| l.ln_reference);
+                for (k, ((look, g), r)) in looks.iter_mut().zip(&grid[..n]).zip(reference.iter_mut()).enumerate() {
+                    *r = f32::NEG_INFINITY;
+                    if let Some(l) = g.and_then(|g| tb.at(model, g, texels[k].normal)) {
+                        (*look, *r) = (l, l.ln_reference);
+                        found |= 1 << k;
+                    }
                 }
                 for r in reference.iter_mut() {
                     *r = exp(*r);
@@ -178,7 +183,7 @@ impl LayerSetup {
             let value = if away[k] {
                 Value::Nothing
             } else {
-                let look = looks[k].map(|l: Interpolated| (l, l.mean_from(reference[k])));
+                let look = (found & (1 << k) != 0).then(|| (&looks[k], looks[k].mean_from(reference[k])));
                 self.value(model, t, look, memo)
             };
             each(t, value);
@@ -198,7 +203,7 @@ impl LayerSetup {
     /// the table holds at its normal, with its mean, where it was looked up. The dark test comes
     /// before the memo, so that a cell's values never depend on which cell came before it.
     #[inline(always)]
-    fn value(&self, model: &Model, t: &Texel, look: Option<(Interpolated, [f32; 3])>, memo: &mut Memo) -> Value {
+    fn value(&self, model: &Model, t: &Texel, look: Option<(&Interpolated, [f32; 3])>, memo: &mut Memo) -> Value {
         if let Some((look, mean)) = look {
             // The table's bound of `<N>` over the grid cell decides (see `NormalTable`), on the
             // first uniform of the pixel's stream, the one `Model::sample` draws the count from.

@@ -151,7 +151,7 @@ impl GridCell {
 }
 
 /// What the table says of one normal.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Interpolated {
     /// `<N> / A`, 1/m².
     pub count_per_m2: f32,
