@@ -5,7 +5,8 @@
 //! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end; `-- raster`: the
 //! rasteriser alone on those meshes; `-- peer`: the bake stage against its numpy peer; `-- far`
 //! and `-- curved`: coherent flakes under lamps far from the origin and on the sphere;
-//! `-- throughput`: the throughput target alone.
+//! `-- throughput`: the throughput target alone. `-- meshes` and `-- throughput` also time the
+//! compression alone: the bake's writer encoding the written file's channels again.
 
 use std::time::Instant;
 
@@ -16,6 +17,16 @@ use sparklebake::job;
 use sparklebake::scene::Options;
 
 fn bake(layers: usize, extra: impl FnOnce(&mut Options)) -> (f64, job::Summary) {
+    let (secs, summary, ()) = bake_then(layers, extra, |_| ());
+    (secs, summary)
+}
+
+/// [`bake`], then `after` on the EXR it wrote, before the bench's folder goes.
+fn bake_then<T>(
+    layers: usize,
+    extra: impl FnOnce(&mut Options),
+    after: impl FnOnce(&std::path::Path) -> T,
+) -> (f64, job::Summary, T) {
     let dir = std::env::temp_dir().join(format!("sparklebake-bench-{}", std::process::id()));
     let mut o = Options {
         mesh: Some("meshes/plane.glb".into()),
@@ -30,8 +41,29 @@ fn bake(layers: usize, extra: impl FnOnce(&mut Options)) -> (f64, job::Summary) 
     let t0 = Instant::now();
     let summary = job::run(&job).expect("bench bake");
     let secs = t0.elapsed().as_secs_f64();
+    let then = after(&job.out);
     std::fs::remove_dir_all(&dir).ok();
-    (secs, summary)
+    (secs, summary, then)
+}
+
+/// The compression alone, the floor of the pass's compress stage: the EXR at `path` read back
+/// and every row encoded again by the bake's writer (each block split, predicted and zlib'd, in
+/// parallel), on a fresh writer each run; the fastest of three, s.
+fn compression_alone(path: &std::path::Path) -> f64 {
+    let image = sparklebake::output::read_exr(path).expect("the bench's own EXR");
+    let names: Vec<String> = image.channels.iter().map(|c| c.name.clone()).collect();
+    let planes: Vec<&sparklebake::samples::Samples> = image.channels.iter().map(|c| &c.values).collect();
+    (0..3)
+        .map(|_| {
+            let writer = sparklebake::output::ExrWriter::new(image.width, image.height, &names, image.half)
+                .expect("the file's own channels");
+            let t0 = Instant::now();
+            let rows = writer.encode(0, &planes).expect("the whole image");
+            let secs = t0.elapsed().as_secs_f64();
+            drop(rows);
+            secs
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// The fastest of `runs` whole bakes of `o`, seconds, with its summary.
@@ -194,15 +226,19 @@ fn floor() {
 /// The throughput target: the 1 m plane at 2048x2048 with 16 layers, both flake modes.
 fn throughput() {
     for flakes in ["independent", "coherent"] {
-        let (_, s) = bake(16, |o| {
-            o.resolution = Some(2048);
-            o.flakes = Some(flakes.into());
-        });
+        let (_, s, alone) = bake_then(
+            16,
+            |o| {
+                o.resolution = Some(2048);
+                o.flakes = Some(flakes.into());
+            },
+            compression_alone,
+        );
         let b = stage(&s, "bake");
         // Rasterising, baking and compressing run fused band by band; the pass is all three.
         let pass = b + stage(&s, "raster") + stage(&s, "compress");
         println!(
-            "bake: plane 2048x2048, 16 layers, {flakes} flakes: bake stage {b:.3} s = {:.1} M texel-layers/s on {} threads; whole pass with raster and compression {pass:.3} s = {:.1} M/s",
+            "bake: plane 2048x2048, 16 layers, {flakes} flakes: bake stage {b:.3} s = {:.1} M texel-layers/s on {} threads; whole pass with raster and compression {pass:.3} s = {:.1} M/s; compression alone {alone:.3} s",
             (s.texels * 16) as f64 / b / 1e6,
             rayon::current_num_threads(),
             (s.texels * 16) as f64 / pass / 1e6,
@@ -230,14 +266,16 @@ fn meshes() {
         let o =
             Options { mesh: Some(mesh), resolution: Some(res), out: Some(dir.join("bench.exr")), ..Options::default() };
         let (secs, s) = best_of(5, &o);
+        let alone = compression_alone(&dir.join("bench.exr"));
         let stages: Vec<String> = s.stages.iter().map(|(n, t)| format!("{n} {:.0} ms", t * 1e3)).collect();
         let raster = stage(&s, "raster");
         println!(
-            "bake: {name}, {res}x{res}, 1 layer: end to end {:.3} s (best of 5; {}); raster {:.0} M texels/s, bake stage {:.0} M texels/s",
+            "bake: {name}, {res}x{res}, 1 layer: end to end {:.3} s (best of 5; {}); raster {:.0} M texels/s, bake stage {:.0} M texels/s; compression alone {:.0} ms",
             secs,
             stages.join(", "),
             s.texels as f64 / raster / 1e6,
             s.texels as f64 / stage(&s, "bake") / 1e6,
+            alone * 1e3,
         );
     }
     std::fs::remove_dir_all(&dir).ok();
