@@ -157,6 +157,15 @@ pub fn key_uniform(key: u64) -> f64 {
     ((mix64(key ^ 0x5851_f42d_4c95_7f2d) >> 11) as i64) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
+/// For randomised tests: uniforms from [`key_uniform`] of the keys after `key`, one a call.
+#[cfg(test)]
+pub(crate) fn key_uniforms(mut key: u64) -> impl FnMut() -> f64 {
+    move || {
+        key += 1;
+        key_uniform(key)
+    }
+}
+
 /// `ln(k!)` for integer-valued `k >= 0` (Stirling series past a small table).
 pub fn ln_factorial(k: f64) -> f64 {
     const TABLE: [f64; 10] = [

@@ -490,11 +490,7 @@ mod tests {
     fn the_sigma_entries_that_refraction_cannot_reach_are_never_read() {
         use crate::sparkle::{CellGeometry, Model, Settings};
         use glam::DVec3;
-        let mut key = 0x6a09_e667_f3bc_c909u64;
-        let mut uniform = || {
-            key += 1;
-            crate::sparkle::random::key_uniform(key)
-        };
+        let mut uniform = crate::sparkle::random::key_uniforms(0x6a09_e667_f3bc_c909);
         let mut direction = |grazing: bool, u: &mut dyn FnMut() -> f64| {
             let t = if grazing { (80.0 + 9.99 * u()).to_radians() } else { (89.99 * u()).to_radians() };
             let p = std::f64::consts::TAU * u();

@@ -669,16 +669,12 @@ mod tests {
     }
 
     /// A row's span holds every sample of the row that the exact test puts inside, and its
-    /// certain part none that it puts outside, for
-    /// triangles of every shape: slivers at every angle, nearly horizontal and vertical edges,
-    /// edges through sample centres, far from the origin.
+    /// certain part none that it puts outside, for triangles of every shape: slivers at every
+    /// angle, nearly horizontal and vertical edges, edges through sample centres, far from the
+    /// origin.
     #[test]
     fn a_row_span_leaves_out_no_sample_inside() {
-        let mut key = 0x3c6e_f372_fe94_f82bu64;
-        let mut uniform = || {
-            key += 1;
-            crate::sparkle::random::key_uniform(key)
-        };
+        let mut uniform = crate::sparkle::random::key_uniforms(0x3c6e_f372_fe94_f82b);
         let (mut inside_samples, mut skipped, mut certain) = (0usize, 0usize, 0usize);
         for k in 0..20_000 {
             let origin = DVec2::new(3000.0 * uniform(), 3000.0 * uniform());
