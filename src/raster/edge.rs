@@ -155,6 +155,125 @@ pub(super) fn covered(edges: &[Edge; 3], corner: Vec2) -> bool {
     })
 }
 
+/// The texels that the charts' borders reach, row by row: those that an edge not shared in
+/// both directions touches, or passes within [`BORDER_MARGIN`] of. An edge is shared when
+/// triangles on both of its sides have it (then they run along it in opposite directions).
+///
+/// The region that the triangles cover is bounded by the other edges alone: a shared edge has
+/// triangles on both sides, and round a vertex all of whose edges are shared every direction
+/// lies in some triangle. So a texel that no border reaches lies wholly inside the region or
+/// wholly outside it. Inside, each of its subsamples is covered at least once: a subsample on a
+/// shared edge goes to one side or the other, which evaluate it with exactly opposite values
+/// ([`Edge::eval`]). Its count, clamped, is then sixteen, and the first pass takes it whole from
+/// the triangle that holds its centre, without testing any subsample.
+pub(super) struct Borders {
+    /// Per row, where its spans start in `spans` (one entry more than rows).
+    starts: Vec<u32>,
+    /// Column ranges `start..end` of texels reached, sorted and disjoint within a row.
+    spans: Vec<(u32, u32)>,
+}
+
+/// How far past a border's exact segment [`Borders`] reaches, texels: far more than the edge
+/// functions' rounding (about 0.01 texels at the largest resolution).
+const BORDER_MARGIN: f64 = 1.0 / 16.0;
+
+impl Borders {
+    /// The borders of the triangles `tris` (pixel-space vertices, counter-clockwise) in a
+    /// `resolution`² atlas. Triangles have the same edge when its endpoints are the same floats,
+    /// bit for bit; anything else (a chart's edge, a fold, a T-junction, a triangle left out of
+    /// the raster) is a border, which only costs the exact count.
+    pub(super) fn new(tris: &[[Vec2; 3]], resolution: u32) -> Self {
+        use rayon::prelude::*;
+        let key = |p: Vec2| (u64::from(p.x.to_bits()) << 32) | u64::from(p.y.to_bits());
+        // Each directed edge by its endpoints' bits, lesser first (`Edge::new`'s order), and
+        // whether it runs from the lesser.
+        let mut ends: Vec<(u64, u64, bool)> = tris
+            .par_iter()
+            .flat_map_iter(|v| {
+                (0..3).map(move |k| {
+                    let (a, b) = (v[k], v[(k + 1) % 3]);
+                    if (b.x, b.y) < (a.x, a.y) { (key(b), key(a), false) } else { (key(a), key(b), true) }
+                })
+            })
+            .collect();
+        ends.par_sort_unstable();
+        let point = |k: u64| Vec2::new(f32::from_bits((k >> 32) as u32), f32::from_bits(k as u32));
+        let mut reached: Vec<(u32, u32, u32)> = Vec::new();
+        let mut at = 0;
+        while at < ends.len() {
+            let (a, b) = (ends[at].0, ends[at].1);
+            let n = ends[at..].iter().take_while(|e| (e.0, e.1) == (a, b)).count();
+            // Sorted, `false` comes first: both directions are there when the last differs.
+            let shared = ends[at].2 != ends[at + n - 1].2;
+            if !shared {
+                reach(point(a), point(b), resolution, &mut reached);
+            }
+            at += n;
+        }
+        reached.par_sort_unstable();
+        let mut starts = Vec::with_capacity(resolution as usize + 1);
+        let mut spans: Vec<(u32, u32)> = Vec::new();
+        let mut next = reached.iter().peekable();
+        for y in 0..resolution {
+            starts.push(spans.len() as u32);
+            let first = spans.len();
+            while let Some(&(_, x0, x1)) = next.next_if(|r| r.0 == y) {
+                match spans[first..].last_mut() {
+                    Some(last) if x0 <= last.1 => last.1 = last.1.max(x1),
+                    _ => spans.push((x0, x1)),
+                }
+            }
+        }
+        starts.push(spans.len() as u32);
+        Borders { starts, spans }
+    }
+
+    /// The spans of row `y` (columns reached by a border).
+    #[inline]
+    pub(super) fn row(&self, y: usize) -> &[(u32, u32)] {
+        &self.spans[self.starts[y] as usize..self.starts[y + 1] as usize]
+    }
+}
+
+/// Whether a border reaches column `x` of a row whose spans are `spans`.
+#[inline]
+pub(super) fn reached(spans: &[(u32, u32)], x: usize) -> bool {
+    let k = spans.partition_point(|&(_, end)| end as usize <= x);
+    k < spans.len() && spans[k].0 as usize <= x
+}
+
+/// Adds to `out` (row, first column, end column) the texels whose squares, widened by
+/// [`BORDER_MARGIN`], the segment from `a` to `b` meets: in each row, the columns of the part of
+/// the segment within the row's widened height.
+fn reach(a: Vec2, b: Vec2, resolution: u32, out: &mut Vec<(u32, u32, u32)>) {
+    let (a, b) = (a.as_dvec2(), b.as_dvec2());
+    let (m, last) = (BORDER_MARGIN, f64::from(resolution) - 1.0);
+    let (lo, hi) = (a.y.min(b.y) - m, a.y.max(b.y) + m);
+    if hi < 0.0 || lo > last + 1.0 {
+        return;
+    }
+    let d = b - a;
+    for y in lo.floor().max(0.0) as u32..=hi.floor().min(last) as u32 {
+        let (y0, y1) = (f64::from(y) - m, f64::from(y) + 1.0 + m);
+        // The segment's parameters within the row's height.
+        let (t0, t1) = if d.y == 0.0 {
+            (0.0, 1.0)
+        } else {
+            let (p, q) = ((y0 - a.y) / d.y, (y1 - a.y) / d.y);
+            (p.min(q).max(0.0), p.max(q).min(1.0))
+        };
+        if t0 > t1 {
+            continue;
+        }
+        let (xa, xb) = (a.x + t0 * d.x, a.x + t1 * d.x);
+        let (x0, x1) = ((xa.min(xb) - m).floor(), (xa.max(xb) + m).floor());
+        if x1 < 0.0 || x0 > last {
+            continue;
+        }
+        out.push((y, x0.max(0.0) as u32, x1.min(last) as u32 + 1));
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

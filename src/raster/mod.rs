@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::unwrap::UvMesh;
 
-use edge::{Edge, RowTerms, coverage, covered, cross};
+use edge::{Borders, Edge, RowTerms, coverage, covered, cross, reached};
 use gutter::dilate;
 
 mod edge;
@@ -142,6 +142,8 @@ pub struct Rasterizer {
     gutter: u32,
     /// Whether the first pass counts each texel's covered subsamples (`Texel::coverage`).
     coverage: bool,
+    /// Where the count must test subsamples: made by the first pass that counts.
+    borders: std::sync::OnceLock<Borders>,
 }
 
 /// Rasterises `mesh` into a `resolution` x `resolution` atlas with `gutter` rings of dilation.
@@ -213,7 +215,7 @@ impl Rasterizer {
                 bins[b].push(i as u32);
             }
         }
-        Rasterizer { tris, bins, resolution, gutter, coverage: true }
+        Rasterizer { tris, bins, resolution, gutter, coverage: true, borders: std::sync::OnceLock::new() }
     }
 
     /// The same rasteriser without the coverage count: the same cells, owners and gutter (a
@@ -364,6 +366,14 @@ impl Rasterizer {
         let mut owner = vec![EMPTY; n * w];
         let mut subsamples = vec![0u8; n * w];
         let sub_pieces = split_rows(&mut subsamples, &pieces, w);
+        // The vertices p0, p1, p2 counter-clockwise, from the edges' starts (the edges run p1 p2, p2 p0, p0 p1).
+        let borders = counting.then(|| {
+            self.borders.get_or_init(|| {
+                let corners: Vec<[Vec2; 3]> =
+                    self.tris.iter().map(|t| [t.edges[2].a, t.edges[0].a, t.edges[1].a]).collect();
+                Borders::new(&corners, self.resolution)
+            })
+        });
         let setup_s = started.elapsed().as_secs_f64();
         let claims: Vec<(Vec<u32>, Vec<u32>, f64)> = split_rows(&mut owner, &pieces, w)
             .into_par_iter()
@@ -385,7 +395,10 @@ impl Rasterizer {
                         let (i0, i1) = (i0.clamp(x0, x1), i1.clamp(x0, x1));
                         let (i0, i1) = if i0 < i1 { (i0, i1) } else { (x0, x0) };
                         let row = (y - r.start) * w;
-                        let terms = (counting && (x0 < i0 || i1 < x1)).then(|| RowTerms::new(&t.edges, y as f32));
+                        // The row's terms for the subsample count, made at the first texel
+                        // that a border reaches.
+                        let mut terms: Option<RowTerms> = None;
+                        let border = borders.map_or(&[][..], |b| b.row(y));
                         // Wholly inside: every subsample and the centre are covered. One loop
                         // without branches.
                         let span = &mut owner[row + i0..row + i1];
@@ -422,7 +435,19 @@ impl Rasterizer {
                                 }
                                 continue;
                             }
-                            let count = coverage(&t.edges, terms.as_ref().expect("made when counting"), corner.x);
+                            if !reached(border, x) {
+                                // Wholly inside the charts or wholly outside ([`Borders`]):
+                                // inside, the triangle of the centre counts all sixteen.
+                                if centre() {
+                                    subsamples[pix] = subsamples[pix].saturating_add((SUB * SUB) as u8);
+                                    if covered(&t.edges, corner) {
+                                        claim(pix, owner);
+                                    }
+                                }
+                                continue;
+                            }
+                            let terms = terms.get_or_insert_with(|| RowTerms::new(&t.edges, y as f32));
+                            let count = coverage(&t.edges, terms, corner.x);
                             if count == 0 {
                                 continue;
                             }

@@ -213,15 +213,21 @@ fn overlapping_uvs_are_counted() {
 
 /// Without the coverage count the bands have the same cells (but for `coverage`, then 0), gutter
 /// and overlaps: on a sphere's atlas with every seventh triangle laid twice (overlaps, most texels
-/// on edges), with a gutter, and on a sliver that covers texel centres but no subsample.
+/// on edges), with a gutter, and on a sliver that covers texel centres but no subsample, alone
+/// and inside a chart (every edge of it shared, so that the count takes its texels whole).
 #[test]
 fn a_raster_without_coverage_makes_the_same_cells() {
     let sphere = sphere_laid_twice(60, |uv| uv * 0.9 + Vec2::splat(0.05));
     let mut sliver = square(1.0, 0.0, 1.0);
     sliver.uvs = vec![Vec2::new(0.1, 0.1049), Vec2::new(0.9, 0.1049), Vec2::new(0.5, 0.1052), Vec2::new(0.2, 0.5)];
     sliver.triangles = vec![[0, 1, 2], [3, 0, 2]];
+    let mut inside = sliver.clone();
+    inside.uvs.extend([Vec2::new(0.5, 0.0), Vec2::new(0.7, 0.3), Vec2::new(0.3, 0.3)]);
+    inside.positions.extend([Vec3::new(0.5, 0.2, 0.0), Vec3::new(0.7, 0.3, 0.9), Vec3::new(0.2, 0.4, 0.8)]);
+    inside.normals.extend([Vec3::Y; 3]);
+    inside.triangles = vec![[0, 1, 2], [0, 4, 1], [1, 2, 5], [2, 0, 6]];
     let (mut partial, mut cells) = (0, 0);
-    for (m, res) in [(&sphere, 700), (&sliver, 100)] {
+    for (m, res) in [(&sphere, 700), (&sliver, 100), (&inside, 100)] {
         let (counted, uncounted) = (Rasterizer::new(m, res, 3), Rasterizer::new(m, res, 3).without_coverage());
         for y0 in (0..res).step_by(64) {
             let rows = y0..(y0 + 64).min(res);
@@ -335,4 +341,48 @@ fn cancelled_normals_take_the_face_normal() {
         assert_eq!(faced + interpolated, (res * res) as usize);
         assert!(faced > res as usize * 10 && interpolated > res as usize * 10, "{faced} and {interpolated} at {res}²");
     }
+}
+
+/// Inside the charts a texel's coverage is taken whole, without testing its subsamples
+/// ([`edge::Borders`]); it must be what counting every subsample against every triangle gives
+/// (clamped at one), on every cell: a sphere's atlas turned and shrunk so that its borders cut
+/// texels at an angle, the same with every seventh triangle laid twice (edges shared by more
+/// than two), and a fold, where two triangles on the same side of an edge are all that have it.
+#[test]
+fn coverage_inside_the_charts_is_every_subsample_counted() {
+    let turned = |uv: Vec2| Vec2::from_angle(0.3).rotate(uv - Vec2::splat(0.5)) * 0.6 + Vec2::splat(0.5);
+    let sphere = crate::shapes::sphere(0.5, 40);
+    let sphere = UvMesh {
+        positions: sphere.positions,
+        normals: sphere.normals,
+        uvs: sphere.uvs.unwrap().into_iter().map(turned).collect(),
+        triangles: sphere.triangles,
+        source: UvSource::Existing { set: 0 },
+    };
+    let mut fold = square(1.0, 0.0, 1.0);
+    fold.uvs = vec![Vec2::new(0.1, 0.13), Vec2::new(0.83, 0.31), Vec2::new(0.52, 0.9), Vec2::new(0.3, 0.61)];
+    fold.triangles = vec![[0, 1, 2], [0, 1, 3]];
+    let twice = sphere_laid_twice(40, turned);
+    let (mut partial, mut whole, mut cells) = (0, 0, 0);
+    for (m, res) in [(&sphere, 500), (&sphere, 1024), (&twice, 700), (&fold, 300)] {
+        let r = Rasterizer::new(m, res, 0);
+        let w = res as usize;
+        let mut count = vec![0u32; w * w];
+        for t in &r.tris {
+            for y in t.lo.y as usize..t.hi.y as usize {
+                let row = edge::RowTerms::new(&t.edges, y as f32);
+                for x in t.lo.x as usize..t.hi.x as usize {
+                    count[y * w + x] += u32::from(coverage(&t.edges, &row, x as f32));
+                }
+            }
+        }
+        for t in r.band(0..res).cells() {
+            let want = count[t.pixel as usize].min(16) as f32 / 16.0;
+            assert_eq!(t.coverage, want, "resolution {res}, texel {}", t.pixel);
+            partial += usize::from(want < 1.0);
+            whole += usize::from(count[t.pixel as usize] >= 16);
+            cells += 1;
+        }
+    }
+    assert!(partial > 2000 && whole > 500_000, "{partial} partly and {whole} wholly covered of {cells}");
 }
