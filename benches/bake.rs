@@ -5,7 +5,8 @@
 //! `-- meshes`: a 16k-triangle closed mesh and the curved panel end to end; `-- raster`: the
 //! rasteriser alone on those meshes; `-- peer`: the bake stage against its numpy peer; `-- far`
 //! and `-- curved`: coherent flakes under lamps far from the origin and on the sphere;
-//! `-- throughput`: the throughput target alone. `-- meshes` and `-- throughput` also time the
+//! `-- throughput`: the throughput target alone; `-- cycles`: the 16k-triangle mesh end to end
+//! against Blender's Cycles baking a flake shader into the same atlas (`benches/cycles_peer.py`). `-- meshes` and `-- throughput` also time the
 //! compression alone: the bake's writer encoding the written file's channels again.
 
 use std::time::Instant;
@@ -281,6 +282,51 @@ fn meshes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The 16k-triangle sphere of `-- meshes` at 2048², end to end, against Blender's Cycles baking
+/// a flake shader into the same atlas at one sample a texel (`benches/cycles_peer.py`), in one
+/// sitting so that the ratio does not carry the machine's speed of the day
+/// (`cargo bench --bench bake -- cycles`; skipped where Python lacks bpy).
+fn cycles() {
+    let dir = std::env::temp_dir().join(format!("sparklebake-cycles-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("bench folder");
+    let s = sparklebake::shapes::sphere(0.5, 90);
+    let glb =
+        sparklebake::output::encode_triangles_glb(&s.positions, &s.normals, s.uvs.as_deref(), &s.triangles, "sphere");
+    let sphere = dir.join("sphere16k.glb");
+    sparklebake::output::write_atomic(&sphere, &glb).expect("bench mesh");
+    let res = 2048u32;
+    let o = Options {
+        mesh: Some(sphere.clone()),
+        resolution: Some(res),
+        out: Some(dir.join("bench.exr")),
+        ..Options::default()
+    };
+    let (ours, _) = best_of(5, &o);
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/cycles_peer.py");
+    let threads = rayon::current_num_threads().to_string();
+    let run =
+        std::process::Command::new("python3").arg(script).arg(&sphere).arg(res.to_string()).arg(&threads).output();
+    match run {
+        Ok(out) if out.status.success() => {
+            let text = String::from_utf8_lossy(&out.stdout);
+            let fields: Vec<&str> = text.lines().last().unwrap_or("").split_whitespace().collect();
+            let secs = fields.first().and_then(|f| f.parse::<f64>().ok()).unwrap_or(f64::NAN);
+            let version = fields.get(2).copied().unwrap_or("?");
+            println!(
+                "cycles: closed sphere of {} triangles, own UVs, {res}x{res}, {threads} threads: sparklebake end to end {ours:.3} s (best of 5); Blender {version} Cycles baking a flake shader, 1 sample a texel, the bake call alone {secs:.3} s (best of 3); Cycles / sparklebake = {:.1} (goal 20)",
+                s.triangles.len(),
+                secs / ours,
+            );
+        }
+        Ok(out) => println!(
+            "cycles: comparison skipped: {}",
+            String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")
+        ),
+        Err(e) => println!("cycles: comparison skipped: python3: {e}"),
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// The rasteriser alone, band by band as the pass runs it (windows of `WINDOW_BANDS_PER_THREAD`
 /// bands of 32 rows a thread: the window's bands in parallel, each with its gutter, beside the
 /// next window's first pass), on the 16k-triangle sphere and the unwrapped panel at 2048²:
@@ -385,6 +431,10 @@ fn main() {
     // unwrap has a bench of its own: `cargo bench --bench unwrap`).
     if std::env::args().skip(1).any(|a| a == "panel") {
         floor();
+        return;
+    }
+    if std::env::args().skip(1).any(|a| a == "cycles") {
+        cycles();
         return;
     }
     if std::env::args().skip(1).any(|a| a == "peer") {
