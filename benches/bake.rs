@@ -247,19 +247,26 @@ fn throughput() {
     }
 }
 
+/// The generated closed mesh of the floor (a UV sphere of 90 x 90 quads, 16k triangles, its own
+/// UVs) written into `dir`: its path and its number of triangles.
+fn sphere_glb(dir: &std::path::Path) -> (std::path::PathBuf, usize) {
+    let s = sparklebake::shapes::sphere(0.5, 90);
+    let glb =
+        sparklebake::output::encode_triangles_glb(&s.positions, &s.normals, s.uvs.as_deref(), &s.triangles, "sphere");
+    let sphere = dir.join("sphere16k.glb");
+    sparklebake::output::write_atomic(&sphere, &glb).expect("bench mesh");
+    (sphere, s.triangles.len())
+}
+
 /// The meshes of the floor: a generated closed mesh of 16k triangles with its own UVs (a UV
 /// sphere, 90 x 90 quads) at 2048², and the curved panel (unwrapped) at 1024² and 2048², end to
 /// end with the stage split (`cargo bench --bench bake -- meshes`).
 fn meshes() {
     let dir = std::env::temp_dir().join(format!("sparklebake-meshes-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("bench folder");
-    let s = sparklebake::shapes::sphere(0.5, 90);
-    let glb =
-        sparklebake::output::encode_triangles_glb(&s.positions, &s.normals, s.uvs.as_deref(), &s.triangles, "sphere");
-    let sphere = dir.join("sphere16k.glb");
-    sparklebake::output::write_atomic(&sphere, &glb).expect("bench mesh");
+    let (sphere, triangles) = sphere_glb(&dir);
     let cases = [
-        (format!("closed sphere of {} triangles, own UVs", s.triangles.len()), sphere.clone(), 2048),
+        (format!("closed sphere of {triangles} triangles, own UVs"), sphere.clone(), 2048),
         ("curved panel, unwrapped".to_string(), "meshes/panel.glb".into(), 1024),
         ("curved panel, unwrapped".to_string(), "meshes/panel.glb".into(), 2048),
     ];
@@ -289,11 +296,7 @@ fn meshes() {
 fn cycles() {
     let dir = std::env::temp_dir().join(format!("sparklebake-cycles-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("bench folder");
-    let s = sparklebake::shapes::sphere(0.5, 90);
-    let glb =
-        sparklebake::output::encode_triangles_glb(&s.positions, &s.normals, s.uvs.as_deref(), &s.triangles, "sphere");
-    let sphere = dir.join("sphere16k.glb");
-    sparklebake::output::write_atomic(&sphere, &glb).expect("bench mesh");
+    let (sphere, triangles) = sphere_glb(&dir);
     let res = 2048u32;
     let o = Options {
         mesh: Some(sphere.clone()),
@@ -314,7 +317,7 @@ fn cycles() {
             let version = fields.get(2).copied().unwrap_or("?");
             println!(
                 "cycles: closed sphere of {} triangles, own UVs, {res}x{res}, {threads} threads: sparklebake end to end {ours:.3} s (best of 5); Blender {version} Cycles baking a flake shader, 1 sample a texel, the bake call alone {secs:.3} s (best of 3); Cycles / sparklebake = {:.1} (goal 20)",
-                s.triangles.len(),
+                triangles,
                 secs / ours,
             );
         }
