@@ -491,7 +491,7 @@ mod tests {
         use crate::sparkle::{CellGeometry, Model, Settings};
         use glam::DVec3;
         let mut uniform = crate::sparkle::random::key_uniforms(0x6a09_e667_f3bc_c909);
-        let mut direction = |grazing: bool, u: &mut dyn FnMut() -> f64| {
+        let direction = |grazing: bool, u: &mut dyn FnMut() -> f64| {
             let t = if grazing { (80.0 + 9.99 * u()).to_radians() } else { (89.99 * u()).to_radians() };
             let p = std::f64::consts::TAU * u();
             DVec3::new(t.sin() * p.cos(), t.sin() * p.sin(), t.cos())
