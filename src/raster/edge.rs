@@ -11,16 +11,17 @@ pub(super) fn cross(a: Vec2, b: Vec2) -> f32 {
 /// An edge function `e(p) = cross(b - a, p - a)`, positive inside a counter-clockwise triangle.
 /// It is evaluated from the edge's lesser endpoint and negated when that is `b`, so the two
 /// triangles of a shared edge get exactly opposite values, rounding included: a texel centre
-/// next to the edge goes to one of them, never to both or neither.
+/// next to the edge goes to one of them, never to both or neither. The negation is folded into
+/// the direction: float products and a difference of negated terms are the negated result (but
+/// for the sign of a zero, which no test tells apart).
 pub(super) struct Edge {
     pub(super) a: Vec2,
     pub(super) d: Vec2,
     /// Top-left rule: points exactly on a top or left edge are inside, on the others outside,
     /// so a texel centre on a shared edge belongs to exactly one triangle.
     pub(super) inclusive: bool,
-    /// `a` and `d` from the lesser endpoint, and whether that is `b` (then `eval` negates).
+    /// The lesser endpoint and the direction from it, negated when that endpoint is `b`.
     pub(super) from_lesser: (Vec2, Vec2),
-    pub(super) reversed: bool,
 }
 
 impl Edge {
@@ -30,13 +31,12 @@ impl Edge {
         // (d.y > 0 in this orientation is "left") and top edges are horizontal going left.
         let inclusive = d.y < 0.0 || (d.y == 0.0 && d.x > 0.0);
         let reversed = (b.x, b.y) < (a.x, a.y);
-        let from_lesser = if reversed { (b, a - b) } else { (a, d) };
-        Edge { a, d, inclusive, from_lesser, reversed }
+        let from_lesser = if reversed { (b, -(a - b)) } else { (a, d) };
+        Edge { a, d, inclusive, from_lesser }
     }
     #[inline]
     pub(super) fn eval(&self, p: Vec2) -> f32 {
-        let e = cross(self.from_lesser.1, p - self.from_lesser.0);
-        if self.reversed { -e } else { e }
+        cross(self.from_lesser.1, p - self.from_lesser.0)
     }
     #[inline]
     pub(super) fn inside(&self, p: Vec2) -> bool {
@@ -50,8 +50,9 @@ impl Edge {
 /// Each edge's function at subsample (i, j) is `sign (down_j - across_i)`, with
 /// `down_j = d.x (y_j - a.y)` and `across_i = d.y (x_i - a.x)`: `Edge::inside` on the same
 /// floats. A float difference is positive, zero or negative exactly as its terms compare, so
-/// the test is `sign down_j > sign across_i` (or equal on an inclusive edge), the sign taken
-/// into `d` (the negation exact). `down` depends on the row only, and is made here once.
+/// the test is `sign down_j > sign across_i` (or equal on an inclusive edge), the sign being
+/// in [`Edge::from_lesser`]'s direction already. `down` depends on the row only, and is made
+/// here once.
 pub(super) struct RowTerms {
     /// Per edge: `sign d.y`, `a.x` and `sign down_j` in lanes, and the least and largest
     /// `sign down_j`.
@@ -70,13 +71,12 @@ impl RowTerms {
     pub(super) fn new(edges: &[Edge; 3], y: f32) -> Self {
         debug_assert_eq!(OFFSETS, Vec4::new(0.5, 1.5, 2.5, 3.5) / SUB as f32);
         let py = Vec4::splat(y) + OFFSETS;
-        let signed = |e: &Edge, v: f32| if e.reversed { -v } else { v };
         let down = edges.each_ref().map(|e| {
             let (a, d) = e.from_lesser;
-            Vec4::splat(signed(e, d.x)) * (py - Vec4::splat(a.y))
+            Vec4::splat(d.x) * (py - Vec4::splat(a.y))
         });
         RowTerms {
-            slope: edges.each_ref().map(|e| Vec4::splat(signed(e, e.from_lesser.1.y))),
+            slope: edges.each_ref().map(|e| Vec4::splat(e.from_lesser.1.y)),
             ax: edges.each_ref().map(|e| Vec4::splat(e.from_lesser.0.x)),
             least_down: down.map(|d| d.min_element()),
             most_down: down.map(|d| d.max_element()),
