@@ -178,39 +178,56 @@ pub(super) struct Borders {
 const BORDER_MARGIN: f64 = 1.0 / 16.0;
 
 impl Borders {
-    /// The borders of the triangles `tris` (pixel-space vertices, counter-clockwise) in a
-    /// `resolution`² atlas. Triangles have the same edge when its endpoints are the same floats,
-    /// bit for bit; anything else (a chart's edge, a fold, a T-junction, a triangle left out of
-    /// the raster) is a border, which only costs the exact count.
-    pub(super) fn new(tris: &[[Vec2; 3]], resolution: u32) -> Self {
-        use rayon::prelude::*;
-        let key = |p: Vec2| (u64::from(p.x.to_bits()) << 32) | u64::from(p.y.to_bits());
-        // Each directed edge by its endpoints' bits, lesser first (`Edge::new`'s order), and
-        // whether it runs from the lesser.
-        let mut ends: Vec<(u64, u64, bool)> = tris
-            .par_iter()
-            .flat_map_iter(|v| {
-                (0..3).map(move |k| {
-                    let (a, b) = (v[k], v[(k + 1) % 3]);
-                    if (b.x, b.y) < (a.x, a.y) { (key(b), key(a), false) } else { (key(a), key(b), true) }
-                })
-            })
-            .collect();
-        ends.par_sort_unstable();
-        let point = |k: u64| Vec2::new(f32::from_bits((k >> 32) as u32), f32::from_bits(k as u32));
-        let mut reached: Vec<(u32, u32, u32)> = Vec::new();
-        let mut at = 0;
-        while at < ends.len() {
-            let (a, b) = (ends[at].0, ends[at].1);
-            let n = ends[at..].iter().take_while(|e| (e.0, e.1) == (a, b)).count();
-            // Sorted, `false` comes first: both directions are there when the last differs.
-            let shared = ends[at].2 != ends[at + n - 1].2;
-            if !shared {
-                reach(point(a), point(b), resolution, &mut reached);
+    /// The borders of triangles of vertex indices `triangles` (below `vertices`) in a
+    /// `resolution`² atlas; `uvs(i)` gives the `i`-th one's pixel-space UVs. Both go
+    /// counter-clockwise.
+    /// Triangles have the same edge when they have its two vertices; an edge whose vertices are
+    /// split (the same UVs under other indices) is taken for a border, as is anything else (a
+    /// chart's edge, a fold, a T-junction, a triangle left out of the raster): a border costs
+    /// only the exact count. The edges are grouped by their lesser vertex with a counting sort,
+    /// in time linear in the mesh.
+    pub(super) fn new(
+        vertices: usize,
+        triangles: &[[u32; 3]],
+        uvs: impl Fn(usize) -> [Vec2; 3],
+        resolution: u32,
+    ) -> Self {
+        // Per lesser vertex, its directed edges: the other vertex, and the triangle's edge
+        // (`3 i + k`, from corner `k` to `k + 1`) with a bit for whether it runs from the lesser.
+        let mut starts = vec![0u32; vertices + 1];
+        for v in triangles {
+            for k in 0..3 {
+                starts[v[k].min(v[(k + 1) % 3]) as usize + 1] += 1;
             }
-            at += n;
         }
-        reached.par_sort_unstable();
+        for i in 0..vertices {
+            starts[i + 1] += starts[i];
+        }
+        let mut at = starts.clone();
+        let mut edges = vec![(0u32, 0u32); 3 * triangles.len()];
+        for (i, v) in triangles.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (v[k], v[(k + 1) % 3]);
+                let slot = &mut at[a.min(b) as usize];
+                edges[*slot as usize] = (a.max(b), ((3 * i + k) as u32) << 1 | u32::from(a < b));
+                *slot += 1;
+            }
+        }
+        let mut reached: Vec<(u32, u32, u32)> = Vec::new();
+        for v in 0..vertices {
+            let around = &mut edges[starts[v] as usize..starts[v + 1] as usize];
+            around.sort_unstable();
+            for group in around.chunk_by(|x, y| x.0 == y.0) {
+                let forward = group.iter().filter(|e| e.1 & 1 == 1).count();
+                let shared = forward > 0 && forward < group.len();
+                if !shared {
+                    let (i, k) = ((group[0].1 >> 1) as usize / 3, (group[0].1 >> 1) as usize % 3);
+                    let p = uvs(i);
+                    reach(p[k], p[(k + 1) % 3], resolution, &mut reached);
+                }
+            }
+        }
+        reached.sort_unstable();
         let mut starts = Vec::with_capacity(resolution as usize + 1);
         let mut spans: Vec<(u32, u32)> = Vec::new();
         let mut next = reached.iter().peekable();

@@ -118,6 +118,8 @@ struct SetupTriangle {
     /// World positions and unit shading normals of the vertices, in edge order.
     positions: [Vec3; 3],
     normals: [Vec3; 3],
+    /// The mesh's vertex indices, in the order of the UVs (counter-clockwise).
+    vertices: [u32; 3],
     /// World area of one texel of this triangle, m².
     texel_area: f32,
     /// Per edge, `1 / d.y` and `d.x / d.y` (for [`SetupTriangle::span`] and
@@ -140,6 +142,8 @@ pub struct Rasterizer {
     bins: Vec<Vec<u32>>,
     resolution: u32,
     gutter: u32,
+    /// The mesh's vertices (for [`Borders`]).
+    vertex_count: usize,
     /// Whether the first pass counts each texel's covered subsamples (`Texel::coverage`).
     coverage: bool,
     /// Where the count must test subsamples: made by the first pass that counts.
@@ -199,6 +203,7 @@ impl Rasterizer {
                     inv_area2,
                     positions,
                     normals,
+                    vertices: idx.map(|i| i as u32),
                     // The triangle's world/UV area ratio times one texel.
                     texel_area: world_area / (0.5 * area2),
                 })
@@ -215,7 +220,8 @@ impl Rasterizer {
                 bins[b].push(i as u32);
             }
         }
-        Rasterizer { tris, bins, resolution, gutter, coverage: true, borders: std::sync::OnceLock::new() }
+        let vertex_count = mesh.uvs.len();
+        Rasterizer { tris, bins, resolution, gutter, vertex_count, coverage: true, borders: std::sync::OnceLock::new() }
     }
 
     /// The same rasteriser without the coverage count: the same cells, owners and gutter (a
@@ -366,12 +372,15 @@ impl Rasterizer {
         let mut owner = vec![EMPTY; n * w];
         let mut subsamples = vec![0u8; n * w];
         let sub_pieces = split_rows(&mut subsamples, &pieces, w);
-        // The vertices p0, p1, p2 counter-clockwise, from the edges' starts (the edges run p1 p2, p2 p0, p0 p1).
         let borders = counting.then(|| {
             self.borders.get_or_init(|| {
-                let corners: Vec<[Vec2; 3]> =
-                    self.tris.iter().map(|t| [t.edges[2].a, t.edges[0].a, t.edges[1].a]).collect();
-                Borders::new(&corners, self.resolution)
+                let vertices: Vec<[u32; 3]> = self.tris.par_iter().map(|t| t.vertices).collect();
+                // The UVs p0, p1, p2 from the edges' starts (the edges run p1 p2, p2 p0, p0 p1).
+                let uvs = |i: usize| {
+                    let e = &self.tris[i].edges;
+                    [e[2].a, e[0].a, e[1].a]
+                };
+                Borders::new(self.vertex_count, &vertices, uvs, self.resolution)
             })
         });
         let setup_s = started.elapsed().as_secs_f64();
