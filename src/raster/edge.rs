@@ -181,6 +181,7 @@ impl Borders {
     /// The borders of triangles of vertex indices `triangles` (below `vertices`) in a
     /// `resolution`² atlas; `uvs(i)` gives the `i`-th one's pixel-space UVs. Both go
     /// counter-clockwise.
+    ///
     /// Triangles have the same edge when they have its two vertices; an edge whose vertices are
     /// split (the same UVs under other indices) is taken for a border, as is anything else (a
     /// chart's edge, a fold, a T-junction, a triangle left out of the raster): a border costs
@@ -194,16 +195,17 @@ impl Borders {
     ) -> Self {
         // Per lesser vertex, its directed edges: the other vertex, and the triangle's edge
         // (`3 i + k`, from corner `k` to `k + 1`) with a bit for whether it runs from the lesser.
-        let mut starts = vec![0u32; vertices + 1];
+        // (`3 i + k` fits in 31 bits: a mesh of 700 million triangles would not fit in memory.)
+        let mut offsets = vec![0u32; vertices + 1];
         for v in triangles {
             for k in 0..3 {
-                starts[v[k].min(v[(k + 1) % 3]) as usize + 1] += 1;
+                offsets[v[k].min(v[(k + 1) % 3]) as usize + 1] += 1;
             }
         }
         for i in 0..vertices {
-            starts[i + 1] += starts[i];
+            offsets[i + 1] += offsets[i];
         }
-        let mut at = starts.clone();
+        let mut at = offsets.clone();
         let mut edges = vec![(0u32, 0u32); 3 * triangles.len()];
         for (i, v) in triangles.iter().enumerate() {
             for k in 0..3 {
@@ -215,7 +217,7 @@ impl Borders {
         }
         let mut reached: Vec<(u32, u32, u32)> = Vec::new();
         for v in 0..vertices {
-            let around = &mut edges[starts[v] as usize..starts[v + 1] as usize];
+            let around = &mut edges[offsets[v] as usize..offsets[v + 1] as usize];
             around.sort_unstable();
             for group in around.chunk_by(|x, y| x.0 == y.0) {
                 let forward = group.iter().filter(|e| e.1 & 1 == 1).count();
