@@ -6,8 +6,9 @@
 //! rasteriser alone on those meshes; `-- peer`: the bake stage against its numpy peer; `-- far`
 //! and `-- curved`: coherent flakes under lamps far from the origin and on the sphere;
 //! `-- throughput`: the throughput target alone; `-- cycles`: the 16k-triangle mesh end to end
-//! against Blender's Cycles baking a flake shader into the same atlas (`benches/cycles_peer.py`). `-- meshes` and `-- throughput` also time the
-//! compression alone: the bake's writer encoding the written file's channels again.
+//! against Blender's Cycles baking a flake shader into the same atlas (`benches/cycles_peer.py`).
+//! `-- meshes` and `-- throughput` also time the compression alone: the bake's writer encoding
+//! the written file's channels again.
 
 use std::time::Instant;
 

@@ -178,8 +178,7 @@ pub(super) struct Borders {
 const BORDER_MARGIN: f64 = 1.0 / 16.0;
 
 impl Borders {
-    /// The borders of triangles of vertex indices `triangles` (below `vertices`) in a
-    /// `resolution`² atlas; `uvs(i)` gives the `i`-th one's pixel-space UVs. Both go
+    /// The borders of triangles of vertex indices `triangles` in a `resolution`² atlas; `uvs(i)` gives the `i`-th one's pixel-space UVs. Both go
     /// counter-clockwise.
     ///
     /// Triangles have the same edge when they have its two vertices; an edge whose vertices are
@@ -187,15 +186,11 @@ impl Borders {
     /// chart's edge, a fold, a T-junction, a triangle left out of the raster): a border costs
     /// only the exact count. The edges are grouped by their lesser vertex with a counting sort,
     /// in time linear in the mesh.
-    pub(super) fn new(
-        vertices: usize,
-        triangles: &[[u32; 3]],
-        uvs: impl Fn(usize) -> [Vec2; 3],
-        resolution: u32,
-    ) -> Self {
+    pub(super) fn new(triangles: &[[u32; 3]], uvs: impl Fn(usize) -> [Vec2; 3], resolution: u32) -> Self {
         // Per lesser vertex, its directed edges: the other vertex, and the triangle's edge
         // (`3 i + k`, from corner `k` to `k + 1`) with a bit for whether it runs from the lesser.
         // (`3 i + k` fits in 31 bits: a mesh of 700 million triangles would not fit in memory.)
+        let vertices = triangles.iter().flatten().max().map_or(0, |&v| v as usize + 1);
         let mut offsets = vec![0u32; vertices + 1];
         for v in triangles {
             for k in 0..3 {

@@ -142,8 +142,6 @@ pub struct Rasterizer {
     bins: Vec<Vec<u32>>,
     resolution: u32,
     gutter: u32,
-    /// The mesh's vertices (for [`Borders`]).
-    vertex_count: usize,
     /// Whether the first pass counts each texel's covered subsamples (`Texel::coverage`).
     coverage: bool,
     /// Where the count must test subsamples: made by the first pass that counts.
@@ -220,8 +218,7 @@ impl Rasterizer {
                 bins[b].push(i as u32);
             }
         }
-        let vertex_count = mesh.uvs.len();
-        Rasterizer { tris, bins, resolution, gutter, vertex_count, coverage: true, borders: std::sync::OnceLock::new() }
+        Rasterizer { tris, bins, resolution, gutter, coverage: true, borders: std::sync::OnceLock::new() }
     }
 
     /// The same rasteriser without the coverage count: the same cells, owners and gutter (a
@@ -380,7 +377,7 @@ impl Rasterizer {
                     let e = &self.tris[i].edges;
                     [e[2].a, e[0].a, e[1].a]
                 };
-                Borders::new(self.vertex_count, &vertices, uvs, self.resolution)
+                Borders::new(&vertices, uvs, self.resolution)
             })
         });
         let setup_s = started.elapsed().as_secs_f64();
