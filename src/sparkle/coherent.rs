@@ -111,6 +111,7 @@ impl Model {
     ) {
         plan.cells.clear();
         plan.h = grid.cell;
+        plan.cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.reach.min(PI).cos());
         if self.central_limit(cell) {
             return;
         }
@@ -228,7 +229,7 @@ impl Model {
     ) {
         let (h, flake_normal) = (plan.h, cone.flake_normal);
         let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
-        let cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.reach.min(PI).cos());
+        let cos_cone = plan.cos_cone;
         let PlannedCell { x0, y0, bound, .. } = plan.cells[i];
         let mut rng = CellRng::from_key(key);
         for f in 0..n {
@@ -296,6 +297,9 @@ impl Model {
 #[derive(Debug, Clone, Default)]
 pub struct CoherentPlan {
     h: f64,
+    /// The cosine of the cone's reach around the specular flake normal (of the disc's image on
+    /// a finite light): made once a plan, not once for every grid cell of every texel.
+    cos_cone: f64,
     cells: Vec<PlannedCell>,
 }
 
