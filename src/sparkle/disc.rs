@@ -137,11 +137,21 @@ impl Model {
     /// solid angle against pi Delta² and the mean's 1 / sin² Delta (Delta² / 4), the cosines'
     /// curvature (1 / cos² of each angle), and the attenuation along the light's path, whose
     /// exponent bends as 1 / cos theta'_p.
+    ///
+    /// The grazing part is the light's cosine times its transmission: both go to zero linearly
+    /// at the horizon, so the mean's integrand goes as the square of the light's elevation
+    /// there, and its average over the disc departs from its centre's value by
+    /// `Delta² / (4 cos² theta')` to leading order; the bound takes twice that. It holds no
+    /// attenuation: the refracted light hardly turns at grazing (`d theta'_p / d theta' =
+    /// cos theta' / (eta cos theta'_p)`), so the exponent's bend has no `1 / cos² theta'` and
+    /// is in the smooth part. The bound's test passes with the leading coefficient alone and
+    /// fails below it. With the attenuation in it (`(1 + T_l H) / 2`, as it was), the sun on
+    /// a sphere took the disc integral on three times the texels that needed it.
     #[inline]
     fn smooth_terms(&self, delta: f64, il: f64, ia: f64, gamma_eff2: f64) -> (f64, f64) {
         let delta2 = delta * delta;
         let f = 0.5 * (1.0 + self.tau_max_h * il);
-        (delta2 * 0.25 + f * (delta2 * il * il + gamma_eff2 * (ia * ia)), delta2 * f)
+        (delta2 * 0.25 + f * (delta2 * il * il + gamma_eff2 * (ia * ia)), delta2 * 0.5)
     }
 
     /// A table's part of the bound: it may hide a feature between probes farther apart than
@@ -671,5 +681,42 @@ mod tests {
             }
         }
         assert!(cut >= 20, "only {cut} discs cut by the horizon");
+    }
+
+    /// The horizon's term of the bound is not needlessly strict: under the sun, on the default
+    /// paint, light and view, over normals all round a sphere, the cells sent to the disc
+    /// integral are at most 2.5 times those where eq. (4) truly misses the tolerance (2.1 here;
+    /// with the attenuation in the horizon's term, as the bound had it before, 3.1), and eq. (4)
+    /// stays within the tolerance everywhere else.
+    #[test]
+    fn the_horizon_term_sends_few_cells_to_the_disc_needlessly() {
+        let tol = Settings::default().finite_light_tolerance;
+        let p = paint::preset("silver").unwrap();
+        let model = |tol: f64| Model::new(&p, Settings { finite_light_tolerance: tol, ..Settings::default() }).unwrap();
+        let (bound, cheap, exact) = (model(tol), model(f64::MAX), model(0.0));
+        let (to_light, to_view) = (DVec3::new(0.35, 0.45, 1.0).normalize(), DVec3::new(-0.3, 0.05, 1.0).normalize());
+        let delta = crate::sparkle::AngularRadius::SUN_DEG.to_radians();
+        let n = 400_000;
+        let (mut sent, mut needed) = (0, 0);
+        for i in 0..n {
+            // A Fibonacci sphere: normals of even density.
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let (s, phi) = ((1.0 - z * z).sqrt(), i as f64 * 2.399_963_229_728_653);
+            let normal = DVec3::new(s * phi.cos(), s * phi.sin(), z);
+            let g = CellGeometry { normal, to_light, to_view, light_radius: delta, area_m2: 1e-6, double_sided: false };
+            let Some(r) = bound.refract(normal, to_light, to_view, false) else { continue };
+            let (Some(a), Some(b)) = (cheap.cell(&g), exact.cell(&g)) else { continue };
+            let rel = |x: f64, y: f64| (x / y - 1.0).abs();
+            let off = (0..3).map(|c| rel(a.mean()[c], b.mean()[c])).fold(rel(a.expected_count, b.expected_count), f64::max);
+            let to_disc = bound.small_light_error(&r, delta, bound.tables.p(r.cos_beta)) > tol;
+            assert!(to_disc || off <= tol, "normal {normal}: eq. (4) kept, off by {off}");
+            sent += usize::from(to_disc);
+            needed += usize::from(off > tol);
+        }
+        assert!(needed > 1000, "only {needed} cells need the disc: the test sees no horizon");
+        assert!(
+            sent as f64 <= 2.5 * needed as f64,
+            "{sent} cells sent to the disc integral where {needed} need it"
+        );
     }
 }
