@@ -22,6 +22,8 @@
 //! benchmarks. The model every value follows is `docs/MODEL.md`.
 
 #![deny(unsafe_code)]
+// `!(x > 0.0)` is how this crate says "not positive, or NaN": the negation is the point.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bake;
 pub mod config;

@@ -545,8 +545,9 @@ fn row_span(
         }
     }
     let (first, last) = (lo.ceil().max(x0 as f64), hi.floor().min(x1 as f64));
-    // An empty range where nothing is certain (`1..=0`).
+    // An empty range where nothing is certain (`1..=0`, which clippy takes for a reversed one).
     let (sure_first, sure_last) = (sure_lo.ceil().max(x0 as f64), sure_hi.floor().min(x1 as f64));
+    #[allow(clippy::reversed_empty_ranges)]
     let sure = if sure_first <= sure_last { sure_first as usize..=sure_last as usize } else { 1..=0 };
     (first <= last).then_some(((first as usize, last as usize), sure))
 }
