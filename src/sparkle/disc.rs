@@ -487,7 +487,14 @@ fn mirrored_light(eta: f64, m: DVec3, v: DVec3, n: DVec3) -> Option<(DVec3, f64,
 mod tests {
     use super::*;
     use crate::paint::{self, Orientation};
-    use crate::sparkle::{CellGeometry, Settings};
+    use crate::sparkle::{Cell, CellGeometry, Settings};
+
+    /// How far eq. (4)'s cell `a` misses the exact cell `b`: the largest relative error of the
+    /// count and of each channel's mean.
+    fn largest_miss(a: &Cell, b: &Cell) -> f64 {
+        let rel = |x: f64, y: f64| (x / y - 1.0).abs();
+        (0..3).map(|c| rel(a.mean()[c], b.mean()[c])).fold(rel(a.expected_count, b.expected_count), f64::max)
+    }
 
     /// Wherever the bound lets eq. (4) stand, eq. (4) is within the tolerance of the exact
     /// integral, in count and in every channel's mean: over random geometries, light sizes,
@@ -549,9 +556,7 @@ mod tests {
             }
             kept += usize::from(sun_on_broad_flakes);
             let (Some(a), Some(b)) = (cheap.cell(&g), exact.cell(&g)) else { continue };
-            let rel = |x: f64, y: f64| (x / y - 1.0).abs();
-            let worst =
-                (0..3).map(|c| rel(a.mean()[c], b.mean()[c])).fold(rel(a.expected_count, b.expected_count), f64::max);
+            let worst = largest_miss(&a, &b);
             assert!(worst <= tol, "case {i}: {g:?} variant {variant:?}: eq. (4) off by {worst}");
         }
         // And it is not needlessly strict: the sun on ordinary flakes keeps the cheap path.
@@ -706,17 +711,13 @@ mod tests {
             let g = CellGeometry { normal, to_light, to_view, light_radius: delta, area_m2: 1e-6, double_sided: false };
             let Some(r) = bound.refract(normal, to_light, to_view, false) else { continue };
             let (Some(a), Some(b)) = (cheap.cell(&g), exact.cell(&g)) else { continue };
-            let rel = |x: f64, y: f64| (x / y - 1.0).abs();
-            let off = (0..3).map(|c| rel(a.mean()[c], b.mean()[c])).fold(rel(a.expected_count, b.expected_count), f64::max);
+            let off = largest_miss(&a, &b);
             let to_disc = bound.small_light_error(&r, delta, bound.tables.p(r.cos_beta)) > tol;
             assert!(to_disc || off <= tol, "normal {normal}: eq. (4) kept, off by {off}");
             sent += usize::from(to_disc);
             needed += usize::from(off > tol);
         }
         assert!(needed > 1000, "only {needed} cells need the disc: the test sees no horizon");
-        assert!(
-            sent as f64 <= 2.5 * needed as f64,
-            "{sent} cells sent to the disc integral where {needed} need it"
-        );
+        assert!(sent as f64 <= 2.5 * needed as f64, "{sent} cells sent to the disc integral where {needed} need it");
     }
 }
