@@ -329,8 +329,7 @@ impl<'a> Band<'a> {
                     Value::Nothing => {} // the planes start at zero
                 }
             };
-            let flat = |k: usize| flat_run[start + k];
-            self.setup.decide(self.model, batch, flat, &mut memo, write);
+            self.setup.decide(self.model, batch, &flat_run[start..start + batch.len()], &mut memo, write);
         }
         out
     }
@@ -370,12 +369,11 @@ impl<'a> Band<'a> {
                 }
                 continue;
             }
-            let flat = set.flat_run[src as usize];
             let mut v = [0.0; 7];
             self.setup.decide(
                 self.model,
                 std::slice::from_ref(t),
-                |_| flat,
+                std::slice::from_ref(&set.flat_run[src as usize]),
                 &mut Memo::default(),
                 |_, value| match value {
                     Value::Dark { mean, .. } => v = [0.0, 0.0, 0.0, 0.0, mean[0], mean[1], mean[2]],

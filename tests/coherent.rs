@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 use sparklebake::paint;
-use sparklebake::sparkle::{CellGeometry, DepthModel, FlakeGrid, Model, Settings, stream_key};
+use sparklebake::sparkle::{CellGeometry, CoherentPlan, DepthModel, FlakeGrid, Model, Settings, stream_key};
 
 mod common;
 use common::dir;
@@ -124,4 +124,56 @@ fn large_expected_counts_fall_back_to_the_central_limit() {
     let (cell, cone) = model.coherent_cell(&g).unwrap();
     let (s, clt) = model.sample_coherent(&cell, &cone, FlakeGrid::for_light(g.light_radius, p.ior), g.area_m2, 1, 0, 0);
     assert!(clt && s.count > 0.0);
+}
+
+/// A texel of coherent flakes that the layer's table serves is first tested for darkness
+/// without its cell (`Model::coherent_certainly_none`): the grid cells of its cone and their
+/// counts, and the normals of the flakes drawn up to the cone's test. Over normals round the
+/// highlight and along the terminator (where the cone reaches as far as the light disc's
+/// image), every texel it calls dark draws no sparkle by the exact path, and it calls most of
+/// them dark.
+#[test]
+fn a_texel_called_dark_draws_no_sparkle() {
+    let (light, view) = (dir(40.0, 0.0), dir(30.0, 180.0));
+    let half = (light + view).normalize();
+    let radius = 0.267f64.to_radians();
+    for name in ["silver", "coarse-silver", "pearl"] {
+        let p = paint::preset(name).unwrap();
+        let model = Model::new(&p, Settings::default()).unwrap();
+        let grid = FlakeGrid::for_light(radius, p.ior);
+        let mut plan = CoherentPlan::default();
+        let (mut evaluated, mut dark, mut drawn, mut over_disc) = (0u64, 0u64, 0u64, 0u64);
+        let (ta, tb) = half.any_orthonormal_pair();
+        let (la, lb) = light.any_orthonormal_pair();
+        for k in 0..300_000u64 {
+            // A golden-angle spiral of normals within 25 degrees of the half vector, and one
+            // of normals 80 to 90 degrees from the light.
+            let (axis, (a, b), lo, hi) =
+                if k % 2 == 0 { (half, (ta, tb), 0.0, 25.0) } else { (light, (la, lb), 80.0, 90.0) };
+            let f = (k / 2) as f64 / 150_000.0;
+            let polar = (lo + (hi - lo) * f.sqrt()).to_radians();
+            let azimuth = (k / 2) as f64 * 2.399_963_229_728_653;
+            let normal = axis * polar.cos() + (a * azimuth.cos() + b * azimuth.sin()) * polar.sin();
+            let g = CellGeometry {
+                normal,
+                to_light: light,
+                to_view: view,
+                light_radius: radius,
+                area_m2: 4e-6,
+                double_sided: false,
+            };
+            let Some((cell, cone)) = model.coherent_cell(&g) else { continue };
+            let (s, clt) = model.sample_coherent(&cell, &cone, grid, g.area_m2, 9, 0, k);
+            assert!(!clt);
+            evaluated += 1;
+            drawn += u64::from(s.count > 0.0);
+            over_disc += u64::from(cell.finite_light);
+            if model.coherent_certainly_none(&g, cell.expected_count, grid, 9, k, &mut plan) {
+                dark += 1;
+                assert!(s.count == 0.0 && s.luminance == [0.0; 3], "{name}: texel {k} called dark draws {s:?}");
+            }
+        }
+        assert!(drawn >= 200 && over_disc >= 1000, "{name}: {drawn} texels sparkle, {over_disc} over the disc");
+        assert!(dark * 10 >= evaluated * 7, "{name}: {dark} of {evaluated} texels called dark");
+    }
 }

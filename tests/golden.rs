@@ -57,6 +57,7 @@ golden! {
     panel_unwrapped: ["--mesh", "meshes/panel.glb", "--resolution", "96"];
     array_of_four: ["--mesh", "meshes/plane.glb", "--resolution", "48", "--light-set", "ring:45:4", "--view-dir", "0,1,0.3"];
     array_independent: ["--mesh", "meshes/plane.glb", "--resolution", "48", "--light-set", "ring:45:2", "--flakes", "independent", "--channels", "rgb,N"];
+    array_on_a_sphere: ["--mesh", "meshes/sphere.glb", "--resolution", "64", "--light-set", "ring:30:3", "--view-dir", "0.2,1,0.4"];
 }
 
 /// The check must notice one texel off by more than the tolerance.

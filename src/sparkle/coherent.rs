@@ -16,7 +16,7 @@ use glam::{DVec2, DVec3};
 use super::random::{
     POISSON_INVERSION_BELOW, key_uniform, layer_key_hashed, mix64, pixel_key, poisson_inversion, stream_key,
 };
-use super::{Cell, CellGeometry, CellRng, DepthModel, ExactDisc, Model, Sample, per_channel, schlick};
+use super::{Cell, CellGeometry, CellRng, DepthModel, ExactDisc, Model, Refracted, Sample, per_channel, schlick};
 
 /// The grid over flake normals: square cells of side `cell` in the equal-area projection
 /// (about `cell` radians near the paint normal). Set once per bake from the array's typical
@@ -63,19 +63,70 @@ impl Model {
         let n = r.normal;
         let (t, b) = n.any_orthonormal_pair();
         let local = |d: DVec3| DVec3::new(d.dot(t), d.dot(b), d.dot(n));
-        let delta2 = g.light_radius * g.light_radius;
-        // Delta'_b² of eq. (7) along the light, then 1 - cos(gamma) = Omega / (2 pi).
-        let delta_in2 = delta2 * r.cos_theta_l / (self.eta * self.eta * r.cos_theta_lp);
-        let one_minus = (delta_in2 / (8.0 * r.cos_alpha.max(1e-300))).min(2.0);
         let exact = cell.finite_light.then(|| self.exact_disc(&r, g.to_light, g.light_radius, g.area_m2, local));
         let cone = Cone {
             flake_normal: local(r.flake_normal),
             view: local(r.view_in),
-            cos_gamma: 1.0 - one_minus,
-            scale: r.transmission / (PI * delta2 * g.area_m2 * r.cos_theta_vp),
+            cos_gamma: self.cos_gamma(&r, g.light_radius),
+            scale: r.transmission / (PI * (g.light_radius * g.light_radius) * g.area_m2 * r.cos_theta_vp),
             exact,
         };
         Some((cell, cone))
+    }
+
+    /// The cosine of the admissible cone's half-angle under eq. (4): `Delta'_b²` of eq. (7)
+    /// along the light, then `1 - cos(gamma) = Omega / (2 pi)`.
+    #[inline(always)]
+    fn cos_gamma(&self, r: &Refracted, light_radius: f64) -> f64 {
+        let delta_in2 = light_radius * light_radius * r.cos_theta_l / (self.eta * self.eta * r.cos_theta_lp);
+        1.0 - (delta_in2 / (8.0 * r.cos_alpha.max(1e-300))).min(2.0)
+    }
+
+    /// Whether the texel of geometry `g` (pixel `pixel`) certainly draws no flake, decided
+    /// without evaluating its cell: a dark texel then takes its mean from the layer's table, as
+    /// with independent flakes. `count_bound` bounds its `<N>` (the table's bound). The grid
+    /// cells are those that [`Model::coherent_cell`]'s cone plans, on the same floats, and every
+    /// count is tested on the uniform that [`Model::sample_planned`] draws it from, so a texel
+    /// said to be dark draws nothing there either; where the cell would be counted over the
+    /// light disc, the cone reaches as far as the disc's image, as the draw's does. Where the
+    /// cell could be drawn from the central limit, or where `P` is zero at its specular flake
+    /// normal, the answer is no, and the cell is evaluated.
+    #[allow(clippy::too_many_arguments)]
+    pub fn coherent_certainly_none(
+        &self,
+        g: &CellGeometry,
+        count_bound: f64,
+        grid: FlakeGrid,
+        seed: u64,
+        pixel: u64,
+        plan: &mut CoherentPlan,
+    ) -> bool {
+        if !(count_bound <= self.settings.normal_above) {
+            return false;
+        }
+        let Some(r) = self.refract(g.normal, g.to_light, g.to_view, g.double_sided) else { return false };
+        let p = self.tables.p(r.cos_beta);
+        if !(r.transmission > 0.0 && r.cos_alpha > 0.0 && g.area_m2 > 0.0 && g.light_radius > 0.0 && p > 0.0) {
+            return false;
+        }
+        let n = r.normal;
+        let (t, b) = n.any_orthonormal_pair();
+        let local = |d: DVec3| DVec3::new(d.dot(t), d.dot(b), d.dot(n));
+        // Where eq. (4) is not good enough, the cone reaches as far as the disc's image.
+        let exact =
+            self.reciprocals(&r, g, p).4.then(|| self.exact_disc(&r, g.to_light, g.light_radius, g.area_m2, local));
+        let axis = local(r.flake_normal);
+        self.plan_cells(axis, self.cos_gamma(&r, g.light_radius), exact, grid, g.area_m2, seed, plan);
+        // No flake of the cone in any grid cell: the draw's counts and flake normals, up to
+        // the cone's test.
+        plan.cells.iter().all(|c| {
+            let key = pixel_key(c.cell_key, pixel);
+            let n = planned_count(c.mu, key);
+            n == 0 || {
+                let mut rng = CellRng::from_key(key);
+                (0..n).all(|_| self.cone_flake(&mut rng, plan, c, axis).is_none())
+            }
+        })
     }
 
     /// The sparkles of one texel in coherent mode: the flakes of its population inside the cone.
@@ -109,36 +160,71 @@ impl Model {
         seed: u64,
         plan: &mut CoherentPlan,
     ) {
-        plan.cells.clear();
-        plan.h = grid.cell;
-        plan.cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.reach.min(PI).cos());
         if self.central_limit(cell) {
+            plan.cells.clear();
+            plan.h = grid.cell;
+            plan.cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.reach.min(PI).cos());
             return;
         }
+        self.plan_cells(cone.flake_normal, cone.cos_gamma, cone.exact, grid, area_m2, seed, plan);
+    }
+
+    /// [`Model::plan_coherent`]'s grid cells for a cone about `flake_normal` (the paint normal's
+    /// frame) of half-angle cosine `cos_gamma`, or reaching as far as the disc's image of
+    /// `exact`.
+    #[allow(clippy::too_many_arguments)]
+    fn plan_cells(
+        &self,
+        flake_normal: DVec3,
+        cos_gamma: f64,
+        exact: Option<ExactDisc>,
+        grid: FlakeGrid,
+        area_m2: f64,
+        seed: u64,
+        plan: &mut CoherentPlan,
+    ) {
+        plan.cells.clear();
+        plan.h = grid.cell;
+        plan.cos_cone = exact.map_or(cos_gamma, |e| e.reach.min(PI).cos());
         let h = grid.cell;
         // Projected centre of the cone and a radius that contains its projection: the map
         // stretches lengths by at most 1 / cos(beta / 2) <= sqrt(2) on the hemisphere.
-        let flake_normal = cone.flake_normal;
         let sin_half_beta = ((1.0 - flake_normal.z) * 0.5).max(0.0).sqrt();
         let r_c = 2.0 * sin_half_beta;
         let planar = DVec2::new(flake_normal.x, flake_normal.y);
         let len = planar.length();
         let centre = if len > 0.0 { planar * (r_c / len) } else { DVec2::ZERO };
-        let gamma = match cone.exact {
-            Some(e) => e.reach,
-            None => cone.cos_gamma.clamp(-1.0, 1.0).acos(),
+        // The cone's half-angle `gamma` and the sine and cosine of half of it. Eq. (4)'s cone
+        // takes them by square roots from its cosine (every texel plans one): `gamma` as its
+        // bound `2 tan(gamma / 2)`, within `gamma³ / 12` of it, which only widens the reach.
+        let (gamma, sin_half, cos_half) = match exact {
+            Some(e) => {
+                let (s, c) = (0.5 * e.reach.min(PI)).sin_cos();
+                (e.reach, s, c)
+            }
+            None => {
+                let c = cos_gamma.clamp(-1.0, 1.0);
+                let (s, ch) = (((1.0 - c) * 0.5).sqrt(), ((1.0 + c) * 0.5).sqrt());
+                (if ch > 0.5 { 2.0 * s / ch } else { c.acos() }, s, ch)
+            }
         };
         // Lengths on the sphere near n_f map to at most 1 / cos(beta_max / 2) times themselves,
-        // beta_max the largest polar angle the cone reaches.
-        let beta_max = (2.0 * sin_half_beta.min(1.0).asin() + gamma).min(std::f64::consts::PI);
-        let reach = gamma * 1.02 / (0.5 * beta_max).cos().max(0.5) + 1e-12;
-        let (i0, i1) = (((centre.x - reach) / h).floor() as i64, ((centre.x + reach) / h).floor() as i64);
-        let (j0, j1) = (((centre.y - reach) / h).floor() as i64, ((centre.y + reach) / h).floor() as i64);
+        // beta_max the largest polar angle the cone reaches: cos(beta_c / 2 + gamma / 2) by the
+        // rule for a sum of angles, and at most 1 / 0.5 (the hemisphere's bound).
+        let s_b = sin_half_beta.min(1.0);
+        let cos_half_max = (1.0 - s_b * s_b).max(0.0).sqrt() * cos_half - s_b * sin_half;
+        let reach = gamma * 1.02 / cos_half_max.max(0.5) + 1e-12;
+        let (i0, i1) = (floor_i64((centre.x - reach) / h), floor_i64((centre.x + reach) / h));
+        let (j0, j1) = (floor_i64((centre.y - reach) / h), floor_i64((centre.y + reach) / h));
         // Flakes per unit projected area at density bound 1: A nu H / (2 pi).
         let density = area_m2 * self.nu_per_m3 * self.thickness_m / (2.0 * PI);
-        let seed_hash = mix64(seed);
-        for i in i0..=i1 {
-            for j in j0..=j1 {
+        if plan.known_for != Some((seed, h.to_bits())) {
+            plan.known.clear();
+            plan.known.resize(64, KnownCell::default());
+            plan.known_for = Some((seed, h.to_bits()));
+        }
+        for i in i0..i1 + 1 {
+            for j in j0..j1 + 1 {
                 let (x0, y0) = (i as f64 * h, j as f64 * h);
                 // A cell of the box that the disc of radius `reach` misses (a corner, mostly)
                 // holds no flake of the cone: none of its flakes would pass the cone's test, so
@@ -148,24 +234,16 @@ impl Model {
                 if dx * dx + dy * dy > reach * reach {
                     continue;
                 }
-                // The point of the grid cell nearest the pole bounds P over the cell.
-                let nearest = |a: f64| {
-                    if a > 0.0 {
-                        a
-                    } else if a + h < 0.0 {
-                        a + h
-                    } else {
-                        0.0
-                    }
-                };
-                let (nx, ny) = (nearest(x0), nearest(y0));
-                let bound = self.tables.p_bound(0.5 * (nx * nx + ny * ny).sqrt());
+                // Neighbouring texels' cones touch the same grid cells: a cell's key and bound
+                // are kept in a slot of its position modulo 8 x 8.
+                let slot = &mut plan.known[((i & 7) << 3 | (j & 7)) as usize];
+                if slot.i != i || slot.j != j {
+                    *slot = KnownCell { i, j, cell_key: self.cell_key(seed, i, j), bound: self.cell_bound(x0, y0, h) };
+                }
+                let KnownCell { cell_key, bound, .. } = *slot;
                 if !(bound > 0.0) {
                     continue;
                 }
-                let tag = CELL_TAG | ((i as u64 & 0x7fff_ffff) << 32) | (j as u64 & 0xffff_ffff);
-                // Seed → grid cell key → pixel key, as seed → layer key → pixel key for a layer.
-                let cell_key = layer_key_hashed(seed_hash, tag);
                 plan.cells.push(PlannedCell { cell_key, mu: density * bound * h * h, x0, y0, bound });
             }
         }
@@ -192,18 +270,7 @@ impl Model {
         // The hot loop: one key and one uniform per planned grid cell; most draw no flake.
         for (i, &PlannedCell { cell_key, mu, .. }) in plan.cells.iter().enumerate() {
             let key = pixel_key(cell_key, pixel);
-            // The count comes from a uniform hashed from the key: an empty grid cell, the
-            // usual case, costs no generator. Below `1 - mu` the count is 0: the first test of
-            // `poisson_inversion`, which a mean of `POISSON_INVERSION_BELOW` or more never passes.
-            let u = key_uniform(key);
-            if u < 1.0 - mu {
-                continue;
-            }
-            let n = if mu < POISSON_INVERSION_BELOW {
-                poisson_inversion(mu, u)
-            } else {
-                CellRng::from_key(!key).poisson(mu)
-            };
+            let n = planned_count(mu, key);
             if n > 0 {
                 self.shine_planned(cell, cone, plan, i, key, n, &mut l, &mut count);
             }
@@ -227,29 +294,10 @@ impl Model {
         l: &mut [f64; 3],
         count: &mut u64,
     ) {
-        let (h, flake_normal) = (plan.h, cone.flake_normal);
         let t_min = cell.attenuation[0].min(cell.attenuation[1]).min(cell.attenuation[2]);
-        let cos_cone = plan.cos_cone;
-        let PlannedCell { x0, y0, bound, .. } = plan.cells[i];
-        let mut rng = CellRng::from_key(key);
+        let (planned, mut rng) = (&plan.cells[i], CellRng::from_key(key));
         for f in 0..n {
-            // A flake's normal comes from the cell's stream, three uniforms each; its area,
-            // depth and visibility from a stream of its own, drawn only when it is in the
-            // cone. Neither depends on the layer, so the population is the same for all.
-            let (x, y) = (x0 + h * rng.uniform(), y0 + h * rng.uniform());
-            let accept = rng.uniform() * bound;
-            let r2 = x * x + y * y;
-            if r2 > 2.0 {
-                continue;
-            }
-            let cos_beta = 1.0 - 0.5 * r2;
-            let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
-            let m = DVec3::new(x * k, y * k, cos_beta);
-            // Outside the cone (or past the reach of the disc's image) first: most flakes of
-            // a planned cell are, and the test is one dot product; then the thinning by `P`.
-            if m.dot(flake_normal) < cos_cone || accept > self.tables.p(cos_beta) {
-                continue;
-            }
+            let Some(m) = self.cone_flake(&mut rng, plan, planned, cone.flake_normal) else { continue };
             // The light path this flake mirrors: the cell's, or its own on a finite light.
             let own_path = match cone.exact {
                 None => None,
@@ -291,11 +339,108 @@ impl Model {
             *count += 1;
         }
     }
+
+    /// The next flake of a planned grid cell from its stream `rng`: its normal if it lies in
+    /// the cone about `flake_normal` (or within the reach of the disc's image) and passes the
+    /// thinning by `P`. A flake's normal comes from the cell's stream, three uniforms each; its
+    /// area, depth and visibility from a stream of its own, drawn only when it is in the cone.
+    /// Neither depends on the layer, so the population is the same for all. The draw and the
+    /// dark test both take the flakes from here, so they agree.
+    #[inline(always)]
+    fn cone_flake(
+        &self,
+        rng: &mut CellRng,
+        plan: &CoherentPlan,
+        cell: &PlannedCell,
+        flake_normal: DVec3,
+    ) -> Option<DVec3> {
+        let h = plan.h;
+        let (x, y) = (cell.x0 + h * rng.uniform(), cell.y0 + h * rng.uniform());
+        let accept = rng.uniform() * cell.bound;
+        let r2 = x * x + y * y;
+        if r2 > 2.0 {
+            return None;
+        }
+        let cos_beta = 1.0 - 0.5 * r2;
+        let k = (1.0 - 0.25 * r2).max(0.0).sqrt();
+        let m = DVec3::new(x * k, y * k, cos_beta);
+        // Outside the cone (or past the reach of the disc's image) first: most flakes of a
+        // planned cell are, and the test is one dot product; then the thinning by `P`.
+        if m.dot(flake_normal) < plan.cos_cone || accept > self.tables.p(cos_beta) {
+            return None;
+        }
+        Some(m)
+    }
+}
+
+/// The flake count of a planned grid cell of mean `mu` whose stream is `key`. It comes from a
+/// uniform hashed from the key: an empty grid cell, the usual case, costs no generator. Below
+/// `1 - mu` the count is 0: the first test of `poisson_inversion`, which a mean of
+/// `POISSON_INVERSION_BELOW` or more never passes.
+#[inline(always)]
+fn planned_count(mu: f64, key: u64) -> u64 {
+    let u = key_uniform(key);
+    if u < 1.0 - mu {
+        return 0;
+    }
+    if mu < POISSON_INVERSION_BELOW { poisson_inversion(mu, u) } else { CellRng::from_key(!key).poisson(mu) }
+}
+
+/// `x.floor() as i64` without the library's `floor` (a call on baseline x86-64), for `|x|`
+/// below 2^62: the truncation, one less for a negative `x` with a fraction.
+#[inline(always)]
+fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    t.saturating_sub(i64::from((t as f64) > x))
+}
+
+impl Model {
+    /// The key of grid cell `(i, j)`'s streams under `seed`: seed → grid cell key → pixel key,
+    /// as seed → layer key → pixel key for a layer.
+    fn cell_key(&self, seed: u64, i: i64, j: i64) -> u64 {
+        let tag = CELL_TAG | ((i as u64 & 0x7fff_ffff) << 32) | (j as u64 & 0xffff_ffff);
+        layer_key_hashed(mix64(seed), tag)
+    }
+
+    /// An upper bound of `P` over the grid cell of corner `(x0, y0)` and side `h`: at its point
+    /// nearest the pole.
+    fn cell_bound(&self, x0: f64, y0: f64, h: f64) -> f64 {
+        let nearest = |a: f64| {
+            if a > 0.0 {
+                a
+            } else if a + h < 0.0 {
+                a + h
+            } else {
+                0.0
+            }
+        };
+        let (nx, ny) = (nearest(x0), nearest(y0));
+        self.tables.p_bound(0.5 * (nx * nx + ny * ny).sqrt())
+    }
+}
+
+/// A grid cell's key and bound of `P`, kept for the next texel's plan.
+#[derive(Debug, Clone, Copy)]
+struct KnownCell {
+    i: i64,
+    j: i64,
+    cell_key: u64,
+    bound: f64,
+}
+
+impl Default for KnownCell {
+    fn default() -> Self {
+        KnownCell { i: i64::MIN, j: i64::MIN, cell_key: 0, bound: 0.0 }
+    }
 }
 
 /// The grid cells of one cone: [`Model::plan_coherent`].
 #[derive(Debug, Clone, Default)]
 pub struct CoherentPlan {
+    /// Grid cells met by the plans before, by position modulo 8 x 8, for the seed and cell
+    /// size of `known_for`: pure functions of the cell, so the plans are the same without them.
+    known: Vec<KnownCell>,
+    known_for: Option<(u64, u64)>,
     h: f64,
     /// The cosine of the cone's reach around the specular flake normal (of the disc's image on
     /// a finite light): made once a plan, not once for every grid cell of every texel.

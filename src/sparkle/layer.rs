@@ -105,11 +105,8 @@ impl LayerSetup {
             (Light::Directional { to_light, .. }, View::Distant(to_view)) => Some((to_light, to_view)),
             _ => None,
         };
-        // Coherent sparkles are planned per cell: the table serves them only for the means.
         let table = match (layer.light, layer.view) {
-            (Light::Directional { to_light, radius }, View::Distant(to_view))
-                if flakes == Flakes::Independent || !wanted.sparkles =>
-            {
+            (Light::Directional { to_light, radius }, View::Distant(to_view)) => {
                 NormalTable::new(model, to_light, to_view, radius.rad(), double_sided)
             }
             _ => None,
@@ -120,7 +117,7 @@ impl LayerSetup {
 
     /// Decides a batch of cells (at most [`BATCH`]) and hands each value to `each` with its
     /// texel. A cell that faces away from a distant light or viewer is [`Value::Nothing`] before
-    /// any evaluation. The others are dark by the layer's table, or evaluated exactly. `flat(k)`
+    /// any evaluation. The others are dark by the layer's table, or evaluated exactly. `flat[k]`
     /// says that the `k`-th texel lies on a flat run of the atlas, where the memo serves it and
     /// the table is not used; it is asked only where the layer has a table. A cell's value
     /// depends on nothing but its texel: the dark test comes before the memo, and the memo's
@@ -130,7 +127,7 @@ impl LayerSetup {
         &self,
         model: &Model,
         texels: &[Texel],
-        flat: impl Fn(usize) -> bool,
+        flat: &[bool],
         memo: &mut Memo,
         mut each: impl FnMut(&Texel, Value),
     ) {
@@ -144,7 +141,10 @@ impl LayerSetup {
         let mut looks = [Interpolated::default(); BATCH];
         let mut found = 0u32;
         let mut reference = [0.0f32; BATCH];
-        if let Some(tb) = &self.table {
+        // A batch wholly on flat runs (a plane, a flat-shaded face) skips the table at once.
+        let all_flat = flat[..n].iter().all(|&f| f);
+        let flat = |k: usize| flat[k];
+        if let Some(tb) = self.table.as_ref().filter(|_| !all_flat) {
             // Where each cell falls in the table, what the table holds there, and the exponential
             // of its logarithm: three loops, each of independent work.
             let mut grid = [None; BATCH];
@@ -205,12 +205,21 @@ impl LayerSetup {
     #[inline(always)]
     fn value(&self, model: &Model, t: &Texel, look: Option<(&Interpolated, [f32; 3])>, memo: &mut Memo) -> Value {
         if let Some((look, mean)) = look {
-            // The table's bound of `<N>` over the grid cell decides (see `NormalTable`), on the
-            // first uniform of the pixel's stream, the one `Model::sample` draws the count from.
+            // Independent flakes: the table's bound of `<N>` over the grid cell decides (see
+            // `NormalTable`), on the first uniform of the pixel's stream, the one `Model::sample`
+            // draws the count from. Coherent flakes: the counts and flake normals of the grid
+            // cells the texel's cone touches, planned without its cell.
             let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
             let key = || random::pixel_key(self.layer_key, t.pixel as u64);
             let bound = look.bound_per_m2 as f64 * t.area_m2 as f64;
-            if !self.wanted.sparkles || model.certainly_none(bound, key()) {
+            let dark = !self.wanted.sparkles
+                || match self.flakes {
+                    Flakes::Independent => model.certainly_none(bound, key()),
+                    Flakes::Coherent(grid) => geometry(t, &self.layer, self.double_sided).is_some_and(|(g, _)| {
+                        model.coherent_certainly_none(&g, bound, grid, self.seed, t.pixel as u64, &mut memo.dark_plan)
+                    }),
+                };
+            if dark {
                 return Value::Dark { mean, expected };
             }
         }
@@ -291,6 +300,8 @@ pub struct Memo {
     mean: [f32; 3],
     /// The grid cells of the cone, in coherent mode.
     plan: CoherentPlan,
+    /// The grid cells of the last texel tested for a dark one in coherent mode (its allocation).
+    dark_plan: CoherentPlan,
 }
 
 /// The geometry of the cell of texel `t` under `layer`, and the factor its values take from a

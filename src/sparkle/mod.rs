@@ -372,13 +372,9 @@ impl Model {
             return None;
         }
         let (clp, cvp, ca) = (r.cos_theta_lp, r.cos_theta_vp, r.cos_alpha);
-        // One division for every reciprocal below: the per-cell cost is dominated by divisions.
-        let delta2 = g.light_radius * g.light_radius;
-        let delta2_area = delta2 * g.area_m2;
-        let q = 1.0 / (clp * cvp * ca * delta2_area);
-        let inv_clp_cvp = ca * delta2_area * q; // 1 / (cos theta'_p cos theta_p)
-        let (il, iv) = (cvp * inv_clp_cvp, clp * inv_clp_cvp);
-        if self.needs_disc(&r, g.light_radius, p, il, clp * cvp * delta2_area * q) {
+        let delta2_area = g.light_radius * g.light_radius * g.area_m2;
+        let (q, inv_clp_cvp, il, iv, disc) = self.reciprocals(&r, g, p);
+        if disc {
             return self.evaluate_disc(g, r).map(|cell| (cell, r));
         }
         if !(p > 0.0) {
@@ -413,6 +409,23 @@ impl Model {
             finite_light: false,
         };
         Some((cell, r))
+    }
+
+    /// The reciprocals [`Model::evaluate`] needs, by one division (the per-cell cost is
+    /// dominated by divisions): `1 / (cos theta'_p cos theta_p cos alpha Delta² A)`,
+    /// `1 / (cos theta'_p cos theta_p)`, `1 / cos theta'_p`, `1 / cos theta_p`; and whether eq.
+    /// (4) misses the disc's integral by more than the tolerance ([`Model::needs_disc`]). One
+    /// function for the evaluation and for coherent flakes' test of a dark texel, so that both
+    /// decide on the same floats.
+    #[inline(always)]
+    fn reciprocals(&self, r: &Refracted, g: &CellGeometry, p: f64) -> (f64, f64, f64, f64, bool) {
+        let (clp, cvp, ca) = (r.cos_theta_lp, r.cos_theta_vp, r.cos_alpha);
+        let delta2_area = g.light_radius * g.light_radius * g.area_m2;
+        let q = 1.0 / (clp * cvp * ca * delta2_area);
+        let inv_clp_cvp = ca * delta2_area * q;
+        let (il, iv) = (cvp * inv_clp_cvp, clp * inv_clp_cvp);
+        let disc = self.needs_disc(r, g.light_radius, p, il, clp * cvp * delta2_area * q);
+        (q, inv_clp_cvp, il, iv, disc)
     }
 
     /// [`Model::evaluate`] by the exact integral over the light disc. The sparkles drawn are
