@@ -225,27 +225,38 @@ fn floor() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The throughput target: the 1 m plane at 2048x2048 with 16 layers, both flake modes.
+/// The throughput target: the 1 m plane at 2048x2048 with 16 layers, both flake modes; and
+/// the same array on the generated 16k-triangle sphere, whose texels each have their own normal.
 fn throughput() {
-    for flakes in ["independent", "coherent"] {
-        let (_, s, alone) = bake_then(
-            16,
-            |o| {
-                o.resolution = Some(2048);
-                o.flakes = Some(flakes.into());
-            },
-            compression_alone,
-        );
-        let b = stage(&s, "bake");
-        // Rasterising, baking and compressing run fused band by band; the pass is all three.
-        let pass = b + stage(&s, "raster") + stage(&s, "compress");
-        println!(
-            "bake: plane 2048x2048, 16 layers, {flakes} flakes: bake stage {b:.3} s = {:.1} M texel-layers/s on {} threads; whole pass with raster and compression {pass:.3} s = {:.1} M/s; compression alone {alone:.3} s",
-            (s.texels * 16) as f64 / b / 1e6,
-            rayon::current_num_threads(),
-            (s.texels * 16) as f64 / pass / 1e6,
-        );
+    let dir = std::env::temp_dir().join(format!("sparklebake-throughput-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("bench folder");
+    let (sphere, triangles) = sphere_glb(&dir);
+    let meshes = [("plane".to_string(), None), (format!("closed sphere of {triangles} triangles"), Some(sphere))];
+    for (name, mesh) in &meshes {
+        for flakes in ["independent", "coherent"] {
+            let (_, s, alone) = bake_then(
+                16,
+                |o| {
+                    o.resolution = Some(2048);
+                    o.flakes = Some(flakes.into());
+                    if let Some(m) = mesh {
+                        o.mesh = Some(m.clone());
+                    }
+                },
+                compression_alone,
+            );
+            let b = stage(&s, "bake");
+            // Rasterising, baking and compressing run fused band by band; the pass is all three.
+            let pass = b + stage(&s, "raster") + stage(&s, "compress");
+            println!(
+                "bake: {name} 2048x2048, 16 layers, {flakes} flakes: bake stage {b:.3} s = {:.1} M texel-layers/s on {} threads; whole pass with raster and compression {pass:.3} s = {:.1} M/s; compression alone {alone:.3} s",
+                (s.texels * 16) as f64 / b / 1e6,
+                rayon::current_num_threads(),
+                (s.texels * 16) as f64 / pass / 1e6,
+            );
+        }
     }
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// The generated closed mesh of the floor (a UV sphere of 90 x 90 quads, 16k triangles, its own
