@@ -300,7 +300,8 @@ pub struct Memo {
     mean: [f32; 3],
     /// The grid cells of the cone, in coherent mode.
     plan: CoherentPlan,
-    /// The grid cells of the last texel tested for a dark one in coherent mode (its allocation).
+    /// The plan of the last texel tested dark in coherent mode, kept for its allocation and for
+    /// the grid cells it knows (their keys and bounds, pure functions of the cell).
     dark_plan: CoherentPlan,
 }
 
