@@ -60,9 +60,7 @@ impl Model {
     /// The expectation of a cell and the cone that selects its sparkles in coherent mode.
     pub fn coherent_cell(&self, g: &CellGeometry) -> Option<(Cell, Cone)> {
         let (cell, r) = self.evaluate(g)?;
-        let n = r.normal;
-        let (t, b) = n.any_orthonormal_pair();
-        let local = |d: DVec3| DVec3::new(d.dot(t), d.dot(b), d.dot(n));
+        let local = local_frame(&r);
         let exact = cell.finite_light.then(|| self.exact_disc(&r, g.to_light, g.light_radius, g.area_m2, local));
         let cone = Cone {
             flake_normal: local(r.flake_normal),
@@ -109,12 +107,10 @@ impl Model {
         if !(r.transmission > 0.0 && r.cos_alpha > 0.0 && g.area_m2 > 0.0 && g.light_radius > 0.0 && p > 0.0) {
             return false;
         }
-        let n = r.normal;
-        let (t, b) = n.any_orthonormal_pair();
-        let local = |d: DVec3| DVec3::new(d.dot(t), d.dot(b), d.dot(n));
+        let local = local_frame(&r);
         // Where eq. (4) is not good enough, the cone reaches as far as the disc's image.
-        let exact =
-            self.reciprocals(&r, g, p).4.then(|| self.exact_disc(&r, g.to_light, g.light_radius, g.area_m2, local));
+        let (.., disc) = self.reciprocals(&r, g, p);
+        let exact = disc.then(|| self.exact_disc(&r, g.to_light, g.light_radius, g.area_m2, local));
         let axis = local(r.flake_normal);
         self.plan_cells(axis, self.cos_gamma(&r, g.light_radius), exact, grid, g.area_m2, seed, plan);
         // No flake of the cone in any grid cell: the draw's counts and flake normals, up to
@@ -160,10 +156,9 @@ impl Model {
         seed: u64,
         plan: &mut CoherentPlan,
     ) {
+        // The central limit draws without grid cells (`sample_planned`'s first test).
         if self.central_limit(cell) {
             plan.cells.clear();
-            plan.h = grid.cell;
-            plan.cos_cone = cone.exact.map_or(cone.cos_gamma, |e| e.reach.min(PI).cos());
             return;
         }
         self.plan_cells(cone.flake_normal, cone.cos_gamma, cone.exact, grid, area_m2, seed, plan);
@@ -371,6 +366,16 @@ impl Model {
         }
         Some(m)
     }
+}
+
+/// The frame of the paint normal (tangent, bitangent, normal) that flake normals are given in:
+/// a function of the normal only, so that the population is attached to the surface. The
+/// draw and the dark test both take it from here.
+#[inline(always)]
+fn local_frame(r: &Refracted) -> impl Fn(DVec3) -> DVec3 + Copy {
+    let n = r.normal;
+    let (t, b) = n.any_orthonormal_pair();
+    move |d: DVec3| DVec3::new(d.dot(t), d.dot(b), d.dot(n))
 }
 
 /// The flake count of a planned grid cell of mean `mu` whose stream is `key`. It comes from a

@@ -145,8 +145,8 @@ impl Model {
     /// attenuation: the refracted light hardly turns at grazing (`d theta'_p / d theta' =
     /// cos theta' / (eta cos theta'_p)`), so the exponent's bend has no `1 / cos² theta'` and
     /// is in the smooth part. The bound's test, run with 200k cases, passes with the leading
-    /// coefficient alone and fails at 0.2. With the attenuation in it (`(1 + T_l H) / 2`, as it was), the sun on
-    /// a sphere took the disc integral on three times the texels that needed it.
+    /// coefficient alone and fails at 0.2. With the attenuation in it (`(1 + T_l H) / 2`, as it
+    /// was), the sun on a sphere took the disc integral on three times the texels that needed it.
     #[inline]
     fn smooth_terms(&self, delta: f64, il: f64, ia: f64, gamma_eff2: f64) -> (f64, f64) {
         let delta2 = delta * delta;

@@ -210,11 +210,12 @@ impl LayerSetup {
             // draws the count from. Coherent flakes: the counts and flake normals of the grid
             // cells the texel's cone touches, planned without its cell.
             let expected = look.count_per_m2 as f64 * t.area_m2 as f64;
-            let key = || random::pixel_key(self.layer_key, t.pixel as u64);
             let bound = look.bound_per_m2 as f64 * t.area_m2 as f64;
             let dark = !self.wanted.sparkles
                 || match self.flakes {
-                    Flakes::Independent => model.certainly_none(bound, key()),
+                    Flakes::Independent => {
+                        model.certainly_none(bound, random::pixel_key(self.layer_key, t.pixel as u64))
+                    }
                     Flakes::Coherent(grid) => geometry(t, &self.layer, self.double_sided).is_some_and(|(g, _)| {
                         model.coherent_certainly_none(&g, bound, grid, self.seed, t.pixel as u64, &mut memo.dark_plan)
                     }),
