@@ -365,6 +365,7 @@ fn raster() {
         let bands: Vec<std::ops::Range<u32>> =
             (0..res).step_by(rows as usize).map(|y| y..(y + rows).min(res)).collect();
         let (mut best, mut texels) = (f64::INFINITY, 0);
+        let spaces = std::sync::Mutex::new(Vec::<sparklebake::raster::TexelSet>::new());
         for _ in 0..7 {
             let t0 = std::time::Instant::now();
             let groups: Vec<_> = bands.chunks(job::WINDOW_BANDS_PER_THREAD * rayon::current_num_threads()).collect();
@@ -374,7 +375,19 @@ fn raster() {
                 let owners = next.take().expect("a window has bands");
                 let count;
                 (count, next) = rayon::join(
-                    || groups[i].par_iter().map(|b| r.band_of(&owners, b.clone()).cells().len()).sum::<usize>(),
+                    || {
+                        // As the pass does: each band's cells reuse the space of a band before.
+                        groups[i]
+                            .par_iter()
+                            .map(|b| {
+                                let mut set = spaces.lock().unwrap().pop().unwrap_or_default();
+                                r.band_into(&owners, b.clone(), &mut set);
+                                let n = set.cells().len();
+                                spaces.lock().unwrap().push(set);
+                                n
+                            })
+                            .sum::<usize>()
+                    },
                     || groups.get(i + 1).and_then(|g| r.owners_for(*g)),
                 );
                 texels += count;

@@ -112,16 +112,23 @@ pub(super) fn pass(
         "the raster counts coverage where a file writes it"
     );
     let active = |rows: &Range<u32>| shard_rows.is_none_or(|r| r.start <= rows.start && rows.end <= r.end);
+    // A band's scratch space and cells are kept for the next band, which reuses their space
+    // (fresh cells would first be filled with defaults: a tenth of the raster's time). A pool,
+    // not one per job: rayon makes a job per split of each window's bands.
     let task = |rows: &Range<u32>,
-                scratch: &mut bake::Scratch,
+                (scratch, cells): &mut (bake::Scratch, TexelSet),
                 files: &[OutFile],
                 owners: Option<&Owners>|
      -> Result<BandOut, BakeError> {
         let t0 = Instant::now();
+        let empty;
         let set = if let (true, Some(owners)) = (active(rows), owners) {
-            prepared.raster.band_of(owners, rows.clone())
+            prepared.raster.band_into(owners, rows.clone(), cells);
+            &*cells
         } else {
-            TexelSet { width: job.resolution, height: job.resolution, rows: rows.clone(), ..TexelSet::default() }
+            empty =
+                TexelSet { width: job.resolution, height: job.resolution, rows: rows.clone(), ..TexelSet::default() };
+            &empty
         };
         let t1 = Instant::now();
         let mut stats = Vec::with_capacity(layers.len());
@@ -129,7 +136,7 @@ pub(super) fn pass(
             Source::Bake { draw, setups } => setups
                 .iter()
                 .map(|setup| {
-                    let m = bake::bake_band(&prepared.model, &set, setup, &quantities, draw, scratch);
+                    let m = bake::bake_band(&prepared.model, set, setup, &quantities, draw, scratch);
                     stats.push(m.stats);
                     m.planes
                 })
@@ -178,6 +185,7 @@ pub(super) fn pass(
     // eight: the same wall time (16k-triangle sphere at 2048², 1.00 over 16 paired runs) and
     // 6 MB less at the peak.
     let window = WINDOW_BANDS_PER_THREAD * rayon::current_num_threads();
+    let spaces: Mutex<Vec<(bake::Scratch, TexelSet)>> = Mutex::new(Vec::new());
     let groups: Vec<&[Range<u32>]> = bands.chunks(window).collect();
     let first_pass =
         |group: Option<&[Range<u32>]>| group.and_then(|g| prepared.raster.owners_for(g.iter().filter(|r| active(r))));
@@ -189,7 +197,13 @@ pub(super) fn pass(
             || {
                 group
                     .par_iter()
-                    .map_init(bake::Scratch::default, |scratch, rows| task(rows, scratch, &files, owners.as_ref()))
+                    .map(|rows| {
+                        let take = || spaces.lock().expect("no band panics while it holds the pool").pop();
+                        let mut space = take().unwrap_or_default();
+                        let out = task(rows, &mut space, &files, owners.as_ref());
+                        spaces.lock().expect("no band panics while it holds the pool").push(space);
+                        out
+                    })
                     .collect()
             },
             || first_pass(groups.get(i + 1).copied()),

@@ -22,6 +22,9 @@ pub(super) struct Edge {
     pub(super) inclusive: bool,
     /// The lesser endpoint and the direction from it, negated when that endpoint is `b`.
     pub(super) from_lesser: (Vec2, Vec2),
+    /// `(|d.x| + |d.y|) / 4`: past this a texel centre's middle subsamples are inside the edge
+    /// too ([`centre_claim`]).
+    deep: f32,
 }
 
 impl Edge {
@@ -32,7 +35,7 @@ impl Edge {
         let inclusive = d.y < 0.0 || (d.y == 0.0 && d.x > 0.0);
         let reversed = (b.x, b.y) < (a.x, a.y);
         let from_lesser = if reversed { (b, -(a - b)) } else { (a, d) };
-        Edge { a, d, inclusive, from_lesser }
+        Edge { a, d, inclusive, from_lesser, deep: 0.25 * (d.x.abs() + d.y.abs()) }
     }
     #[inline]
     pub(super) fn eval(&self, p: Vec2) -> f32 {
@@ -122,6 +125,29 @@ pub(super) fn coverage(edges: &[Edge; 3], row: &RowTerms, x: f32) -> u8 {
     // baseline x86-64 has no popcnt).
     let bits = inside.iter().enumerate().fold(0u32, |bits, (j, m)| bits | m.bitmask() << (SUB * j));
     bits.count_ones() as u8
+}
+
+/// Whether the centre of the texel with top-left corner `corner` is inside, and if so whether
+/// a subsample is covered too ([`covered`]): what a claim needs. A centre deep inside every
+/// edge takes its middle subsamples with it, and needs no subsample tested.
+///
+/// Deep is `e > (|d.x| + |d.y|) / 4`: moving to a middle subsample (an eighth of a texel each
+/// way) changes `e` by `(|d.x| + |d.y|) / 8` at most, and the rounding of `e` at either point
+/// is far below the other eighth (a few ulps of the largest coordinate, 2^-9 at 16384, times
+/// `|d.x| + |d.y|`), so the subsample's `e` is positive, and it is inside whatever the rule for
+/// points on the edge.
+#[inline]
+pub(super) fn centre_claim(edges: &[Edge; 3], corner: Vec2) -> (bool, bool) {
+    let centre = corner + Vec2::splat(0.5);
+    let mut deep = true;
+    for e in edges {
+        let v = e.eval(centre);
+        if !(v > 0.0 || (v == 0.0 && e.inclusive)) {
+            return (false, false);
+        }
+        deep &= v > e.deep;
+    }
+    (true, deep || covered(edges, corner))
 }
 
 /// Whether any subsample of the texel with top-left corner `corner` is covered: `coverage > 0`,
@@ -320,8 +346,12 @@ mod tests {
             let (dir, across) =
                 (Vec2::from_angle(angle), Vec2::from_angle(angle).perp() * (0.05 + (k % 7) as f32 * 0.4));
             uv_tris.push([at, at + dir * 6.0, at + dir * 3.0 + across]);
+            // A thinner, longer sliver: centres inside it with no subsample covered.
+            let thin = Vec2::from_angle(angle).perp() * (0.01 + (k % 5) as f32 * 0.03);
+            uv_tris.push([at + across, at + across + dir * 12.0, at + across + dir * 6.0 + thin]);
         }
-        let (mut partial, mut cases, mut full) = (0usize, 0usize, 0usize);
+        // `bare`: centres inside with no subsample covered, which a claim must refuse.
+        let (mut partial, mut cases, mut full, mut bare) = (0usize, 0usize, 0usize, 0usize);
         for p in uv_tris {
             let p = if cross(p[1] - p[0], p[2] - p[0]) < 0.0 { [p[0], p[2], p[1]] } else { p };
             let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
@@ -338,14 +368,18 @@ mod tests {
                         full += 1;
                     }
                     assert_eq!(covered(&edges, corner), want > 0, "triangle {p:?}, texel {x},{y}");
+                    let centre = edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5)));
+                    let claim = centre_claim(&edges, corner);
+                    assert_eq!(claim, (centre, centre && want > 0), "triangle {p:?}, claim of {x},{y}");
+                    bare += usize::from(centre && want == 0);
                     partial += usize::from(want > 0 && want < 16);
                     cases += 1;
                 }
             }
         }
         assert!(
-            partial > 100_000 && cases > 1_000_000 && full > 100_000,
-            "{partial} partial and {full} full of {cases}"
+            partial > 100_000 && cases > 1_000_000 && full > 100_000 && bare > 200,
+            "{partial} partial, {full} full and {bare} bare centres of {cases}"
         );
     }
 }

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::unwrap::UvMesh;
 
-use edge::{Borders, Edge, RowTerms, coverage, covered, cross, reached};
+use edge::{Borders, Edge, RowTerms, centre_claim, coverage, cross, reached};
 use gutter::dilate;
 
 mod edge;
@@ -254,6 +254,15 @@ impl Rasterizer {
     /// side by side share one first pass, which then runs once for the rows that their gutters
     /// reach into.
     pub fn band_of(&self, owners: &Owners, rows: std::ops::Range<u32>) -> TexelSet {
+        let mut set = TexelSet::default();
+        self.band_into(owners, rows, &mut set);
+        set
+    }
+
+    /// [`Rasterizer::band_of`] into `set`, whose space is reused: a band's cells are written
+    /// into slots of the texels of the band before, where a fresh vector would first be filled
+    /// with defaults (a tenth of the raster's time at 2048²). Every slot counted is written.
+    pub fn band_into(&self, owners: &Owners, rows: std::ops::Range<u32>, set: &mut TexelSet) {
         let w = self.resolution as usize;
         let reach = self.band_reach(rows.clone());
         let (ya, yb) = (reach.start as usize, reach.end as usize);
@@ -304,7 +313,8 @@ impl Rasterizer {
             .collect();
         // Pass 2: the cells, written in place into their final slots (pieces in order give the
         // texels in pixel order).
-        let mut texels = vec![Texel::default(); counts.iter().sum()];
+        let mut texels = std::mem::take(&mut set.texels);
+        texels.resize(counts.iter().sum(), Texel::default());
         let slots = split_lengths(&mut texels, counts.iter().copied());
         slots.into_par_iter().zip(pieces.par_iter()).for_each(|(mut slots, r)| {
             let owner = &owner[(r.start - ya) * w..(r.end - ya) * w];
@@ -346,18 +356,18 @@ impl Rasterizer {
         // A gutter pixel's source is a cell: found among the texels, which are in pixel order
         // (far fewer searches than cells, which thus need no index map).
         let base = (ya * w) as u32;
-        let gutter: Vec<(u32, u32)> = gutter
-            .into_iter()
-            .map(|(pix, src)| {
-                let at = texels.partition_point(|t| t.pixel < base + src);
-                debug_assert_eq!(texels[at].pixel, base + src, "a gutter pixel repeats a cell");
-                (base + pix, at as u32)
-            })
-            .collect();
+        let gutter = gutter.into_iter().map(|(pix, src)| {
+            let at = texels.partition_point(|t| t.pixel < base + src);
+            debug_assert_eq!(texels[at].pixel, base + src, "a gutter pixel repeats a cell");
+            (base + pix, at as u32)
+        });
+        set.gutter.clear();
+        set.gutter.extend(gutter);
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
-        let core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
-        let flat_run = flat_runs(&texels, w);
-        TexelSet { width: self.resolution, height: self.resolution, rows, texels, core, gutter, overlapping, flat_run }
+        set.core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
+        flat_runs(&texels, w, &mut set.flat_run);
+        (set.width, set.height, set.rows, set.texels, set.overlapping) =
+            (self.resolution, self.resolution, rows, texels, overlapping);
     }
 
     /// Pass 1 over atlas rows `rows` ([`Owners`]), pieces of rows in parallel: which triangle owns each texel centre, and, when `counting`,
@@ -436,7 +446,7 @@ impl Rasterizer {
                             let corner = Vec2::new(x as f32, y as f32);
                             let centre = || t.edges.iter().all(|e| e.inside(corner + Vec2::splat(0.5)));
                             if !counting {
-                                if centre() && covered(&t.edges, corner) {
+                                if centre_claim(&t.edges, corner).1 {
                                     claim(pix, owner);
                                 }
                                 continue;
@@ -444,11 +454,12 @@ impl Rasterizer {
                             if !reached(border, x) {
                                 // Wholly inside the charts or wholly outside ([`Borders`]):
                                 // inside, the triangle of the centre counts all sixteen.
-                                if centre() {
+                                let (inside, claims) = centre_claim(&t.edges, corner);
+                                if inside {
                                     subsamples[pix] = subsamples[pix].saturating_add((SUB * SUB) as u8);
-                                    if covered(&t.edges, corner) {
-                                        claim(pix, owner);
-                                    }
+                                }
+                                if claims {
+                                    claim(pix, owner);
                                 }
                                 continue;
                             }
@@ -686,10 +697,12 @@ fn split_lengths<T>(v: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&m
         .collect()
 }
 
-/// [`TexelSet::flat_run`] of `texels` (in pixel order) in an atlas `width` texels wide.
-fn flat_runs(texels: &[Texel], width: usize) -> Vec<bool> {
+/// [`TexelSet::flat_run`] of `texels` (in pixel order) in an atlas `width` texels wide, into
+/// `flat`.
+fn flat_runs(texels: &[Texel], width: usize, flat: &mut Vec<bool>) {
     let width = width as u32;
-    let mut flat = vec![false; texels.len()];
+    flat.clear();
+    flat.resize(texels.len(), false);
     // The first pixel past the row of the pair's first texel, brought up to date only for
     // neighbours of one normal: a division a row at most rather than two a pair (an integer
     // division costs tens of cycles, and on a flat mesh every pair has one normal).
@@ -705,7 +718,6 @@ fn flat_runs(texels: &[Texel], width: usize) -> Vec<bool> {
             }
         }
     }
-    flat
 }
 
 #[cfg(test)]
