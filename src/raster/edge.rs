@@ -14,6 +14,7 @@ pub(super) fn cross(a: Vec2, b: Vec2) -> f32 {
 /// next to the edge goes to one of them, never to both or neither. The negation is folded into
 /// the direction: float products and a difference of negated terms are the negated result (but
 /// for the sign of a zero, which no test tells apart).
+#[derive(Default)]
 pub(super) struct Edge {
     pub(super) a: Vec2,
     pub(super) d: Vec2,

@@ -106,7 +106,9 @@ const EXACT_MARGIN: f32 = 0.125;
 const SHORT_SPAN: usize = 4;
 
 /// A triangle set up for rasterising: pixel-space UVs (counter-clockwise), edges, and what its
-/// texels inherit.
+/// texels inherit. The default is the empty triangle that stands for one left out: no extent,
+/// and `inv_area2` 0.
+#[derive(Default)]
 struct SetupTriangle {
     edges: [Edge; 3],
     /// `1 / (2 x UV area)`, pixels⁻²: edge functions times it are barycentrics.
@@ -158,54 +160,15 @@ impl Rasterizer {
         let h = resolution as usize;
         let scale = resolution as f32;
         // In parallel: the setup is on the critical path before the pass, and the overlap probe
-        // of a mesh's own UVs makes one too. `collect` keeps the triangle order.
+        // of a mesh's own UVs makes one too. `collect` keeps the triangle order, and from an
+        // indexed iterator writes in place: a filtered one gathers pieces and copies them, whose
+        // fresh pages (the setup of a 16k-triangle mesh is 5 MB) took most of its time. A
+        // triangle left out is an empty one, which no bin holds.
         let tris: Vec<SetupTriangle> = mesh
             .triangles
             .par_iter()
             .with_min_len(1024)
-            .filter_map(|tri| {
-                let mut idx = tri.map(|i| i as usize);
-                let mut p = idx.map(|i| mesh.uvs[i] * scale);
-                let mut area2 = cross(p[1] - p[0], p[2] - p[0]);
-                if area2 < 0.0 {
-                    p.swap(1, 2);
-                    idx.swap(1, 2);
-                    area2 = -area2;
-                }
-                if !(area2 > 1e-12) {
-                    return None; // zero UV area: no texel can be attributed to it
-                }
-                let positions = idx.map(|i| mesh.positions[i]);
-                let [wa, wb, wc] = positions;
-                let world_area = 0.5 * (wb - wa).cross(wc - wa).length();
-                if !(world_area > 0.0) {
-                    return None; // no surface behind these texels
-                }
-                let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
-                let (inv_area2, normals) = (1.0 / area2, idx.map(|i| mesh.normals[i]));
-                // Edge functions over twice the area are the barycentrics of the vertex opposite
-                // each edge: along a row they change by `-d.y` per pixel.
-                let slope = edges.each_ref().map(|e| -e.d.y * inv_area2);
-                let origin = edges[0].a.x;
-                let lo = p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO);
-                let hi = p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale));
-                Some(SetupTriangle {
-                    columns: (lo.x as usize, hi.x as usize),
-                    lo,
-                    hi,
-                    per_row: edges.each_ref().map(|e| (1.0 / e.d.y, e.d.x as f64 / e.d.y as f64)),
-                    across: edges.each_ref().map(|e| e.d.y * (origin - e.a.x)),
-                    d_position: mix(&positions, slope),
-                    d_normal: mix(&normals, slope),
-                    edges,
-                    inv_area2,
-                    positions,
-                    normals,
-                    vertices: idx.map(|i| i as u32),
-                    // The triangle's world/UV area ratio times one texel.
-                    texel_area: world_area / (0.5 * area2),
-                })
-            })
+            .map(|tri| SetupTriangle::new(mesh, tri, scale).unwrap_or_default())
             .collect();
         // Bins hold their triangles in triangle order: the first triangle wins a texel.
         let bins_n = h.div_ceil(BIN).max(1);
@@ -381,10 +344,12 @@ impl Rasterizer {
         let sub_pieces = split_rows(&mut subsamples, &pieces, w);
         let borders = counting.then(|| {
             self.borders.get_or_init(|| {
-                let vertices: Vec<[u32; 3]> = self.tris.par_iter().map(|t| t.vertices).collect();
+                // The triangles left out have no edges: one beside a border must not seem to share it.
+                let kept: Vec<&SetupTriangle> = self.tris.iter().filter(|t| t.inv_area2 > 0.0).collect();
+                let vertices: Vec<[u32; 3]> = kept.iter().map(|t| t.vertices).collect();
                 // The UVs p0, p1, p2 from the edges' starts (the edges run p1 p2, p2 p0, p0 p1).
                 let uvs = |i: usize| {
-                    let e = &self.tris[i].edges;
+                    let e = &kept[i].edges;
                     [e[2].a, e[0].a, e[1].a]
                 };
                 Borders::new(&vertices, uvs, self.resolution)
@@ -566,6 +531,52 @@ impl RowLine {
 }
 
 impl SetupTriangle {
+    /// The triangle `tri` of `mesh` in an atlas `scale` pixels wide, or `None` where it has no
+    /// area in the atlas or in the world.
+    fn new(mesh: &UvMesh, tri: &[u32; 3], scale: f32) -> Option<Self> {
+        let mut idx = tri.map(|i| i as usize);
+        let mut p = idx.map(|i| mesh.uvs[i] * scale);
+        let mut area2 = cross(p[1] - p[0], p[2] - p[0]);
+        if area2 < 0.0 {
+            p.swap(1, 2);
+            idx.swap(1, 2);
+            area2 = -area2;
+        }
+        if !(area2 > 1e-12) {
+            return None; // zero UV area: no texel can be attributed to it
+        }
+        let positions = idx.map(|i| mesh.positions[i]);
+        let [wa, wb, wc] = positions;
+        let world_area = 0.5 * (wb - wa).cross(wc - wa).length();
+        if !(world_area > 0.0) {
+            return None; // no surface behind these texels
+        }
+        let edges = [Edge::new(p[1], p[2]), Edge::new(p[2], p[0]), Edge::new(p[0], p[1])];
+        let (inv_area2, normals) = (1.0 / area2, idx.map(|i| mesh.normals[i]));
+        // Edge functions over twice the area are the barycentrics of the vertex opposite
+        // each edge: along a row they change by `-d.y` per pixel.
+        let slope = edges.each_ref().map(|e| -e.d.y * inv_area2);
+        let origin = edges[0].a.x;
+        let lo = p[0].min(p[1]).min(p[2]).floor().max(Vec2::ZERO);
+        let hi = p[0].max(p[1]).max(p[2]).ceil().min(Vec2::splat(scale));
+        Some(SetupTriangle {
+            columns: (lo.x as usize, hi.x as usize),
+            lo,
+            hi,
+            per_row: edges.each_ref().map(|e| (1.0 / e.d.y, e.d.x as f64 / e.d.y as f64)),
+            across: edges.each_ref().map(|e| e.d.y * (origin - e.a.x)),
+            d_position: mix(&positions, slope),
+            d_normal: mix(&normals, slope),
+            edges,
+            inv_area2,
+            positions,
+            normals,
+            vertices: idx.map(|i| i as u32),
+            // The triangle's world/UV area ratio times one texel.
+            texel_area: world_area / (0.5 * area2),
+        })
+    }
+
     #[inline]
     fn row_line(&self, y: usize) -> RowLine {
         let yc = y as f32 + 0.5;
