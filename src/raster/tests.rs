@@ -93,7 +93,9 @@ fn bands_piece_together_into_the_whole_atlas() {
     let r = Rasterizer::new(&m, 100, 4);
     // One first pass shared by bands (as the bake's windows share one) or a band's own.
     let shared = r.first_pass(0..100, true);
-    for height in [1u32, 7, 32, 45] {
+    // One set reused by every band, as the pass reuses one: its bands grow and shrink.
+    let mut reused = TexelSet::default();
+    for height in [1u32, 45, 7, 32] {
         let (mut cells, mut gutter, mut overlapping) = (Vec::new(), Vec::new(), 0);
         for y0 in (0..100).step_by(height as usize) {
             let band = r.band(y0..(y0 + height).min(100));
@@ -102,6 +104,12 @@ fn bands_piece_together_into_the_whole_atlas() {
                 (&cut.texels, &cut.gutter, &cut.core, cut.overlapping)
                     == (&band.texels, &band.gutter, &band.core, band.overlapping),
                 "band height {height} at {y0}: the shared first pass gives other cells"
+            );
+            r.band_into(&shared, y0..(y0 + height).min(100), &mut reused);
+            assert!(
+                (&reused.texels, &reused.gutter, &reused.core, reused.overlapping, &reused.flat_run, &reused.rows)
+                    == (&band.texels, &band.gutter, &band.core, band.overlapping, &band.flat_run, &band.rows),
+                "band height {height} at {y0}: a reused set gives other cells"
             );
             // Outside its rows a band makes only the cells its gutter repeats and their
             // covered neighbours in the row.
@@ -152,7 +160,10 @@ fn flat_runs_are_the_same_in_every_band() {
     let by_pixel: std::collections::HashMap<u32, bool> =
         whole.texels.iter().zip(&whole.flat_run).map(|(t, &f)| (t.pixel, f)).collect();
     let r = Rasterizer::new(&m, 100, 4);
-    for height in [1u32, 7, 32] {
+    let shared = r.first_pass(0..100, true);
+    // One set reused by every band, as the pass reuses one.
+    let mut reused = TexelSet::default();
+    for height in [1u32, 32, 7] {
         for y0 in (0..100).step_by(height as usize) {
             let band = r.band(y0..(y0 + height).min(100));
             let sources = band.gutter.iter().map(|&(_, src)| src as usize);
@@ -160,6 +171,8 @@ fn flat_runs_are_the_same_in_every_band() {
                 let pixel = band.texels[i].pixel;
                 assert_eq!(band.flat_run[i], by_pixel[&pixel], "band height {height}: texel {pixel}");
             }
+            r.band_into(&shared, y0..(y0 + height).min(100), &mut reused);
+            assert!(reused.flat_run == band.flat_run, "band height {height} at {y0}: a reused set marks others");
         }
     }
 }
