@@ -205,9 +205,15 @@ impl FlakeTables {
             return 0.0;
         }
         let at = self.p_at(s0);
-        // The first node at or beyond s0; the table's nodes are uniform in s.
+        // The first node at or beyond s0; the table's nodes are uniform in s. The ceiling of a
+        // value in [0, n) by truncation: the library's `ceil` is a call on baseline x86-64, and
+        // coherent flakes bound a grid cell's `P` with this for every grid cell they plan.
         let i = match self.evaluation {
-            Evaluation::Table(n) => (s0 / self.s_max * n as f64).ceil() as usize,
+            Evaluation::Table(n) => {
+                let x = s0 / self.s_max * n as f64;
+                let t = x as usize;
+                t + usize::from((t as f64) < x)
+            }
             Evaluation::Direct => self.suffix_max.partition_point(|&(s, _)| s < s0),
         };
         self.suffix_max.get(i).map_or(at, |&(_, m)| m.max(at))
