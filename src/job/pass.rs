@@ -198,8 +198,8 @@ pub(super) fn pass(
                 group
                     .par_iter()
                     .map(|rows| {
-                        let take = || spaces.lock().expect("no band panics while it holds the pool").pop();
-                        let mut space = take().unwrap_or_default();
+                        let mut space =
+                            spaces.lock().expect("no band panics while it holds the pool").pop().unwrap_or_default();
                         let out = task(rows, &mut space, &files, owners.as_ref());
                         spaces.lock().expect("no band panics while it holds the pool").push(space);
                         out

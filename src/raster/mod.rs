@@ -276,9 +276,9 @@ impl Rasterizer {
             .collect();
         // Pass 2: the cells, written in place into their final slots (pieces in order give the
         // texels in pixel order).
-        let mut texels = std::mem::take(&mut set.texels);
+        let texels = &mut set.texels;
         texels.resize(counts.iter().sum(), Texel::default());
-        let slots = split_lengths(&mut texels, counts.iter().copied());
+        let slots = split_lengths(texels, counts.iter().copied());
         slots.into_par_iter().zip(pieces.par_iter()).for_each(|(mut slots, r)| {
             let owner = &owner[(r.start - ya) * w..(r.end - ya) * w];
             let subsamples = &subsamples[(r.start - ya) * w..(r.end - ya) * w];
@@ -328,9 +328,8 @@ impl Rasterizer {
         set.gutter.extend(gutter);
         let (first, last) = ((rows.start as usize * w) as u32, (rows.end as usize * w) as u32);
         set.core = texels.partition_point(|t| t.pixel < first)..texels.partition_point(|t| t.pixel < last);
-        flat_runs(&texels, w, &mut set.flat_run);
-        (set.width, set.height, set.rows, set.texels, set.overlapping) =
-            (self.resolution, self.resolution, rows, texels, overlapping);
+        flat_runs(texels, w, &mut set.flat_run);
+        (set.width, set.height, set.rows, set.overlapping) = (self.resolution, self.resolution, rows, overlapping);
     }
 
     /// Pass 1 over atlas rows `rows` ([`Owners`]), pieces of rows in parallel: which triangle owns each texel centre, and, when `counting`,

@@ -104,7 +104,7 @@ impl Model {
         }
         let Some(r) = self.refract(g.normal, g.to_light, g.to_view, g.double_sided) else { return false };
         let p = self.tables.p(r.cos_beta);
-        if !(r.transmission > 0.0 && r.cos_alpha > 0.0 && g.area_m2 > 0.0 && g.light_radius > 0.0 && p > 0.0) {
+        if !(Model::has_cell(&r, g) && p > 0.0) {
             return false;
         }
         let local = local_frame(&r);

@@ -143,7 +143,6 @@ impl LayerSetup {
         let mut reference = [0.0f32; BATCH];
         // A batch wholly on flat runs (a plane, a flat-shaded face) skips the table at once.
         let all_flat = flat[..n].iter().all(|&f| f);
-        let flat = |k: usize| flat[k];
         if let Some(tb) = self.table.as_ref().filter(|_| !all_flat) {
             // Where each cell falls in the table, what the table holds there, and the exponential
             // of its logarithm: three loops, each of independent work.
@@ -153,14 +152,14 @@ impl LayerSetup {
                 let k0 = 4 * q;
                 // Runs of cells that face away (the far side of a closed mesh) or lie on flat runs
                 // (which the memo serves) look nothing up.
-                if (k0..k0 + chunk.len()).all(|k| away[k] || flat(k)) {
+                if (k0..k0 + chunk.len()).all(|k| away[k] || flat[k]) {
                     continue;
                 }
                 // A short last chunk is padded, and its padding not read.
                 let normals = std::array::from_fn(|i| chunk.get(i).map_or(Vec3::ZERO, |t| t.normal));
                 for (i, g) in tb.coordinates4(normals).into_iter().enumerate().take(chunk.len()) {
                     let k = k0 + i;
-                    grid[k] = g.filter(|_| !away[k] && !flat(k));
+                    grid[k] = g.filter(|_| !away[k] && !flat[k]);
                     any |= grid[k].is_some();
                 }
             }

@@ -360,9 +360,7 @@ impl Model {
     fn evaluate(&self, g: &CellGeometry) -> Option<(Cell, Refracted)> {
         let r = self.refract(g.normal, g.to_light, g.to_view, g.double_sided)?;
         let p = self.tables.p(r.cos_beta);
-        // A cell of no area (a texel of a triangle degenerate in world space) or a light of no
-        // size has no sparkle; the reciprocals below would make 0 * inf = NaN of it.
-        if !(r.transmission > 0.0 && r.cos_alpha > 0.0 && g.area_m2 > 0.0 && g.light_radius > 0.0) {
+        if !Self::has_cell(&r, g) {
             return None;
         }
         // Zero P at the specular flake normal ends a Gaussian here; a table may still have
@@ -409,6 +407,15 @@ impl Model {
             finite_light: false,
         };
         Some((cell, r))
+    }
+
+    /// Whether refraction `r` of geometry `g` can make a cell at all. A cell of no area (a texel
+    /// of a triangle degenerate in world space) or a light of no size has no sparkle; the
+    /// reciprocals of [`Model::reciprocals`] would make 0 * inf = NaN of it. Coherent flakes'
+    /// dark test asks the same, so that it never calls dark a texel that has no cell.
+    #[inline(always)]
+    fn has_cell(r: &Refracted, g: &CellGeometry) -> bool {
+        r.transmission > 0.0 && r.cos_alpha > 0.0 && g.area_m2 > 0.0 && g.light_radius > 0.0
     }
 
     /// The reciprocals [`Model::evaluate`] needs, by one division (the per-cell cost is
